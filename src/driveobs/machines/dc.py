@@ -1,0 +1,82 @@
+"""DC machines of the paper's section 2.3: permanent-magnet DC and series DC.
+
+State ``x = [i_a, Omega, T_l]`` (armature current, mechanical speed, load torque assumed constant), input
+``u = [v]``, output ``y = i_a``.
+"""
+
+from __future__ import annotations
+
+from ..model import Model, Parameter, Variable, make_symbol, symbols
+
+_STATES = (
+    Variable("i_a", "A", "armature current", nominal=10.0),
+    Variable("Omega", "rad/s", "mechanical rotor speed", nominal=100.0),
+    Variable("T_l", "N m", "load torque (constant)", nominal=1.0),
+)
+_INPUT = (Variable("v", "V", "armature voltage", nominal=100.0),)
+
+
+def pm_dc() -> Model:
+    """Permanent-magnet DC machine (linear model of section 2.3.1).
+
+    ``di_a/dt = (v - R_a i_a - K_e Omega)/L_a``, ``dOmega/dt = (K_e i_a - T_l)/J - f_v Omega/J``,
+    ``dT_l/dt = 0``. Default values: a 1 kW class servo motor (documented, plausible values).
+    """
+    i_a, Omega, T_l = symbols("i_a Omega T_l")
+    (v,) = symbols("v")
+    R_a, L_a, K_e, J, f_v = (make_symbol(n, "positive") for n in "R_a L_a K_e J f_v".split())
+    return Model.build(
+        "pm_dc",
+        states=_STATES,
+        inputs=_INPUT,
+        dynamics={
+            "i_a": (v - R_a * i_a - K_e * Omega) / L_a,
+            "Omega": (K_e * i_a - T_l) / J - f_v / J * Omega,
+            "T_l": 0,
+        },
+        outputs=["i_a"],
+        parameters=[
+            Parameter("R_a", 1.0, "ohm", "armature resistance"),
+            Parameter("L_a", 5e-3, "H", "armature inductance"),
+            Parameter("K_e", 0.5, "V s/rad", "back-EMF (and torque) constant"),
+            Parameter("J", 2e-3, "kg m^2", "rotor inertia"),
+            Parameter("f_v", 1e-4, "N m s/rad", "viscous friction coefficient"),
+        ],
+        description="Permanent-magnet DC machine, speed and load torque estimated from the armature current",
+        reference="section 2.3.1 (PM-DCM observability)",
+    )
+
+
+def series_dc() -> Model:
+    """Series-wound DC machine (nonlinear model of section 2.3.2).
+
+    ``di_a/dt = (v - R i_a - K i_a Omega)/L`` with ``L = L_a + L_f`` and ``R = R_a + R_f``,
+    ``dOmega/dt = (K i_a^2 - T_l)/J - f_v Omega/J``, ``dT_l/dt = 0``.
+    """
+    i_a, Omega, T_l = symbols("i_a Omega T_l")
+    (v,) = symbols("v")
+    K, J, f_v = (make_symbol(n, "positive") for n in "K J f_v".split())
+    L, R = make_symbol("L", "positive"), make_symbol("R", "positive")
+    return Model.build(
+        "series_dc",
+        states=_STATES,
+        inputs=_INPUT,
+        dynamics={
+            "i_a": (v - R * i_a - K * i_a * Omega) / L,
+            "Omega": (K * i_a**2 - T_l) / J - f_v / J * Omega,
+            "T_l": 0,
+        },
+        outputs=["i_a"],
+        parameters=[
+            Parameter("R_a", 0.3, "ohm", "armature resistance"),
+            Parameter("R_f", 0.2, "ohm", "series field resistance"),
+            Parameter("L_a", 4e-3, "H", "armature inductance"),
+            Parameter("L_f", 6e-3, "H", "series field inductance"),
+            Parameter("K", 0.05, "H", "field-armature mutual inductance (torque K i_a^2)"),
+            Parameter("J", 1e-2, "kg m^2", "rotor inertia"),
+            Parameter("f_v", 1e-4, "N m s/rad", "viscous friction coefficient"),
+        ],
+        derived={"L": "L_a + L_f", "R": "R_a + R_f"},
+        description="Series DC machine, speed and load torque estimated from the armature current",
+        reference="section 2.3.2 (S-DCM observability)",
+    )

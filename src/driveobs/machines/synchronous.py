@@ -1,0 +1,236 @@
+"""Synchronous machines, all from one flux-linkage model (the paper's section 3).
+
+The stator currents are in the stationary frame (alpha-beta), the field current in the rotor frame, as in
+eq. ``ss_sm``. The flux linkages are ``Phi = L(theta) I + Psi_m(theta)`` with ``L(theta) = T(theta) L_dq
+T(theta)^T`` (``T`` the Park rotation of the stator pair), so that the voltage equation
+``V = R I + dPhi/dt`` gives::
+
+    dI/dt = L(theta)^-1 (V - R_eq I - omega dPsi_m/dtheta),   R_eq = R + omega dL/dtheta
+
+which is eq. ``ss_sm`` (with ``Psi_m = 0`` for the WRSM). With ``L_0 = (L_d + L_q)/2`` and
+``L_2 = (L_d - L_q)/2`` the entries of ``L(theta)`` are the paper's ``L_0 + L_2 cos 2theta`` etc.
+
+Rotor types: ``wound`` (WRSM), ``hybrid`` (HESM: wound rotor and magnets), ``pm`` (IPMSM, or SPMSM when
+``L_d = L_q``), ``reluctance`` (SyRM). Speed is either constant (``domega/dt = 0``, the paper's analysis
+model) or given by the mechanics ``domega/dt = p/J (T_e - T_l) - f_v/J omega`` with a constant load torque
+state ``T_l``; ``T_e = p (psi_sd i_sq - psi_sq i_sd)``, the torque convention of the paper's IM model
+(eq. ``ss_IM:3``, no 3/2 factor).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import sympy as sp
+
+from ..model import Model, Parameter, Variable, make_symbol, symbols
+
+Rotor = Literal["wound", "hybrid", "pm", "reluctance"]
+
+#: appendix A of the paper
+WRSM_APPENDIX = {
+    "R_s": 0.01,
+    "L_d": 0.8e-3,
+    "L_q": 0.7e-3,
+    "R_f": 6.5,
+    "L_f": 850e-3,
+    "M_f": 5.7e-3,
+    "J": 1e-2,
+    "p": 2.0,
+}
+
+_PARAM_INFO = {
+    "R_s": ("ohm", "stator resistance"),
+    "R_f": ("ohm", "field winding resistance"),
+    "L_d": ("H", "direct-axis stator inductance"),
+    "L_q": ("H", "quadrature-axis stator inductance"),
+    "L_0": ("H", "stator inductance (non-salient)"),
+    "L_f": ("H", "field winding self-inductance"),
+    "M_f": ("H", "stator-field mutual inductance"),
+    "psi_r": ("Wb", "permanent-magnet flux linkage"),
+    "J": ("kg m^2", "rotor and load inertia"),
+    "p": ("1", "number of pole pairs"),
+    "f_v": ("N m s/rad", "viscous friction coefficient (per electrical rad/s)"),
+}
+
+
+def _rotation(theta: sp.Expr) -> sp.Matrix:
+    """Park rotation ``[i_sa, i_sb] = R(theta) [i_sd, i_sq]`` of the paper."""
+    return sp.Matrix([[sp.cos(theta), -sp.sin(theta)], [sp.sin(theta), sp.cos(theta)]])
+
+
+def synchronous_machine(
+    name: str,
+    rotor: Rotor,
+    *,
+    salient: bool = True,
+    mechanics: bool = False,
+    values: dict[str, float],
+    description: str = "",
+    reference: str = "",
+) -> Model:
+    """Build a synchronous machine model from the flux-linkage equations.
+
+    Parameters
+    ----------
+    name
+        Model name.
+    rotor
+        ``"wound"``, ``"hybrid"``, ``"pm"`` or ``"reluctance"``.
+    salient
+        ``L_d != L_q`` (parameters ``L_d``, ``L_q``) or not (parameter ``L_0``).
+    mechanics
+        Add the speed dynamics and a constant load-torque state ``T_l``; otherwise ``domega/dt = 0``.
+    values
+        Parameter values in SI units (every parameter the model uses).
+    """
+    wound = rotor in ("wound", "hybrid")
+    magnets = rotor in ("hybrid", "pm")
+    i_sa, i_sb, i_f, omega, theta, T_l = symbols("i_sa i_sb i_f omega theta T_l")
+    v_sa, v_sb, v_f = symbols("v_sa v_sb v_f")
+    P = {n: make_symbol(n, "positive") for n in _PARAM_INFO}
+    if salient:
+        L_d, L_q = P["L_d"], P["L_q"]
+    else:
+        L_d = L_q = P["L_0"]
+
+    Rot = _rotation(theta)
+    if wound:
+        T = sp.diag(Rot, sp.Integer(1))
+        L_dq = sp.Matrix([[L_d, 0, P["M_f"]], [0, L_q, 0], [P["M_f"], 0, P["L_f"]]])
+        current = sp.Matrix([i_sa, i_sb, i_f])
+        voltage = sp.Matrix([v_sa, v_sb, v_f])
+        resistance = sp.diag(P["R_s"], P["R_s"], P["R_f"])
+    else:
+        T = Rot
+        L_dq = sp.diag(L_d, L_q)
+        current = sp.Matrix([i_sa, i_sb])
+        voltage = sp.Matrix([v_sa, v_sb])
+        resistance = sp.diag(P["R_s"], P["R_s"])
+    psi_m = sp.zeros(current.rows, 1)
+    if magnets:
+        psi_m[0, 0] = P["psi_r"] * sp.cos(theta)
+        psi_m[1, 0] = P["psi_r"] * sp.sin(theta)
+    # Work in the rotor frame, where the inductances are constant: with T^T dL/dtheta T (theta-free,
+    # found by trigsimp, not typed in) the stator-frame equation keeps a compact nested form.
+    inductance = T * L_dq * T.T
+    Tt = T.T
+    G = (Tt * inductance.diff(theta) * T).applyfunc(sp.trigsimp)
+    R_rot = (Tt * resistance * T).applyfunc(sp.trigsimp)
+    psi_rot = (Tt * psi_m).applyfunc(sp.trigsimp)
+    dpsi_rot = (Tt * psi_m.diff(theta)).applyfunc(sp.trigsimp)
+    i_rot = Tt * current
+    didt_rot = L_dq.inv() * (Tt * voltage - (R_rot + omega * G) * i_rot - omega * dpsi_rot)
+    didt = T * didt_rot
+    states = [
+        Variable("i_sa", "A", "stator current, alpha axis", nominal=10.0),
+        Variable("i_sb", "A", "stator current, beta axis", nominal=10.0),
+    ]
+    inputs = [
+        Variable("v_sa", "V", "stator voltage, alpha axis", nominal=10.0),
+        Variable("v_sb", "V", "stator voltage, beta axis", nominal=10.0),
+    ]
+    dynamics: dict[str, sp.Expr] = {"i_sa": didt[0], "i_sb": didt[1]}
+    outputs = ["i_sa", "i_sb"]
+    if wound:
+        states.append(Variable("i_f", "A", "field current (rotor frame)", nominal=4.0))
+        inputs.append(Variable("v_f", "V", "field voltage", nominal=25.0))
+        dynamics["i_f"] = didt[2]
+        outputs.append("i_f")
+    states += [
+        Variable("omega", "rad/s", "electrical rotor speed", nominal=100.0),
+        Variable("theta", "rad", "electrical rotor position", nominal=1.0, angle=True),
+    ]
+    dynamics["theta"] = omega
+    if mechanics:
+        flux_rot = L_dq * i_rot + psi_rot
+        torque = P["p"] * (flux_rot[0] * i_rot[1] - flux_rot[1] * i_rot[0])
+        dynamics["omega"] = P["p"] / P["J"] * (torque - T_l) - P["f_v"] / P["J"] * omega
+        states.append(Variable("T_l", "N m", "load torque (constant)", nominal=10.0))
+        dynamics["T_l"] = sp.Integer(0)
+    else:
+        dynamics["omega"] = sp.Integer(0)
+
+    used: set[str] = set()
+    for e in dynamics.values():
+        used |= {str(s) for s in sp.sympify(e).free_symbols}
+    params = []
+    for pname, (unit, desc) in _PARAM_INFO.items():
+        if pname in used:
+            if pname not in values:
+                raise KeyError(f"{name}: no value for parameter {pname}")
+            params.append(Parameter(pname, values[pname], unit, desc))
+    return Model.build(
+        name,
+        states=states,
+        inputs=inputs,
+        dynamics=dynamics,
+        outputs=outputs,
+        parameters=params,
+        description=description,
+        reference=reference,
+    )
+
+
+_MECH_DEFAULTS = {"f_v": 1e-4}
+
+
+def wrsm(mechanics: bool = False) -> Model:
+    """Salient wound-rotor synchronous machine, eq. ``ss_sm``; parameters of the paper's appendix."""
+    return synchronous_machine(
+        "wrsm_mech" if mechanics else "wrsm",
+        "wound",
+        mechanics=mechanics,
+        values={**WRSM_APPENDIX, **_MECH_DEFAULTS},
+        description="Salient wound-rotor synchronous machine (appendix parameters)",
+        reference="eq. ss_sm; appendix A",
+    )
+
+
+def hesm(mechanics: bool = False) -> Model:
+    """Hybrid-excited SM: the appendix WRSM with magnets adding ``psi_r = 0.01 Wb`` on the d axis."""
+    return synchronous_machine(
+        "hesm_mech" if mechanics else "hesm",
+        "hybrid",
+        mechanics=mechanics,
+        values={**WRSM_APPENDIX, "psi_r": 0.01, **_MECH_DEFAULTS},
+        description="Hybrid-excited synchronous machine (appendix WRSM plus 0.01 Wb of magnet flux)",
+        reference="section 3.4, remark on HESM",
+    )
+
+
+def ipmsm(mechanics: bool = False) -> Model:
+    """Interior PMSM: a 60 kW class traction machine (L_q > L_d), documented plausible values."""
+    return synchronous_machine(
+        "ipmsm_mech" if mechanics else "ipmsm",
+        "pm",
+        mechanics=mechanics,
+        values={"R_s": 0.02, "L_d": 0.2e-3, "L_q": 0.5e-3, "psi_r": 0.06, "J": 0.02, "p": 4.0, **_MECH_DEFAULTS},
+        description="Interior permanent-magnet synchronous machine (traction class)",
+        reference="section 3.3, eqs. cond_pmsm_1, cond_pmsm_2",
+    )
+
+
+def spmsm(mechanics: bool = False) -> Model:
+    """Surface PMSM: a 1 kW class servo motor, documented plausible values."""
+    return synchronous_machine(
+        "spmsm_mech" if mechanics else "spmsm",
+        "pm",
+        salient=False,
+        mechanics=mechanics,
+        values={"R_s": 0.5, "L_0": 2e-3, "psi_r": 0.08, "J": 5e-4, "p": 4.0, **_MECH_DEFAULTS},
+        description="Surface permanent-magnet synchronous machine (servo class)",
+        reference="section 3.3, eq. non_salient",
+    )
+
+
+def syrm(mechanics: bool = False) -> Model:
+    """Synchronous reluctance machine: a 5 kW class industrial machine (L_d > L_q)."""
+    return synchronous_machine(
+        "syrm_mech" if mechanics else "syrm",
+        "reluctance",
+        mechanics=mechanics,
+        values={"R_s": 0.3, "L_d": 30e-3, "L_q": 6e-3, "J": 0.02, "p": 2.0, **_MECH_DEFAULTS},
+        description="Synchronous reluctance machine (industrial class)",
+        reference="section 3.3, eq. cond_syrm",
+    )
