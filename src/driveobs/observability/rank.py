@@ -8,7 +8,7 @@ as states.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +17,7 @@ import sympy as sp
 from ..errors import AnalysisError
 from ..model import Model
 from .lie import input_derivative_name
+from .matrix import Row
 from .taylor import P, Program, program_for, rank_profile_modp, taylor_jets
 
 
@@ -133,6 +134,7 @@ def generic_rank(
     max_order: int | None = None,
     trials: int = 2,
     seed: int = 20261212,
+    rows: Sequence[Row] | None = None,
 ) -> GenericRank:
     """Generic rank of the observability matrix ``d/dx [h, L_f h, ..., L_f^K h]``.
 
@@ -153,17 +155,23 @@ def generic_rank(
         Highest Lie-derivative order (default ``n - 1``).
     trials
         Independent random points.
+    rows
+        A row selection (partial matrix) instead of the full matrix; the profile then counts the
+        selected rows order by order.
     """
     if parameters not in ("generic", "model"):
         raise AnalysisError(f"parameters must be 'generic' or 'model', got {parameters!r}")
     program = program_for(model)
     n = program.n
     K = n - 1 if max_order is None else max_order
+    if rows is not None:
+        K = max(r.order for r in rows)
+    select = _row_selector(model, rows, K)
     rng = np.random.default_rng(seed)
     base = model.expand_derived()
     exact_params = [sp.Rational(repr(p.value)) for p in base.parameters]
     if not program.exact:
-        return _generic_rank_float(model, program, K, constant_inputs, parameters, trials, rng)
+        return _generic_rank_float(model, program, K, constant_inputs, parameters, trials, rng, rows)
     best: list[int] = []
     done = 0
     attempts = 0
@@ -184,7 +192,7 @@ def generic_rank(
             jets = taylor_jets(program, x0, ud, pv, K, modp=True, rng=rng)
         except ZeroDivisionError:
             continue
-        profile = _prefix_by_order(rank_profile_modp(jets.matrix()), len(program.h))
+        profile = _prefix_by_order(rank_profile_modp(jets.matrix()[select]), _order_ends(model, rows, K))
         if not best or profile[-1] > best[-1]:
             best = profile
         done += 1
@@ -206,8 +214,27 @@ def generic_rank(
     )
 
 
-def _prefix_by_order(profile: list[int], ny: int) -> list[int]:
-    return [profile[(k + 1) * ny - 1] for k in range(len(profile) // ny)]
+def _row_selector(model: Model, rows: Sequence[Row] | None, K: int) -> np.ndarray:
+    """Indices into the stacked matrix (order by order, outputs in model order) of the selected rows,
+    sorted by order."""
+    ny = len(model.outputs)
+    if rows is None:
+        return np.arange((K + 1) * ny)
+    idx = {o: j for j, o in enumerate(model.output_names)}
+    ordered = sorted(rows, key=lambda r: (r.order, idx[r.output]))
+    return np.array([r.order * ny + idx[r.output] for r in ordered], dtype=int)
+
+
+def _order_ends(model: Model, rows: Sequence[Row] | None, K: int) -> list[int]:
+    """For each order 0..K, how many selected rows have at most that order."""
+    ny = len(model.outputs)
+    if rows is None:
+        return [(k + 1) * ny for k in range(K + 1)]
+    return [sum(1 for r in rows if r.order <= k) for k in range(K + 1)]
+
+
+def _prefix_by_order(profile: list[int], ends: list[int]) -> list[int]:
+    return [profile[e - 1] if e > 0 else 0 for e in ends]
 
 
 def _generic_rank_float(
@@ -218,8 +245,11 @@ def _generic_rank_float(
     parameters: str,
     trials: int,
     rng: np.random.Generator,
+    rows: Sequence[Row] | None = None,
 ) -> GenericRank:
     base = model.expand_derived()
+    select = _row_selector(model, rows, K)
+    ends = _order_ends(model, rows, K)
     best: list[int] = []
     for _ in range(trials):
         x0 = np.array([v.nominal for v in base.states]) * rng.uniform(0.5, 1.5, size=program.n)
@@ -230,9 +260,8 @@ def _generic_rank_float(
         if parameters == "generic":
             pv = pv * rng.uniform(0.8, 1.2, size=pv.shape)
         jets = taylor_jets(program, x0, ud, pv, K)
-        profile = [
-            _numeric_rank(_scaled(jets.matrix(k), base), 1e-9)[0] for k in range(K + 1)
-        ]
+        full = jets.matrix()[select]
+        profile = [_numeric_rank(_scaled(full[:e], base), 1e-9)[0] if e else 0 for e in ends]
         if not best or profile[-1] > best[-1]:
             best = profile
     rank = best[-1]
@@ -308,6 +337,7 @@ def rank_at(
     order: int | None = None,
     tol: float = 1e-9,
     params: np.ndarray | None = None,
+    rows: Sequence[Row] | None = None,
 ) -> PointRank:
     """Rank, smallest singular value and condition number of the observability matrix at a point.
 
@@ -325,18 +355,21 @@ def rank_at(
         Highest order (at least ``n - 1``).
     tol
         Relative singular-value tolerance of the numerical rank.
+    rows
+        A row selection (partial matrix); then exactly those rows are used.
     """
     base = model.expand_derived()
-    K = max(model.n - 1, order or 0)
+    K = max(model.n - 1, order or 0) if rows is None else max(r.order for r in rows)
     x, ud = point_values(model, point, K)
     program = program_for(model)
     pv = base.parameter_array() if params is None else np.asarray(params, dtype=float)
     with np.errstate(all="ignore"):
         jets = taylor_jets(program, x, ud, pv, K)
+    full = jets.matrix()[_row_selector(model, rows, K)]
     profile = []
     s_final = np.zeros(0)
-    for k in range(K + 1):
-        r, s = _numeric_rank(_scaled(jets.matrix(k), base), tol)
+    for e in _order_ends(model, rows, K):
+        r, s = _numeric_rank(_scaled(full[:e], base), tol) if e else (0, np.zeros(0))
         profile.append(r)
         s_final = s
     rank = profile[-1]

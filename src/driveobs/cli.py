@@ -1,0 +1,187 @@
+"""The ``driveobs`` command line.
+
+Every user error (bad model file, unknown machine, bad point, bad option) ends with one line
+``driveobs: error: ...`` on stderr and exit code 2; nothing is half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import DriveObsError
+
+
+def _parse_at(items: Sequence[str]) -> dict[str, float]:
+    point: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise DriveObsError(f"--at {item!r}: expected name=value")
+        try:
+            v = float(value)
+        except ValueError:
+            raise DriveObsError(f"--at {item!r}: {value!r} is not a number") from None
+        if not math.isfinite(v):
+            raise DriveObsError(f"--at {item!r}: the value must be finite")
+        if name in point:
+            raise DriveObsError(f"--at: {name!r} is given twice")
+        point[name] = v
+    return point
+
+
+def _model(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from .machines import get_machine
+    from .model import Model
+
+    if args.model_file and args.model:
+        raise DriveObsError("give either a library MODEL or --model-file, not both")
+    if args.model_file:
+        return Model.load(args.model_file)
+    if not args.model:
+        raise DriveObsError("name a library model (see 'driveobs machines') or give --model-file FILE.toml")
+    return get_machine(args.model)
+
+
+def cmd_machines(args: argparse.Namespace) -> int:
+    from .machines import MACHINES, get_machine
+
+    data = []
+    for name in MACHINES:
+        m = get_machine(name)
+        data.append(
+            {
+                "name": name,
+                "description": m.description,
+                "reference": m.reference,
+                "states": [{"name": v.name, "unit": v.unit, "description": v.description} for v in m.states],
+                "inputs": [{"name": v.name, "unit": v.unit} for v in m.inputs],
+                "outputs": list(m.output_names),
+                "parameters": [
+                    {"name": p.name, "value": p.value, "unit": p.unit, "description": p.description}
+                    for p in m.parameters
+                ],
+            }
+        )
+    if args.format == "json":
+        print(json.dumps(data, indent=2))
+        return 0
+    for d in data:
+        print(f"{d['name']}: {d['description']} [{d['reference']}]")
+        print("  x = [" + ", ".join(f"{s['name']} ({s['unit']})" for s in d["states"]) + "]")  # type: ignore[attr-defined]
+        print("  u = [" + ", ".join(f"{s['name']} ({s['unit']})" for s in d["inputs"]) + "]")  # type: ignore[attr-defined]
+        print("  y = [" + ", ".join(d["outputs"]) + "]")  # type: ignore[arg-type]
+        for p in d["parameters"]:  # type: ignore[attr-defined]
+            print(f"    {p['name']:8s} = {p['value']:<12g} {p['unit']:10s} {p['description']}")
+    return 0
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from .analyze import analyze
+
+    model = _model(args)
+    at = _parse_at(args.at) if args.at else None
+    rows = " ".join(args.rows) if args.rows else None
+    result = analyze(model, order=args.order, rows=rows, constant_inputs=args.constant_inputs, at=at)
+    if args.format == "json":
+        print(json.dumps(result.to_json(), indent=2))
+    elif args.format == "latex":
+        print(result.to_latex())
+    else:
+        print(result.to_text())
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    model = _model(args)
+    text = model.to_toml()
+    if args.out:
+        out = Path(args.out)
+        tmp = out.with_suffix(out.suffix + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(out)
+    else:
+        print(text, end="")
+    return 0
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from .paper.analysis import write_report
+
+    out = Path(args.out)
+    data = write_report(out)
+    results = data["results"]
+    assert isinstance(results, list)
+    n_ok = sum(r["status"] == "matched" for r in results)
+    n_err = sum(r["status"] == "paper misprint" for r in results)
+    n_bad = sum(r["status"] == "MISMATCH" for r in results)
+    print(f"{len(results)} results: {n_ok} matched, {n_err} paper misprints, {n_bad} mismatches "
+          f"({data['total_seconds']} s) -> {out / 'analysis.md'}, {out / 'analysis.json'}")
+    return 1 if n_bad else 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    return reproduce(args.scenario, Path(args.out), progress=not args.quiet)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="driveobs", description="Observability of sensorless electric drives.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    m = sub.add_parser("machines", help="list the machine library with parameters and units")
+    m.add_argument("--format", choices=["text", "json"], default="text")
+    m.set_defaults(func=cmd_machines)
+
+    a = sub.add_parser("analyze", help="observability analysis of a model")
+    a.add_argument("model", nargs="?", help="library model name (see 'driveobs machines')")
+    a.add_argument("--model-file", help="a TOML model file")
+    a.add_argument("--order", type=int, help="highest Lie-derivative order of the full matrix (default n-1)")
+    a.add_argument("--rows", nargs="+", help="partial matrix rows, e.g. i_sa:0 i_sb:0 i_sa:1 (output:order)")
+    a.add_argument("--constant-inputs", action="store_true", help="inputs constant (no input derivatives)")
+    a.add_argument("--at", action="append", metavar="NAME=VALUE",
+                   help="a point: every state and input (input derivatives such as dv_sa default to 0)")
+    a.add_argument("--format", choices=["text", "latex", "json"], default="text")
+    a.set_defaults(func=cmd_analyze)
+
+    e = sub.add_parser("export", help="write a library model as a TOML model file")
+    e.add_argument("model", nargs="?")
+    e.add_argument("--model-file")
+    e.add_argument("--out", help="file to write (default: standard output)")
+    e.set_defaults(func=cmd_export)
+
+    pa = sub.add_parser("paper", help="derive and check every analytic result of the paper (sections 2-4)")
+    pa.add_argument("--out", default="results/paper")
+    pa.set_defaults(func=cmd_paper)
+
+    r = sub.add_parser("reproduce", help="run the paper's simulation studies (section 5)")
+    r.add_argument("scenario", help="scenario name or 'all'")
+    r.add_argument("--out", default="results")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_reproduce)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except DriveObsError as exc:
+        print(f"driveobs: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # e.g. piped into head
+        return 0
+    except KeyboardInterrupt:
+        print("driveobs: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The paper's analytic results, derived and compared (``driveobs paper``)."""
