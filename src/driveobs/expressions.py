@@ -124,6 +124,12 @@ class _ModelFilePrinter(sp.printing.str.StrPrinter):  # type: ignore[name-define
             return str(expr.p)
         return f"({expr.p}/{expr.q})"
 
+    def _print_ImaginaryUnit(self, expr: sp.Expr) -> str:
+        return "sqrt(-1)"
+
+    def _print_Exp1(self, expr: sp.Expr) -> str:
+        return "exp(1)"
+
     def _print_Float(self, expr: sp.Float) -> str:
         return repr(float(expr))
 

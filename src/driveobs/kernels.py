@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import builtins
 import functools
+import getpass
 import hashlib
 import importlib.util
 import keyword
@@ -38,6 +39,7 @@ import re
 import sys
 import tempfile
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -405,7 +407,7 @@ def generate_source(model: Model, key: str | None = None) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- modules
-_LOCK = threading.Lock()
+_LOCK = threading.RLock()
 
 
 def load_generated_module(module_name: str, source: str | Callable[[], str], *, key: str) -> ModuleType:
@@ -423,8 +425,7 @@ def load_generated_module(module_name: str, source: str | Callable[[], str], *, 
     with _LOCK:
         if module_name in sys.modules:
             return sys.modules[module_name]
-        directory = cache_dir()
-        directory.mkdir(parents=True, exist_ok=True)
+        directory = _writable(cache_dir())
         path = directory / f"{module_name}.py"
         if not _has_key(path, key):
             fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{module_name}.", suffix=".tmp")
@@ -447,6 +448,20 @@ def load_generated_module(module_name: str, source: str | Callable[[], str], *, 
             del sys.modules[module_name]
             raise
         return module
+
+
+def _writable(directory: Path) -> Path:
+    """``directory``, created if needed; a per-user folder in the temporary directory if it is not writable."""
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        if os.access(directory, os.W_OK):
+            return directory
+    except OSError:
+        pass
+    fallback = Path(tempfile.gettempdir()) / f"driveobs-kernels-{getpass.getuser()}"
+    warnings.warn(f"kernel cache {directory} is not writable; using {fallback}", RuntimeWarning, stacklevel=3)
+    fallback.mkdir(parents=True, exist_ok=True)
+    return fallback
 
 
 def _has_key(path: Path, key: str) -> bool:
@@ -472,6 +487,14 @@ class Kernels:
     The function attributes are numba dispatchers: callable from Python with float64 NumPy arrays and from
     other numba-compiled code. ``x`` has shape ``(n,)``, ``u`` ``(m,)`` (``(0,)`` for a model without
     inputs), ``p`` ``(np,)`` in the order of ``model.parameters``, ``dt`` is the sample time in s.
+
+    From other compiled code, prefer calling them as *globals* of a module (e.g. a generated module that
+    imports ``module_name``, as :mod:`driveobs.estimation.ekf` does): numba can compile a function that
+    receives a dispatcher as an argument, but it cannot reuse such a compilation from its disk cache. In
+    hot loops use the allocation-free forms of ``module``: ``f_into(x, u, p, out)``,
+    ``fj_into(x, u, p, fout, jout)``, ``hj_into(x, p, hout, jout)``, ``step_rk4_into(x, u, p, dt, out, wv)``
+    (``wv`` a ``(2, n)`` work array), ``stepjac_rk4_into(x, u, p, dt, out, jout, wv, wm)`` (``wm``
+    ``(3, n, n)``) and ``stepjac_euler_into(x, u, p, dt, out, jout, wv)``.
 
     Attributes
     ----------

@@ -222,6 +222,14 @@ class Model:
         st = tuple(v if isinstance(v, Variable) else Variable(v) for v in states)
         ins = tuple(v if isinstance(v, Variable) else Variable(v) for v in inputs)
         state_names = [v.name for v in st]
+        seen: dict[str, str] = {}
+        der_names = list(derived) if isinstance(derived, Mapping) else [d.name for d in derived]
+        for kind, group in (("state", state_names), ("input", [v.name for v in ins]),
+                            ("parameter", [p.name for p in parameters]), ("derived quantity", der_names)):
+            for nm in group:
+                if nm in seen:
+                    raise ModelError(f"{source}: duplicate name {nm!r} (a {seen[nm]} and a {kind})")
+                seen[nm] = kind
         if isinstance(dynamics, Mapping):
             missing = [n for n in state_names if n not in dynamics]
             if missing:
@@ -553,6 +561,7 @@ class _SymbolTable:
         if isinstance(value, str):
             from .expressions import parse_expression
 
+            where = getattr(value, "where", where)
             # parse against every declared name so that a misplaced name gets a precise message
             every = {**self.states, **self.inputs, **self.others}
             expr = parse_expression(value, every, where=where)

@@ -21,6 +21,7 @@ Optional tables: ``[derived]`` (name = expression in parameters), ``[variables.N
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -40,12 +41,38 @@ def load_model(path: str | Path) -> Model:
     return model_from_toml(text, source=str(p))
 
 
+def _line_numbers(text: str) -> dict[tuple[str, str], int]:
+    """(table, key) -> 1-based line number of ``key = ...`` in ``text`` (simple tables only)."""
+    out: dict[tuple[str, str], int] = {}
+    table = ""
+    for i, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        m = re.match(r"^\[\s*([A-Za-z0-9_.\-]+)\s*\]", line)
+        if m:
+            table = m.group(1)
+            continue
+        m = re.match(r"^([A-Za-z0-9_\-]+)\s*=", line)
+        if m:
+            out.setdefault((table, m.group(1)), i)
+    return out
+
+
 def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
-    """Parse a TOML model file's text into a :class:`Model`."""
+    """Parse a TOML model file's text into a :class:`Model`.
+
+    Errors name the file, the line and the offending text, e.g.
+    ``model.toml:7: [dynamics] i_a: call of '__import__' is not allowed in ...``.
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ModelError(f"{source}: not valid TOML: {exc}") from None
+    lines = _line_numbers(text)
+
+    def at(table: str, key: str) -> str:
+        n = lines.get((table, key))
+        return f"{source}:{n}: [{table}] {key}" if n else f"{source}: [{table}] {key}"
+
     model = _table(data, "model", source)
     name = model.get("name")
     if not isinstance(name, str) or not name:
@@ -84,7 +111,7 @@ def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
     params_tab = _table(data, "parameters", source, required=False)
     params: list[Parameter] = []
     for pname, spec in params_tab.items():
-        where = f"{source}: [parameters] {pname}"
+        where = at("parameters", pname)
         try:
             if isinstance(spec, dict):
                 unknown = set(spec) - {"value", "unit", "description", "constraint"}
@@ -118,10 +145,10 @@ def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
         name,
         states=[variable(n) for n in states],
         inputs=[variable(n) for n in inputs],
-        dynamics={k: _text(v, f"{source}: [dynamics] {k}") for k, v in dynamics.items()},
-        outputs={k: _text(v, f"{source}: [outputs] {k}") for k, v in outputs.items()},
+        dynamics={k: _Located(_text(v, at("dynamics", k)), at("dynamics", k)) for k, v in dynamics.items()},
+        outputs={k: _Located(_text(v, at("outputs", k)), at("outputs", k)) for k, v in outputs.items()},
         parameters=params,
-        derived={k: _text(v, f"{source}: [derived] {k}") for k, v in derived_tab.items()},
+        derived={k: _Located(_text(v, at("derived", k)), at("derived", k)) for k, v in derived_tab.items()},
         description=str(model.get("description", "")),
         reference=str(model.get("reference", "")),
         output_units={str(k): str(v) for k, v in out_units.items()},
@@ -167,6 +194,17 @@ def model_to_toml(model: Model) -> str:
             if v.angle:
                 lines.append("angle = true")
     return "\n".join(lines) + "\n"
+
+
+class _Located(str):
+    """An expression text that knows where it stands in the file (for error messages)."""
+
+    where: str
+
+    def __new__(cls, text: str, where: str) -> _Located:
+        obj = super().__new__(cls, text)
+        obj.where = where
+        return obj
 
 
 def _q(s: str) -> str:

@@ -536,8 +536,11 @@ def ekf_module(kernels: Kernels, implementation: Implementation = "auto") -> Mod
 
 # ---------------------------------------------------------------------------------------------- config
 def _spd(name: str, value: Any, *, size: int | None = None) -> np.ndarray:
-    """``value`` as a symmetric positive definite float matrix (a 1-D array is a diagonal); errors name it."""
+    """``value`` as a symmetric positive definite float matrix (a vector is its diagonal, a number a 1 x 1
+    matrix); errors name it."""
     a = np.array(value, dtype=float)
+    if a.ndim == 0:
+        a = a.reshape(1, 1)
     if a.ndim == 1:
         a = np.diag(a)
     if a.ndim != 2 or a.shape[0] != a.shape[1]:
