@@ -39,7 +39,7 @@ def test_duplicate_names_are_refused() -> None:
 
 
 def test_output_may_not_use_inputs() -> None:
-    with pytest.raises(ModelError, match="output 'y'.*input 'v'"):
+    with pytest.raises(ModelError, match=r"output 'y'.*input 'v'"):
         _dc(outputs={"y": "i_a + v"})
 
 

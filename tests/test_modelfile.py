@@ -55,7 +55,10 @@ def test_library_round_trip(name: str, tmp_path: Path) -> None:
 
 
 def _write(tmp_path: Path, dyn: str = '"-k*x"', params: str = "k = 2.0", extra: str = "") -> Path:
-    text = f'[model]\nname = "m"\nstates = ["x"]\n[dynamics]\nx = {dyn}\n[outputs]\ny = "x"\n[parameters]\n{params}\n{extra}'
+    text = (
+        f'[model]\nname = "m"\nstates = ["x"]\n[dynamics]\nx = {dyn}\n[outputs]\ny = "x"\n'
+        f"[parameters]\n{params}\n{extra}"
+    )
     p = tmp_path / "m.toml"
     p.write_text(text)
     return p
@@ -113,7 +116,9 @@ _leaf = st.one_of(_names, st.integers(-5, 5).map(str), st.sampled_from(["0.25", 
 def _combine(children: st.SearchStrategy[str]) -> st.SearchStrategy[str]:
     return st.one_of(
         st.tuples(children, st.sampled_from(["+", "-", "*", "/"]), children).map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
-        st.tuples(st.sampled_from(["sin", "cos", "exp", "sqrt", "abs", "tanh"]), children).map(lambda t: f"{t[0]}({t[1]})"),
+        st.tuples(st.sampled_from(["sin", "cos", "exp", "sqrt", "abs", "tanh"]), children).map(
+            lambda t: f"{t[0]}({t[1]})"
+        ),
         st.tuples(children, st.integers(1, 3)).map(lambda t: f"({t[0]})**{t[1]}"),
         children.map(lambda c: f"-{c}"),
     )

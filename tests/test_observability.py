@@ -21,9 +21,12 @@ def _lti(A: np.ndarray, C: np.ndarray, name: str = "lti") -> Model:
     dyn = {xs[i]: " + ".join(f"({A[i, j]})*{xs[j]}" for j in range(n)) + " + u" * (i == 0) for i in range(n)}
     outs = {f"y{k}": " + ".join(f"({C[k, j]})*{xs[j]}" for j in range(n)) for k in range(C.shape[0])}
     return Model.from_toml(
-        "[model]\nname = \"" + name + "\"\nstates = [" + ", ".join(f'"{x}"' for x in xs) + "]\ninputs = [\"u\"]\n"
-        "[dynamics]\n" + "\n".join(f'{k} = "{v}"' for k, v in dyn.items()) + "\n[outputs]\n"
-        + "\n".join(f'{k} = "{v}"' for k, v in outs.items()) + "\n"
+        '[model]\nname = "' + name + '"\nstates = [' + ", ".join(f'"{x}"' for x in xs) + ']\ninputs = ["u"]\n'
+        "[dynamics]\n"
+        + "\n".join(f'{k} = "{v}"' for k, v in dyn.items())
+        + "\n[outputs]\n"
+        + "\n".join(f'{k} = "{v}"' for k, v in outs.items())
+        + "\n"
     )
 
 
@@ -86,7 +89,9 @@ def test_taylor_jets_equal_symbolic_lie_derivatives(name: str) -> None:
     ud = np.array([[values[input_derivative(v.symbol, k).name] for k in range(K + 1)] for v in m.inputs])
     jets = taylor_jets(program_for(m), np.array(list(x.values())), ud, m.parameter_array(), K)
     sub = {m.sym(k): v for k, v in {**x, **u}.items()}
-    sub.update({input_derivative(v.symbol, k): values[input_derivative(v.symbol, k).name] for v in m.inputs for k in (1, 2)})
+    sub.update(
+        {input_derivative(v.symbol, k): values[input_derivative(v.symbol, k).name] for v in m.inputs for k in (1, 2)}
+    )
     sub.update({s: float(v) for s, v in m.numeric_substitution().items()})
     lies = lie_derivatives(m, K)
     for k in range(K + 1):

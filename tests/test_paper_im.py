@@ -70,7 +70,15 @@ def test_indicator_vanishes_on_the_dc_steady_state_at_the_line() -> None:
     cond = induction_conditions(im).numeric()
     # DC steady state: psi = M i (flux at rest in the stator frame only if omega_e*tau_r... pick omega_e = 0)
     M = im.parameter("M").value
-    sig = {"i_sa": 100.0, "i_sb": 0.0, "psi_ra": M * 100.0, "psi_rb": 0.0, "omega_e": 0.0, "T_r": 0.0,
-           "v_sa": im.parameter("R_s").value * 100.0, "v_sb": 0.0}
+    sig = {
+        "i_sa": 100.0,
+        "i_sb": 0.0,
+        "psi_ra": M * 100.0,
+        "psi_rb": 0.0,
+        "omega_e": 0.0,
+        "T_r": 0.0,
+        "v_sa": im.parameter("R_s").value * 100.0,
+        "v_sb": 0.0,
+    }
     out = cond(sig)
     assert abs(out["omega_s"]) < 1e-9 and abs(out["condition"]) < 1e-9 and abs(out["delta_y2"]) < 1e-6 * 1e22

@@ -57,7 +57,9 @@ def test_brushless_determinants() -> None:
 @pytest.mark.parametrize("machine", ["wrsm", "hesm", "ipmsm", "spmsm", "syrm"])
 def test_observability_vectors(machine: str) -> None:
     m = get_machine(machine)
-    assert compare(sp.Matrix(derive.sm_vector(machine)), sp.Matrix(reference.observability_vectors(m, machine)), m).matched
+    assert compare(
+        sp.Matrix(derive.sm_vector(machine)), sp.Matrix(reference.observability_vectors(m, machine)), m
+    ).matched
 
 
 def test_hesm_determinant_has_the_wrsm_form_with_magnets() -> None:

@@ -157,8 +157,9 @@ def analyze(
     partial = rows is not None
     sel = parse_rows(rows, model) if rows is not None else full_rows(model, order)
     K = max(r.order for r in sel)
-    g = generic_rank(model, constant_inputs=constant_inputs, rows=sel if partial else None,
-                     max_order=None if partial else K)
+    g = generic_rank(
+        model, constant_inputs=constant_inputs, rows=sel if partial else None, max_order=None if partial else K
+    )
     square = len(sel) == model.n
     want_symbolic = symbolic if symbolic is not None else (square or K <= 2)
     lie = matrix = det = det_dq = None
@@ -194,8 +195,9 @@ def analyze(
     if {"psi_ra", "psi_rb", "omega_e"} <= set(model.state_names):
         try:
             induction_conditions(model)
-            machine.append("d/dt arctan(tau_r omega_e) + omega_s != 0 (unobservability line omega_e = "
-                           "-(R_r/p) T_m/psi_rd^2)")
+            machine.append(
+                "d/dt arctan(tau_r omega_e) + omega_s != 0 (unobservability line omega_e = -(R_r/p) T_m/psi_rd^2)"
+            )
         except AnalysisError:
             pass
     point = None

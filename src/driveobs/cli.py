@@ -12,8 +12,10 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from .errors import DriveObsError
+from .model import Model
 
 
 def _parse_at(items: Sequence[str]) -> dict[str, float]:
@@ -35,9 +37,8 @@ def _parse_at(items: Sequence[str]) -> dict[str, float]:
     return point
 
 
-def _model(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def _model(args: argparse.Namespace) -> Model:
     from .machines import get_machine
-    from .model import Model
 
     if args.model_file and args.model:
         raise DriveObsError("give either a library MODEL or --model-file, not both")
@@ -51,7 +52,7 @@ def _model(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 def cmd_machines(args: argparse.Namespace) -> int:
     from .machines import MACHINES, get_machine
 
-    data = []
+    data: list[dict[str, Any]] = []
     for name in MACHINES:
         m = get_machine(name)
         data.append(
@@ -73,10 +74,10 @@ def cmd_machines(args: argparse.Namespace) -> int:
         return 0
     for d in data:
         print(f"{d['name']}: {d['description']} [{d['reference']}]")
-        print("  x = [" + ", ".join(f"{s['name']} ({s['unit']})" for s in d["states"]) + "]")  # type: ignore[attr-defined]
-        print("  u = [" + ", ".join(f"{s['name']} ({s['unit']})" for s in d["inputs"]) + "]")  # type: ignore[attr-defined]
-        print("  y = [" + ", ".join(d["outputs"]) + "]")  # type: ignore[arg-type]
-        for p in d["parameters"]:  # type: ignore[attr-defined]
+        print("  x = [" + ", ".join(f"{s['name']} ({s['unit']})" for s in d["states"]) + "]")
+        print("  u = [" + ", ".join(f"{s['name']} ({s['unit']})" for s in d["inputs"]) + "]")
+        print("  y = [" + ", ".join(d["outputs"]) + "]")
+        for p in d["parameters"]:
             print(f"    {p['name']:8s} = {p['value']:<12g} {p['unit']:10s} {p['description']}")
     return 0
 
@@ -120,8 +121,10 @@ def cmd_paper(args: argparse.Namespace) -> int:
     n_ok = sum(r["status"] == "matched" for r in results)
     n_err = sum(r["status"] == "paper misprint" for r in results)
     n_bad = sum(r["status"] == "MISMATCH" for r in results)
-    print(f"{len(results)} results: {n_ok} matched, {n_err} paper misprints, {n_bad} mismatches "
-          f"({data['total_seconds']} s) -> {out / 'analysis.md'}, {out / 'analysis.json'}")
+    print(
+        f"{len(results)} results: {n_ok} matched, {n_err} paper misprints, {n_bad} mismatches "
+        f"({data['total_seconds']} s) -> {out / 'analysis.md'}, {out / 'analysis.json'}"
+    )
     return 1 if n_bad else 0
 
 
@@ -145,8 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--order", type=int, help="highest Lie-derivative order of the full matrix (default n-1)")
     a.add_argument("--rows", nargs="+", help="partial matrix rows, e.g. i_sa:0 i_sb:0 i_sa:1 (output:order)")
     a.add_argument("--constant-inputs", action="store_true", help="inputs constant (no input derivatives)")
-    a.add_argument("--at", action="append", metavar="NAME=VALUE",
-                   help="a point: every state and input (input derivatives such as dv_sa default to 0)")
+    a.add_argument(
+        "--at",
+        action="append",
+        metavar="NAME=VALUE",
+        help="a point: every state and input (input derivatives such as dv_sa default to 0)",
+    )
     a.add_argument("--format", choices=["text", "latex", "json"], default="text")
     a.set_defaults(func=cmd_analyze)
 

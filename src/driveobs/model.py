@@ -224,8 +224,12 @@ class Model:
         state_names = [v.name for v in st]
         seen: dict[str, str] = {}
         der_names = list(derived) if isinstance(derived, Mapping) else [d.name for d in derived]
-        for kind, group in (("state", state_names), ("input", [v.name for v in ins]),
-                            ("parameter", [p.name for p in parameters]), ("derived quantity", der_names)):
+        for kind, group in (
+            ("state", state_names),
+            ("input", [v.name for v in ins]),
+            ("parameter", [p.name for p in parameters]),
+            ("derived quantity", der_names),
+        ):
             for nm in group:
                 if nm in seen:
                     raise ModelError(f"{source}: duplicate name {nm!r} (a {seen[nm]} and a {kind})")
@@ -237,16 +241,11 @@ class Model:
             extra = [n for n in dynamics if n not in state_names]
             if extra:
                 raise ModelError(f"{source}: dynamics given for {extra[0]!r}, which is not a state")
-        if isinstance(derived, Mapping):
-            der_items = list(derived.items())
-        else:
-            der_items = [(d.name, d.expr) for d in derived]
+        der_items = list(derived.items()) if isinstance(derived, Mapping) else [(d.name, d.expr) for d in derived]
         der_desc = {} if isinstance(derived, Mapping) else {d.name: d.description for d in derived}
-        out_items: list[tuple[str, ExprLike]]
-        if isinstance(outputs, Mapping):
-            out_items = list(outputs.items())
-        else:
-            out_items = [(n, n) for n in outputs]
+        out_items: list[tuple[str, ExprLike]] = (
+            list(outputs.items()) if isinstance(outputs, Mapping) else [(n, n) for n in outputs]
+        )
 
         table = _SymbolTable(st, ins, parameters, source)
         der: list[Derived] = []
@@ -448,9 +447,7 @@ class Model:
                 raise ModelError(f"model {self.name!r}: cannot substitute the state {k!r}")
             sub[s] = table.convert(v, f"model {self.name!r}: substitution of {k!r}")
         gone = {str(s) for s in sub}
-        der = tuple(
-            replace(d, expr=d.expr.xreplace(sub)) for d in self.derived if d.name not in gone
-        )
+        der = tuple(replace(d, expr=d.expr.xreplace(sub)) for d in self.derived if d.name not in gone)
         full_sub = dict(sub)
         return Model(
             name=name or self.name,
@@ -554,9 +551,7 @@ class _SymbolTable:
             allowed.update(self.inputs)
         return allowed
 
-    def convert(
-        self, value: ExprLike, where: str, *, allow_states: bool = True, allow_inputs: bool = True
-    ) -> sp.Expr:
+    def convert(self, value: ExprLike, where: str, *, allow_states: bool = True, allow_inputs: bool = True) -> sp.Expr:
         allowed = self._allowed(allow_states, allow_inputs)
         if isinstance(value, str):
             from .expressions import parse_expression

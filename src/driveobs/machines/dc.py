@@ -24,7 +24,7 @@ def pm_dc() -> Model:
     """
     i_a, Omega, T_l = symbols("i_a Omega T_l")
     (v,) = symbols("v")
-    R_a, L_a, K_e, J, f_v = (make_symbol(n, "positive") for n in "R_a L_a K_e J f_v".split())
+    R_a, L_a, K_e, J, f_v = (make_symbol(n, "positive") for n in ["R_a", "L_a", "K_e", "J", "f_v"])
     return Model.build(
         "pm_dc",
         states=_STATES,
@@ -55,7 +55,7 @@ def series_dc() -> Model:
     """
     i_a, Omega, T_l = symbols("i_a Omega T_l")
     (v,) = symbols("v")
-    K, J, f_v = (make_symbol(n, "positive") for n in "K J f_v".split())
+    K, J, f_v = (make_symbol(n, "positive") for n in ["K", "J", "f_v"])
     L, R = make_symbol("L", "positive"), make_symbol("R", "positive")
     return Model.build(
         "series_dc",

@@ -63,7 +63,9 @@ def _im_equations() -> tuple[sp.Matrix, sp.Matrix, sp.Expr, sp.Expr]:
     """
     i_sa, i_sb, psi_ra, psi_rb, omega_e = symbols("i_sa i_sb psi_ra psi_rb omega_e")
     v_sa, v_sb = symbols("v_sa v_sb")
-    k_r, tau_r, L_sigma, R_sigma, M, p = (make_symbol(n, "positive") for n in "k_r tau_r L_sigma R_sigma M p".split())
+    k_r, tau_r, L_sigma, R_sigma, M, p = (
+        make_symbol(n, "positive") for n in ["k_r", "tau_r", "L_sigma", "R_sigma", "M", "p"]
+    )
     I = sp.Matrix([i_sa, i_sb])
     Psi = sp.Matrix([psi_ra, psi_rb])
     V = sp.Matrix([v_sa, v_sb])
@@ -129,9 +131,9 @@ def im_scaled(speed_measured: bool = False) -> Model:
     scale = [L_sigma, L_sigma, k_r, k_r]
     sub = dict(zip(old, new))
     # the paper's a, b, c, written back into the scaled equations
-    a_, b_, c_ = (make_symbol(n, "real") for n in "a b c".split())
+    a_, b_, c_ = (make_symbol(n, "real") for n in ["a", "b", "c"])
     R_sigma, R_s, p = base.sym("R_sigma"), base.sym("R_s"), base.sym("p")
-    M, L_r, R_r, tau_r = base.syms("M L_r R_r tau_r")
+    M, R_r, tau_r = base.syms("M R_r tau_r")
     # eq. ss_im_2 in the paper's symbols: k_r M / tau_r = k_r^2 R_r = R_sigma - R_s, then a, b, c
     rewrite = [
         {M: k_r * tau_r * R_r},
@@ -172,7 +174,7 @@ def im_plant() -> Model:
     torque ``T_l`` as an input, ``domega_e/dt = p/J (T_m - T_l) - f_v/J omega_e`` (``f_v`` of the
     appendix, per mechanical rad/s)."""
     dI, dPsi, T_m, _ = _im_equations()
-    J, p, f_v = (make_symbol(n, "positive") for n in "J p f_v".split())
+    J, p, f_v = (make_symbol(n, "positive") for n in ["J", "p", "f_v"])
     omega_e, T_l = symbols("omega_e T_l")
     return Model.build(
         "im_plant",

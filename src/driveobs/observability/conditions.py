@@ -37,7 +37,7 @@ def _lambdify(args: list[sp.Symbol], expr: sp.Expr) -> Callable[..., np.ndarray]
 
 
 def _call(fn: Callable[..., np.ndarray], names: list[str], signals: Signals, values: Mapping[str, float]) -> np.ndarray:
-    args = []
+    args: list[np.ndarray | float] = []
     for nm in names:
         if nm in signals:
             args.append(np.asarray(signals[nm], dtype=float))
@@ -244,8 +244,9 @@ class UnobservabilityLine:
     T_m: sp.Symbol
 
     def omega_e(self, T_m: np.ndarray | float, psi_rd: np.ndarray | float, values: Mapping[str, float]) -> np.ndarray:
-        fn = _lambdify([self.T_m, self.psi_rd, *sorted(self.slope.free_symbols - {self.psi_rd}, key=str)],
-                       self.slope * self.T_m)
+        fn = _lambdify(
+            [self.T_m, self.psi_rd, *sorted(self.slope.free_symbols - {self.psi_rd}, key=str)], self.slope * self.T_m
+        )
         others = [values[str(s)] for s in sorted(self.slope.free_symbols - {self.psi_rd}, key=str)]
         return np.asarray(fn(np.asarray(T_m, dtype=float), np.asarray(psi_rd, dtype=float), *others), dtype=float)
 

@@ -141,8 +141,12 @@ def dq_symbols(wound: bool) -> dict[str, sp.Symbol]:
 
 
 #: rational points (cos, sin) on the unit circle used to check theta-independence exactly
-_CIRCLE_POINTS = ((sp.Rational(3, 5), sp.Rational(4, 5)), (sp.Rational(-5, 13), sp.Rational(12, 13)),
-                  (sp.Rational(-8, 17), sp.Rational(-15, 17)), (sp.Rational(20, 29), sp.Rational(-21, 29)))
+_CIRCLE_POINTS = (
+    (sp.Rational(3, 5), sp.Rational(4, 5)),
+    (sp.Rational(-5, 13), sp.Rational(12, 13)),
+    (sp.Rational(-8, 17), sp.Rational(-15, 17)),
+    (sp.Rational(20, 29), sp.Rational(-21, 29)),
+)
 
 
 def _park_poly(expr: sp.Expr, model: Model, circles: list[_Circle]) -> sp.Expr:
@@ -290,8 +294,11 @@ def singular_set(det: sp.Expr, model: Model) -> SingularSet:
             nonvanishing.append((f, k))
         else:
             pfacs.append((f, k))
-    speeds = [s for s in (model.symbol_map.get("omega"), model.symbol_map.get("omega_e"), model.symbol_map.get("Omega"))
-              if s is not None]
+    speeds = [
+        s
+        for s in (model.symbol_map.get("omega"), model.symbol_map.get("omega_e"), model.symbol_map.get("Omega"))
+        if s is not None
+    ]
     order = speeds + list(model.x) + list(model.u)
     conds = []
     for f, _k in vanishing:
@@ -304,8 +311,9 @@ def singular_set(det: sp.Expr, model: Model) -> SingularSet:
     rest = sp.Integer(1)
     for f, k in nonvanishing:
         rest *= f**k
-    return SingularSet(sp.factor(const * rest / den), tuple(vanishing), tuple(pfacs), tuple(nonvanishing),
-                       tuple(conds), tuple(pconds))
+    return SingularSet(
+        sp.factor(const * rest / den), tuple(vanishing), tuple(pfacs), tuple(nonvanishing), tuple(conds), tuple(pconds)
+    )
 
 
 __all__ = [

@@ -41,7 +41,9 @@ def input_derivatives(model: Model, max_order: int) -> dict[str, sp.Symbol]:
     return out
 
 
-def lie_derivative(phi: sp.Matrix, model: Model, *, constant_inputs: bool = False, max_input_order: int = 8) -> sp.Matrix:
+def lie_derivative(
+    phi: sp.Matrix, model: Model, *, constant_inputs: bool = False, max_input_order: int = 8
+) -> sp.Matrix:
     """One Lie derivative ``L_f phi`` of a column of functions ``phi(x, u, u', ...)`` along ``model``."""
     out = phi.jacobian(model.x) * model.f
     if not constant_inputs and model.inputs:

@@ -119,7 +119,9 @@ def observability_matrix(
     constant_inputs
         Treat inputs as constants (no input-derivative symbols).
     """
-    sel = full_rows(model, order) if rows is None else (parse_rows(rows, model) if isinstance(rows, str) else tuple(rows))
+    sel = (
+        full_rows(model, order) if rows is None else (parse_rows(rows, model) if isinstance(rows, str) else tuple(rows))
+    )
     K = max(r.order for r in sel)
     lies = lie_derivatives(model, K, constant_inputs)
     idx = {name: j for j, name in enumerate(model.output_names)}

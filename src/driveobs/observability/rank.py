@@ -320,7 +320,8 @@ def point_values(model: Model, point: Mapping[str, float], order: int) -> tuple[
                 names.discard(key)
     # input derivatives of higher order than used are accepted and ignored
     extra = [
-        nm for nm in names
+        nm
+        for nm in names
         if not any(nm == input_derivative_name(v.name, k) for v in model.inputs for k in range(1, 64))
     ]
     if extra:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -39,7 +40,7 @@ P = 2_147_483_647
 class Node:
     kind: str  # const state input param add mul div sin cos exp log rpow
     args: tuple[int, ...] = ()
-    value: object = None  # const: sympy Rational/number; state/input/param: index; rpow: exponent; sin/cos: partner
+    value: Any = None  # const: sympy Rational/number; state/input/param: index; rpow: exponent; sin/cos: partner
 
 
 @dataclass(frozen=True)
@@ -56,8 +57,13 @@ class Program:
     reason: str  # why not, if not exact
 
 
-def _compile(exprs_f: list[sp.Expr], exprs_h: list[sp.Expr], states: list[sp.Symbol],
-             inputs: list[sp.Symbol], params: list[sp.Symbol]) -> Program:
+def _compile(
+    exprs_f: list[sp.Expr],
+    exprs_h: list[sp.Expr],
+    states: list[sp.Symbol],
+    inputs: list[sp.Symbol],
+    params: list[sp.Symbol],
+) -> Program:
     nodes: list[Node] = []
     memo: dict[sp.Basic, int] = {}
     index = {s: ("state", i) for i, s in enumerate(states)}
@@ -323,11 +329,11 @@ def taylor_jets(
     if rng is None:
         rng = np.random.default_rng(0)
 
-    def const_value(v: object) -> int | float:
+    def const_value(v: Any) -> int | float:
         if modp:
-            r = sp.Rational(v)  # type: ignore[arg-type]
+            r = sp.Rational(v)
             return (int(r.p) % P) * pow(int(r.q) % P, P - 2, P) % P
-        return float(v)  # type: ignore[arg-type]
+        return float(v)
 
     for k in range(K + 1):
         for idx, node in enumerate(nodes):
@@ -337,12 +343,12 @@ def taylor_jets(
                 if k == 0:
                     row[0, 0] = const_value(node.value)
             elif kind == "state":
-                row[k] = X[int(node.value), k]  # type: ignore[call-overload]
+                row[k] = X[int(node.value), k]
             elif kind == "input":
-                row[k, 0] = useries[int(node.value), k]  # type: ignore[call-overload]
+                row[k, 0] = useries[int(node.value), k]
             elif kind == "param":
                 if k == 0:
-                    row[0, 0] = int(pa[int(node.value)]) % P if modp else float(pa[int(node.value)])  # type: ignore[call-overload]
+                    row[0, 0] = int(pa[int(node.value)]) % P if modp else float(pa[int(node.value)])
             elif kind == "add":
                 acc = S[node.args[0]][k].copy()
                 for a in node.args[1:]:
@@ -360,9 +366,11 @@ def taylor_jets(
             elif kind in ("sin", "cos"):
                 if kind == "cos":
                     continue  # computed with its sine partner
-                s_row, c_row = row, S[int(node.value)]  # type: ignore[call-overload]
+                s_row, c_row = row, S[int(node.value)]
                 A = S[node.args[0]]
                 if k == 0:
+                    sv: float
+                    cv: float
                     if modp:
                         tau = int(rng.integers(1, P))
                         den = pow((1 + tau * tau) % P, P - 2, P)
@@ -393,8 +401,8 @@ def taylor_jets(
                 if k == 0:
                     lv = int(rng.integers(1, P)) if modp else math.log(A[0, 0])
                     row[0, 0] = lv
-                    g = ar.div(np.concatenate([[0], A[0, 1:]]).astype(dt), A[0])
-                    row[0, 1:] = g[1:]
+                    grad = ar.div(np.concatenate([[0], A[0, 1:]]).astype(dt), A[0])
+                    row[0, 1:] = grad[1:]
                 else:
                     r = A[k].copy()
                     if k > 1:
@@ -403,13 +411,13 @@ def taylor_jets(
                     row[k] = ar.div(r, A[0])
             elif kind == "rpow":
                 A = S[node.args[0]]
-                rr = float(node.value)  # type: ignore[arg-type]
+                rr = float(node.value)
                 if k == 0:
                     row[0, 0] = A[0, 0] ** rr
                     row[0, 1:] = rr * A[0, 0] ** (rr - 1) * A[0, 1:]
                 else:
-                    j = np.arange(1, k + 1, dtype=float)
-                    Aw = A[1 : k + 1] * (rr * j - (k - j))[:, None]
+                    jj = np.arange(1, k + 1, dtype=float)
+                    Aw = A[1 : k + 1] * (rr * jj - (k - jj))[:, None]
                     num = ar.conv(Aw, row[k - 1 :: -1][:k])
                     row[k] = ar.div(num, A[0] * k)
             else:  # pragma: no cover - _compile emits no other kinds

@@ -118,14 +118,18 @@ def wrsm_D_N(m: Model) -> tuple[sp.Expr, sp.Expr]:
     dpsi_sq = L_q * d["di_sq"]
     D = ((psi_sd - L_q * d["i_sd"]) ** 2 + sigma_Delta * L_Delta**2 * d["i_sq"] ** 2) / (sigma_d * L_d * L_q)
     N = (
-        sigma_Delta / sigma_d * L_Delta / (L_d * L_q)
+        sigma_Delta
+        / sigma_d
+        * L_Delta
+        / (L_d * L_q)
         * (dpsi_sd * d["i_sq"] + dpsi_sq * d["i_sd"] - (d["di_sd"] * psi_sq + d["di_sq"] * psi_sd))
     )
     return D, N
 
 
-def wrsm_delta(m: Model, psi_r: sp.Expr = sp.Integer(0)) -> sp.Expr:
+def wrsm_delta(m: Model, psi_r: sp.Expr | None = None) -> sp.Expr:
     """Eq. delta_wrsm (with ``M_f i_f -> M_f i_f + psi_r`` for the HESM remark)."""
+    psi_r = sp.Integer(0) if psi_r is None else psi_r
     d = dq_symbols(True)
     L_d, L_q, M_f = m.syms("L_d L_q M_f")
     L_Delta, sigma_d, sigma_Delta = _wrsm_sigmas(m)
@@ -153,7 +157,11 @@ def ipmsm_D_N(m: Model) -> tuple[sp.Expr, sp.Expr]:
     psi_sd, psi_sq = L_d * d["i_sd"] + psi_r, L_q * d["i_sq"]
     dpsi_sd, dpsi_sq = L_d * d["di_sd"], L_q * d["di_sq"]
     D = ((psi_sd - L_q * d["i_sd"]) ** 2 + L_Delta**2 * d["i_sq"] ** 2) / (L_d * L_q)
-    N = L_Delta / (L_d * L_q) * (dpsi_sd * d["i_sq"] + dpsi_sq * d["i_sd"] - (d["di_sd"] * psi_sq + d["di_sq"] * psi_sd))
+    N = (
+        L_Delta
+        / (L_d * L_q)
+        * (dpsi_sd * d["i_sq"] + dpsi_sq * d["i_sd"] - (d["di_sd"] * psi_sq + d["di_sq"] * psi_sd))
+    )
     return D, N
 
 
@@ -185,8 +193,10 @@ def syrm_delta(m: Model) -> sp.Expr:
     d = dq_symbols(False)
     L_d, L_q, omega = m.syms("L_d L_q omega")
     L_Delta = L_d - L_q
-    return L_Delta**2 / (L_d * L_q) * (
-        (d["i_sd"] ** 2 + d["i_sq"] ** 2) * omega + d["di_sd"] * d["i_sq"] - d["i_sd"] * d["di_sq"]
+    return (
+        L_Delta**2
+        / (L_d * L_q)
+        * ((d["i_sd"] ** 2 + d["i_sq"] ** 2) * omega + d["di_sd"] * d["i_sq"] - d["i_sd"] * d["di_sq"])
     )
 
 
@@ -283,8 +293,12 @@ def im_scaled_matrix_y2(m: Model, domega: sp.Expr) -> sp.Matrix:
 def im_delta_y2(m: Model, psi: sp.Matrix, dpsi: sp.Matrix, domega: sp.Expr) -> sp.Expr:
     """Eq. delta_im in the unscaled fluxes ``psi`` and their derivatives ``dpsi``."""
     k_r, tau_r, J, p, w = m.syms("k_r tau_r J p omega_e")
-    return p / J * k_r**2 / tau_r**2 * (
-        tau_r * domega * (psi[0] ** 2 + psi[1] ** 2) - (1 + tau_r**2 * w**2) * (dpsi[0] * psi[1] - dpsi[1] * psi[0])
+    return (
+        p
+        / J
+        * k_r**2
+        / tau_r**2
+        * (tau_r * domega * (psi[0] ** 2 + psi[1] ** 2) - (1 + tau_r**2 * w**2) * (dpsi[0] * psi[1] - dpsi[1] * psi[0]))
     )
 
 
