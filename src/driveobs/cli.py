@@ -7,6 +7,7 @@ Every user error (bad model file, unknown machine, bad point, bad option) ends w
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import sys
@@ -172,6 +173,21 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="results")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_reproduce)
+
+    # subcommands implemented in their own modules: each module has add_arguments(parser) and run(args) -> int
+    for name, module, text in (
+        ("map", "maps", "observability maps over an operating envelope"),
+        ("estimate", "estimate", "run the EKF(s) and the monitors on a recording (measured or simulated)"),
+    ):
+        try:
+            mod = importlib.import_module(f"driveobs.{module}")
+        except ModuleNotFoundError as exc:  # only while that module does not exist yet
+            if exc.name != f"driveobs.{module}":
+                raise
+            continue
+        sp_ = sub.add_parser(name, help=text)
+        mod.add_arguments(sp_)
+        sp_.set_defaults(func=mod.run)
     return p
 
 

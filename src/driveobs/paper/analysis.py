@@ -106,6 +106,10 @@ def _result(
     return Result(key, section, equation, title, derived, paper, comp, dt, note, erratum)  # type: ignore[arg-type]
 
 
+def _zero() -> sp.Expr:
+    return sp.Integer(0)
+
+
 def _vector(machine: str) -> sp.Matrix:
     return sp.Matrix(derive.sm_vector(machine))
 
@@ -209,10 +213,6 @@ def all_results() -> list[Result]:
             note="the printed matrix is written with dI/dt; it is compared with dI/dt = f(x, u) of the model",
         )
     )
-    D, N = derive.sm_D_N("wrsm")
-    Dp, Np = reference.wrsm_D_N(wr)
-    add(_result("wrsm_D", "3.2", "wrsm_determinant_d", "WRSM: D of Delta = D omega + N", lambda: D, lambda: Dp, wr))
-    add(_result("wrsm_N", "3.2", "wrsm_determinant_n", "WRSM: N of Delta = D omega + N", lambda: N, lambda: Np, wr))
     add(
         _result(
             "wrsm_delta",
@@ -224,6 +224,10 @@ def all_results() -> list[Result]:
             wr,
         )
     )
+    D, N = derive.sm_D_N("wrsm")  # from the determinant derived (and timed) just above
+    Dp, Np = reference.wrsm_D_N(wr)
+    add(_result("wrsm_D", "3.2", "wrsm_determinant_d", "WRSM: D of Delta = D omega + N", lambda: D, lambda: Dp, wr))
+    add(_result("wrsm_N", "3.2", "wrsm_determinant_n", "WRSM: N of Delta = D omega + N", lambda: N, lambda: Np, wr))
     add(
         _result(
             "wrsm_factor",
@@ -259,10 +263,6 @@ def all_results() -> list[Result]:
                 mod,
             )
         )
-    Di, Ni = derive.sm_D_N("ipmsm")
-    Dip, Nip = reference.ipmsm_D_N(ip)
-    add(_result("ipmsm_D", "3.3", "ipmsm_determinant_d", "IPMSM/SyRM: D", lambda: Di, lambda: Dip, ip))
-    add(_result("ipmsm_N", "3.3", "ipmsm_determinant_n", "IPMSM/SyRM: N", lambda: Ni, lambda: Nip, ip))
     add(
         _result(
             "ipmsm_delta",
@@ -274,6 +274,10 @@ def all_results() -> list[Result]:
             ip,
         )
     )
+    Di, Ni = derive.sm_D_N("ipmsm")
+    Dip, Nip = reference.ipmsm_D_N(ip)
+    add(_result("ipmsm_D", "3.3", "ipmsm_determinant_d", "IPMSM/SyRM: D", lambda: Di, lambda: Dip, ip))
+    add(_result("ipmsm_N", "3.3", "ipmsm_determinant_n", "IPMSM/SyRM: N", lambda: Ni, lambda: Nip, ip))
     add(
         _result(
             "spmsm_determinant",
@@ -315,7 +319,7 @@ def all_results() -> list[Result]:
                 "proposition (observability vector)",
                 f"{mach.upper()}: Delta - |Psi_O|^2/(L_d L_q) (omega - d theta_O/dt)",
                 partial(derive.sm_omega_identity, mach),
-                sp.Integer,
+                _zero,
                 mod,
             )
         )
