@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -938,7 +938,3 @@ def scenario_summary(sc: Scenario) -> dict[str, Any]:
         }  # fmt: skip
     return out
 
-
-def as_mapping(pairs: Sequence[tuple[str, float]]) -> Mapping[str, float]:
-    """``dict(pairs)`` (for the tuple-of-pairs fields of the frozen dataclasses)."""
-    return dict(pairs)

@@ -1,0 +1,282 @@
+"""Figures of the paper's simulation studies (section 5) as PNG files (matplotlib, Agg canvas, no pyplot).
+
+A figure is described in the scenario file (:class:`~driveobs.scenario.FigureSpec`): panels stacked top to
+bottom on a shared time axis, each drawing recording channels, states (true and estimated by each EKF on
+the same axes), estimation errors (angles wrapped to (-pi, pi]) or observability indicators (from the true
+signals and from each EKF's estimates). A panel may instead draw the IM unobservability line of section 4.4
+(figure ``obsv_line_im``) with the operating point's trajectory in the ``(T_m, omega_e)`` plane.
+
+Files are written atomically (temporary file in the target folder, then :func:`os.replace`), so a reader
+never sees a half-written PNG.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from numpy.typing import NDArray
+
+from .errors import DriveObsError
+from .metrics import wrap_angle
+from .scenario import FigureSpec, PanelSpec
+
+__all__ = ["PlotData", "PlotError", "pretty", "render_figure"]
+
+FloatArray = NDArray[np.float64]
+
+#: the paper's symbols in matplotlib mathtext
+_PRETTY = {
+    "t": r"$t$",
+    "theta": r"$\theta$",
+    "omega": r"$\omega$",
+    "omega_e": r"$\omega_e$",
+    "i_sa": r"$i_{s\alpha}$",
+    "i_sb": r"$i_{s\beta}$",
+    "i_f": r"$i_f$",
+    "i_d": r"$i_{sd}$",
+    "i_q": r"$i_{sq}$",
+    "i_d_ref": r"$i_d^\#$",
+    "i_q_ref": r"$i_q^\#$",
+    "i_f_ref": r"$i_f^\#$",
+    "v_sa": r"$v_{s\alpha}$",
+    "v_sb": r"$v_{s\beta}$",
+    "v_f": r"$v_f$",
+    "v_d": r"$v_{sd}$",
+    "v_q": r"$v_{sq}$",
+    "psi_ra": r"$\psi_{r\alpha}$",
+    "psi_rb": r"$\psi_{r\beta}$",
+    "psi_rd": r"$|\Psi_r|$",
+    "T_r": r"$T_r$",
+    "T_l": r"$T_l$",
+    "T_m": r"$T_m$",
+    "omega_O": r"$\omega_\mathcal{O}$",
+    "theta_O": r"$\theta_\mathcal{O}$",
+    "psi_Od": r"$\Psi_{\mathcal{O}d}$",
+    "psi_Oq": r"$\Psi_{\mathcal{O}q}$",
+    "omega_minus_omega_O": r"$\omega - \omega_\mathcal{O}$",
+    "omega_s": r"$\omega_s$",
+    "phi_s": r"$\varphi_s$",
+    "darctan": r"$\frac{d}{dt}\arctan(\tau_r\omega_e)$",
+    "condition": r"$\frac{d}{dt}\arctan(\tau_r\omega_e) + \omega_s$",
+    "omega_r": r"$\omega_r$",
+    "delta_y2": r"$\Delta_{y2}^{IM}$",
+    "omega_e_line": r"$\omega_e$ of the unobservability line",
+    "omega_e_minus_line": r"$\omega_e - \omega_{e,\mathrm{line}}$",
+}
+
+_TRUE_STYLE = {"color": "black", "linewidth": 1.4}
+_EKF_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
+_SIGNAL_COLOURS = ("black", "tab:gray", "tab:brown", "tab:olive", "tab:cyan")
+
+
+class PlotError(DriveObsError):
+    """A figure names a signal that the run does not have."""
+
+
+def pretty(name: str) -> str:
+    """The paper's symbol for ``name`` (mathtext), or the name itself."""
+    return _PRETTY.get(name, name.replace("_", r"\_"))
+
+
+@dataclass(frozen=True)
+class PlotData:
+    """Everything a figure may draw, from one run of a scenario.
+
+    Attributes
+    ----------
+    t
+        Sample times, s.
+    true
+        True signals by name: the recording's channels and the true values of every estimated state.
+    units
+        SI unit of every signal and indicator by name.
+    estimates
+        EKF label -> state -> estimate.
+    true_indicators
+        Indicator -> values from the true signals.
+    estimated_indicators
+        EKF label -> indicator -> values from that filter's estimates.
+    angles
+        Names of the angle states (wrapped when compared or when a panel asks for it).
+    line
+        ``omega_e(T_m, psi_rd)`` of the IM unobservability line (section 4.4), or ``None``.
+    """
+
+    t: FloatArray
+    true: Mapping[str, FloatArray]
+    units: Mapping[str, str]
+    estimates: Mapping[str, Mapping[str, FloatArray]] = field(default_factory=dict)
+    true_indicators: Mapping[str, FloatArray] = field(default_factory=dict)
+    estimated_indicators: Mapping[str, Mapping[str, FloatArray]] = field(default_factory=dict)
+    angles: frozenset[str] = frozenset()
+    line: Callable[[FloatArray, FloatArray], FloatArray] | None = None
+
+
+def _mask(t: FloatArray, span: Sequence[float]) -> NDArray[np.bool_]:
+    if not span:
+        return np.ones(t.shape, dtype=bool)
+    tol = 1e-9 * max(1.0, abs(span[1]))
+    return (t >= span[0] - tol) & (t <= span[1] + tol)
+
+
+def _break_wraps(y: FloatArray) -> FloatArray:
+    """A wrapped angle with NaN at the jumps, so that the line is not drawn across them."""
+    out = np.asarray(y, dtype=float).copy()
+    jumps = np.flatnonzero(np.abs(np.diff(out)) > math.pi)
+    if jumps.size:
+        out = np.insert(out, jumps + 1, np.nan)
+    return out
+
+
+def _xy(t: FloatArray, y: FloatArray, wrap: bool) -> tuple[FloatArray, FloatArray]:
+    if not wrap:
+        return t, y
+    w = np.asarray(wrap_angle(y), dtype=float)
+    jumps = np.flatnonzero(np.abs(np.diff(w)) > math.pi)
+    if not jumps.size:
+        return t, w
+    return np.insert(t, jumps + 1, np.nan), _break_wraps(w)
+
+
+def _ekf_colour(labels: Sequence[str], label: str) -> str:
+    return _EKF_COLOURS[list(labels).index(label) % len(_EKF_COLOURS)]
+
+
+def _get(table: Mapping[str, FloatArray], name: str, what: str) -> FloatArray:
+    if name not in table:
+        raise PlotError(f"no {what} {name!r} to plot (have: {', '.join(table) or 'none'})")
+    return table[name]
+
+
+def _unit_label(names: Sequence[str], units: Mapping[str, str]) -> str:
+    found = {units.get(n, "") for n in names}
+    if len(found) == 1:
+        u = found.pop()
+        return f"({u})" if u else ""
+    return ""
+
+
+def _time_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.bool_]) -> None:
+    t = data.t[mask]
+    all_labels = list(data.estimates)
+    labels = list(panel.ekfs) or all_labels
+    names: list[str] = []
+    k_sig = 0
+    for name in panel.recording:
+        y = _get(data.true, name, "recorded signal")[mask]
+        x, yy = _xy(t, y, panel.wrap and name in data.angles)
+        colour = _SIGNAL_COLOURS[k_sig % len(_SIGNAL_COLOURS)]
+        ax.plot(x, yy, color=colour, linewidth=1.2, label=pretty(name))
+        k_sig += 1
+        names.append(name)
+    for name in panel.states:
+        wrap = panel.wrap and name in data.angles
+        x, yy = _xy(t, _get(data.true, name, "true state")[mask], wrap)
+        ax.plot(x, yy, label=f"{pretty(name)} (true)", **_TRUE_STYLE)  # type: ignore[arg-type]
+        for label in labels:
+            est = _get(data.estimates[label], name, f"state estimated by {label!r}")[mask]
+            x, yy = _xy(t, est, wrap)
+            ax.plot(x, yy, color=_ekf_colour(all_labels, label), linewidth=1.0, linestyle="--",
+                    label=f"{pretty(name)} ({label})")  # fmt: skip
+        names.append(name)
+    for name in panel.errors:
+        for label in labels:
+            est = _get(data.estimates[label], name, f"state estimated by {label!r}")
+            err = est - _get(data.true, name, "true state")
+            if name in data.angles:
+                err = np.asarray(wrap_angle(err), dtype=float)
+            ax.plot(t, err[mask], color=_ekf_colour(all_labels, label), linewidth=1.0,
+                    label=f"{pretty(name)} error, {label}: " + r"$\hat{x} - x$")  # fmt: skip
+        names.append(name)
+    for name in panel.indicators:
+        y = _get(data.true_indicators, name, "indicator")[mask]
+        ax.plot(t, y, label=f"{pretty(name)} (true signals)", **_TRUE_STYLE)  # type: ignore[arg-type]
+        for label in labels:
+            if label not in data.estimated_indicators:
+                continue
+            est = _get(data.estimated_indicators[label], name, f"indicator from {label!r}")[mask]
+            ax.plot(t, est, color=_ekf_colour(all_labels, label), linewidth=0.9, alpha=0.85,
+                    label=f"{pretty(name)} ({label} estimates)")  # fmt: skip
+        names.append(name)
+    ax.set_ylabel(panel.ylabel or f"{', '.join(pretty(n) for n in dict.fromkeys(names))} {_unit_label(names, data.units)}")
+
+
+def _line_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.bool_], fig: Figure) -> None:
+    if data.line is None:
+        raise PlotError("a line panel needs the induction-machine indicators (the unobservability line)")
+    T_m = _get(data.true_indicators, "T_m", "indicator")[mask]
+    w = _get(data.true, "omega_e", "true state")[mask]
+    psi = _get(data.true_indicators, "psi_rd", "indicator")[mask]
+    t = data.t[mask]
+    step = max(1, t.size // 4000)
+    sc = ax.scatter(T_m[::step], w[::step], c=t[::step], s=4, cmap="viridis", label="operating point (true)")
+    fig.colorbar(sc, ax=ax, label=r"$t$ (s)", pad=0.01)
+    lo, hi = np.nanmin(T_m), np.nanmax(T_m)
+    span = max(hi - lo, 1e-9)
+    grid = np.linspace(lo - 0.1 * span, hi + 0.1 * span, 200)
+    for q, style in ((np.nanmin(psi), ":"), (np.nanmax(psi), "--")):
+        line = data.line(grid, np.full(grid.shape, q))
+        ax.plot(grid, line, color="tab:red", linestyle=style, linewidth=1.3,
+                label=f"unobservability line, $|\\Psi_r|$ = {q:.4f} Wb")  # fmt: skip
+    ax.axhline(0.0, color="0.6", linewidth=0.6)
+    ax.axvline(0.0, color="0.6", linewidth=0.6)
+    ax.set_xlabel(r"electromagnetic torque $T_m$ (N m)")
+    ax.set_ylabel(panel.ylabel or r"electrical rotor speed $\omega_e$ (rad/s)")
+
+
+def render_figure(spec: FigureSpec, data: PlotData, path: Path) -> Path:
+    """Draw ``spec`` from ``data`` and write it to ``path`` (PNG, atomically).
+
+    Raises
+    ------
+    PlotError
+        If a panel names a signal that ``data`` does not have.
+    """
+    n = len(spec.panels)
+    fig = Figure(figsize=(10.0, 1.2 + 2.8 * n), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+    all_time = all(not p.line for p in spec.panels)
+    for ax, panel in zip(axes, spec.panels, strict=True):
+        span = panel.t or spec.t
+        mask = _mask(data.t, span)
+        if panel.line:
+            _line_panel(ax, panel, data, mask, fig)
+        else:
+            _time_panel(ax, panel, data, mask)
+            for k, (a, b) in enumerate(spec.shade):
+                ax.axvspan(a, b, color="gold", alpha=0.25, linewidth=0,
+                           label=spec.shade_label if k == 0 and spec.shade_label else None)  # fmt: skip
+            lo, hi = (span[0], span[1]) if span else (float(data.t[0]), float(data.t[-1]))
+            ax.set_xlim(lo, hi)
+            ax.set_xlabel(r"time $t$ (s)")
+        if panel.ylim:
+            ax.set_ylim(panel.ylim[0], panel.ylim[1])
+        if panel.title:
+            ax.set_title(panel.title, fontsize=10)
+        ax.grid(True, linewidth=0.4, alpha=0.6)
+        ax.legend(loc="best", fontsize=8, framealpha=0.85)
+    if all_time and n > 1 and not any(p.t for p in spec.panels):
+        for ax in axes[:-1]:
+            ax.set_xlabel("")
+    title = spec.title + (f"  (paper: figure {spec.paper})" if spec.paper else "")
+    fig.suptitle(title, fontsize=11)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
