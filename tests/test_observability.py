@@ -164,3 +164,37 @@ def test_exact_engine_handles_transcendental_functions() -> None:
     assert g.method == "exact mod P" and g.rank == 2
     # measured by its speed only, the pendulum is still observable except where cos(phi) = 0 ... generically 2
     assert generic_rank(m.with_outputs({"y": "w"}, replace_all=True)).rank == 2
+
+
+def test_eliminate_inputs_turns_the_dynamics_into_the_output_derivatives() -> None:
+    """With u solved from dy/dt = a(x) + B(x) u, the model's own dI/dt becomes the symbol dI."""
+    from driveobs.observability.determinant import eliminate_inputs
+
+    m = get_machine("wrsm")
+    for k, name in enumerate(("i_sa", "i_sb", "i_f")):
+        assert sp.simplify(eliminate_inputs(m.f[k], m) - sp.Symbol(f"d{name}", real=True)) == 0
+
+
+def test_rotor_frame_of_a_theta_dependent_expression_is_refused() -> None:
+    from driveobs.observability.determinant import rotor_frame
+
+    m = get_machine("spmsm")
+    i_sa, i_sb, theta = m.syms("i_sa i_sb theta")
+    # |i|^2 is rotation invariant; i_sa alone is not
+    i_sd, i_sq = sp.symbols("i_sd i_sq", real=True)
+    assert sp.simplify(rotor_frame(i_sa**2 + i_sb**2, m) - (i_sd**2 + i_sq**2)) == 0
+    with pytest.raises(AnalysisError, match="not theta-free"):
+        rotor_frame(i_sa, m)
+
+
+def test_singular_sets_read_like_the_paper() -> None:
+    from driveobs.observability.determinant import singular_set
+    from driveobs.paper import derive
+
+    sy = get_machine("syrm")
+    ss = singular_set(derive.sm_delta("syrm"), sy)
+    assert ss.conditions == ("omega = -(di_sd*i_sq - di_sq*i_sd)/(i_sd**2 + i_sq**2)",)
+    assert ss.parameter_conditions == ("L_q = L_d",)  # a non-salient rotor has no reluctance torque to see
+    spm = get_machine("spmsm")
+    ss = singular_set(derive.sm_delta("spmsm"), spm)
+    assert ss.conditions == ("omega = 0",) and [str(f) for f, _ in ss.nonvanishing] == ["psi_r"]
