@@ -21,12 +21,39 @@ def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]
 
 
 def test_analyze_json_contract(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = _run(capsys, "analyze", "series_dc", "--format", "json", "--at", "i_a=0", "--at", "Omega=10",
-                        "--at", "T_l=1", "--at", "v=5")
+    code, out, _ = _run(
+        capsys,
+        "analyze",
+        "series_dc",
+        "--format",
+        "json",
+        "--at",
+        "i_a=0",
+        "--at",
+        "Omega=10",
+        "--at",
+        "T_l=1",
+        "--at",
+        "v=5",
+    )
     assert code == 0
     data = json.loads(out)
-    for key in ("model", "states", "outputs", "n", "order", "rows", "rank", "observable", "determinant", "conditions",
-                "rank_at", "order_at", "sigma_min", "condition_number"):
+    for key in (
+        "model",
+        "states",
+        "outputs",
+        "n",
+        "order",
+        "rows",
+        "rank",
+        "observable",
+        "determinant",
+        "conditions",
+        "rank_at",
+        "order_at",
+        "sigma_min",
+        "condition_number",
+    ):
         assert key in data
     assert data["rank"] == 3 and data["observable"] is True
     assert data["rank_at"] == 2 and data["sigma_min"] < 1e-12  # i_a = 0: the singular set
@@ -38,7 +65,9 @@ def test_analyze_json_contract(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_analyze_partial_rows_gives_rotor_frame_determinant(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = _run(capsys, "analyze", "spmsm", "--rows", "i_sa:0", "i_sb:0", "i_sa:1", "i_sb:1", "--format", "json")
+    code, out, _ = _run(
+        capsys, "analyze", "spmsm", "--rows", "i_sa:0", "i_sb:0", "i_sa:1", "i_sb:1", "--format", "json"
+    )
     assert code == 0
     data = json.loads(out)
     m = get_machine("spmsm")
@@ -66,7 +95,9 @@ def test_analyze_text_and_latex(capsys: pytest.CaptureFixture[str]) -> None:
         (["analyze"], "name a library model"),
     ],
 )
-def test_refused_input_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str], args: list[str], message: str) -> None:
+def test_refused_input_is_one_line_and_exit_2(
+    capsys: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
     code, out, err = _run(capsys, *args)
     assert code == 2 and out == ""
     assert err.startswith("driveobs: error:") and message in err and err.count("\n") == 1
@@ -89,8 +120,12 @@ def test_machines_lists_parameters_with_units(capsys: pytest.CaptureFixture[str]
 
 def test_paper_command_derives_everything(tmp_path: Path) -> None:
     """`driveobs paper` in a fresh process: every result derived; only the two known misprints differ."""
-    out = subprocess.run([sys.executable, "-m", "driveobs.cli", "paper", "--out", str(tmp_path)],
-                         capture_output=True, text=True, check=False)
+    out = subprocess.run(
+        [sys.executable, "-m", "driveobs.cli", "paper", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert out.returncode == 0, out.stderr
     data = json.loads((tmp_path / "analysis.json").read_text())
     status = {r["key"]: r["status"] for r in data["results"]}

@@ -179,7 +179,7 @@ def test_rotor_frame_of_a_theta_dependent_expression_is_refused() -> None:
     from driveobs.observability.determinant import rotor_frame
 
     m = get_machine("spmsm")
-    i_sa, i_sb, theta = m.syms("i_sa i_sb theta")
+    i_sa, i_sb = m.syms("i_sa i_sb")
     # |i|^2 is rotation invariant; i_sa alone is not
     i_sd, i_sq = sp.symbols("i_sd i_sq", real=True)
     assert sp.simplify(rotor_frame(i_sa**2 + i_sb**2, m) - (i_sd**2 + i_sq**2)) == 0
