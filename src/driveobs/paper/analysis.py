@@ -78,7 +78,17 @@ _LATEX_NAMES = {
 }
 
 
+def _display(e: sp.Expr | sp.Matrix) -> sp.Expr | sp.Matrix:
+    """A readable form for the report: small expressions simplified (the comparison used the raw ones)."""
+    if isinstance(e, sp.MatrixBase):
+        return e.applyfunc(_display)
+    if len(sp.sstr(e)) > 300:
+        return e
+    return sp.factor(e)
+
+
 def latex(e: sp.Expr | sp.Matrix) -> str:
+    e = _display(e)
     names = {s: _LATEX_NAMES[s.name] for s in e.free_symbols if isinstance(s, sp.Symbol) and s.name in _LATEX_NAMES}
     return sp.latex(e, symbol_names=names)
 

@@ -1,0 +1,474 @@
+"""``driveobs reproduce``: run the paper's simulation studies (section 5) and write their results.
+
+For a scenario (:mod:`driveobs.scenario`) the run is
+
+1. the simulation of the plant (:func:`driveobs.simulation.simulate`);
+2. the true value of every state the filters estimate: a state of the recording is copied; a state the plant
+   does not have (the IM's resistant torque ``T_r``, which the paper's model of eq. ``ss_IM:4`` holds
+   constant and which "includes the load torque and the frictions") is *derived from the two models*: the
+   speed equation of the filter's model is equated with the plant's and solved for it
+   (``T_r = T_l + f_v omega_e / p`` for the appendix IM);
+3. every EKF over the recording (open loop, section 5: "the observer is operated in open loop");
+4. the observability indicators from the true signals and from each filter's estimates: for a synchronous
+   machine the observability vector ``Psi_O``, its angle and angular velocity ``omega_O`` (section 3.4),
+   with the rotor-frame current derivatives taken from the model's own compiled ``f`` at the recorded (or
+   estimated) state and input, rotated by the paper's Park convention with its rotation term,
+   ``d/dt i_dq = R(theta)^T d/dt i_ab - omega J_2 i_dq``; for the IM ``omega_s``,
+   ``d/dt arctan(tau_r omega_e)``, their sum (eq. ``cond_obsv_im``), the determinant of eq. ``delta_im`` and
+   the distance of the speed from the unobservability line (section 4.4);
+5. the windowed metrics (:mod:`driveobs.metrics`) and the figures (:mod:`driveobs.plots`).
+
+Output layout (fixed, so that others can read it)::
+
+    DIR/recording.parquet          t, every state, input and output under its symbol name, then the
+                                   extras (set-points, dq currents, omega_s, derived true states such as T_r)
+    DIR/indicators.parquet         t, the indicators from the true signals
+    DIR/<ekf label>/estimates.parquet   t, every estimated state under its symbol name, P_<state>
+    DIR/<ekf label>/indicators.parquet  t, the indicators from that filter's estimates
+    DIR/summary.json               set-up, tunings (the paper's and the one used, with the Q convention),
+                                   per named window the RMS and maximum of every estimation error and the
+                                   mean and RMS of every indicator, wall times
+    DIR/figures/*.png              the figures of the paper's section 5
+
+Every file is written atomically (temporary name, then :func:`os.replace`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import sympy as sp
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from . import __version__
+from .errors import DriveObsError
+from .estimation import Estimate, run_ekf
+from .frames import park
+from .kernels import compile_model
+from .metrics import error_metrics, indicator_metrics
+from .model import Model
+from .observability.conditions import induction_conditions, observability_vector, unobservability_line
+from .plots import PlotData, render_figure
+from .recording import Recording
+from .scenario import Scenario, ScenarioError, list_scenarios, load_scenario, scenario_summary
+
+__all__ = ["Run", "indicators", "reproduce", "run_scenario", "true_states", "write_run"]
+
+FloatArray = NDArray[np.float64]
+
+#: units of the indicators
+INDICATOR_UNITS = {
+    "psi_Od": "Wb",
+    "psi_Oq": "Wb",
+    "theta_O": "rad",
+    "omega_O": "rad/s",
+    "omega_minus_omega_O": "rad/s",
+    "omega": "rad/s",
+    "omega_s": "rad/s",
+    "darctan": "rad/s",
+    "condition": "rad/s",
+    "omega_r": "rad/s",
+    "T_m": "N m",
+    "delta_y2": "SI",
+    "psi_rd": "Wb",
+    "omega_e": "rad/s",
+    "omega_e_line": "rad/s",
+    "omega_e_minus_line": "rad/s",
+}
+
+
+# ---------------------------------------------------------------------------------------------- true states
+@cache
+def _derived_state(model: Model, plant: Model, name: str) -> tuple[tuple[str, ...], Callable[..., Any]]:
+    """How to compute ``model``'s state ``name`` (absent from ``plant``) from the plant's signals.
+
+    A state ``z`` both models share whose dynamics in ``model`` depend on ``name`` is looked for; both
+    right-hand sides of ``dz/dt`` are evaluated with their own models' parameter values and equated, and
+    the equation is solved for ``name``. Returns the names of the signals the solution needs and a
+    vectorised function of them.
+    """
+    s = model.sym(name)
+    f_m = dict(zip(model.state_names, model.expand(model.f), strict=True))
+    f_p = dict(zip(plant.state_names, plant.expand(plant.f), strict=True))
+    v_m, v_p = model.numeric_substitution(), plant.numeric_substitution()
+    signals = set(plant.state_names) | set(plant.input_names)
+    for z in model.state_names:
+        if z not in f_p or not f_m[z].has(s):
+            continue
+        eq = sp.expand(f_m[z].xreplace(v_m) - f_p[z].xreplace(v_p))
+        sol = sp.solve(eq, s, dict=False)
+        if len(sol) != 1:
+            continue
+        expr = sp.nsimplify(sol[0]) if sol[0].is_number else sol[0]
+        args = sorted((str(a) for a in expr.free_symbols), key=str)
+        if not set(args) <= signals:
+            continue
+        fn = sp.lambdify([plant.sym(a) if a in plant.symbol_map else sp.Symbol(a) for a in args], expr, "numpy")
+        return tuple(args), fn
+    raise ScenarioError(
+        f"the state {name!r} of model {model.name!r} is not simulated by the plant {plant.name!r}, and no shared "
+        "state's dynamics determine it"
+    )
+
+
+def true_states(model: Model, plant: Model, rec: Recording) -> dict[str, FloatArray]:
+    """The true trajectory of every state of ``model`` along the plant's recording ``rec``.
+
+    States the recording has are taken from it; the others are derived from the two models (see the module
+    docstring, step 2).
+    """
+    out: dict[str, FloatArray] = {}
+    for name in model.state_names:
+        if name in rec:
+            out[name] = np.asarray(rec[name], dtype=float)
+            continue
+        args, fn = _derived_state(model, plant, name)
+        values = fn(*[np.asarray(rec[a], dtype=float) for a in args]) if args else fn()
+        out[name] = np.broadcast_to(np.asarray(values, dtype=float), rec.t.shape).copy()
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- indicators
+@cache
+def _ov_numeric(model: Model) -> Callable[[Mapping[str, Any]], dict[str, FloatArray]]:
+    return observability_vector(model).numeric()
+
+
+@cache
+def _im_numeric(model: Model) -> tuple[Callable[[Mapping[str, Any]], dict[str, FloatArray]], Any]:
+    cond = induction_conditions(model)
+    return cond.numeric(), unobservability_line(cond)
+
+
+def _derivatives(model: Model, x: Mapping[str, FloatArray], u: Mapping[str, FloatArray]) -> FloatArray:
+    """``f(x_k, u_k)`` of the model's compiled kernels at every sample, ``(N, n)``."""
+    k = compile_model(model)
+    X = np.ascontiguousarray(np.stack([x[s] for s in model.state_names], axis=1))
+    U = np.ascontiguousarray(np.stack([u[i] for i in model.input_names], axis=1)) if model.input_names else (
+        np.zeros((X.shape[0], 0)))  # fmt: skip
+    F = np.empty_like(X)
+    f, p = k.f, k.params
+    for i in range(X.shape[0]):
+        F[i] = f(X[i], U[i], p)
+    return F
+
+
+def indicators(kind: str, model: Model, x: Mapping[str, FloatArray], u: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+    """The observability indicators along a trajectory (true or estimated).
+
+    Parameters
+    ----------
+    kind
+        ``"observability_vector"`` or ``"induction"`` (see :class:`~driveobs.scenario.IndicatorSpec`).
+    model
+        The model the indicators are written in (its states and inputs).
+    x, u
+        Every state and input of ``model`` by name, at the samples.
+
+    Returns
+    -------
+    dict
+        Synchronous machine: ``psi_Od, psi_Oq, theta_O, omega_O, omega_minus_omega_O, omega``.
+        Induction machine: ``omega_s, darctan, condition, omega_r, T_m, delta_y2, psi_rd, omega_e,
+        omega_e_line, omega_e_minus_line``.
+    """
+    if kind == "observability_vector":
+        F = _derivatives(model, x, u)
+        col = {s: j for j, s in enumerate(model.state_names)}
+        theta, omega = x["theta"], x["omega"]
+        i_d, i_q = park(x["i_sa"], x["i_sb"], theta)
+        a_d, a_q = park(F[:, col["i_sa"]], F[:, col["i_sb"]], theta)
+        # d/dt i_dq = R(theta)^T d/dt i_ab - omega J_2 i_dq,  J_2 i_dq = [-i_q, i_d]
+        signals: dict[str, Any] = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d,
+                                   "omega": omega}  # fmt: skip
+        if "i_f" in col:
+            signals.update(i_f=x["i_f"], di_f=F[:, col["i_f"]])
+        out = _ov_numeric(model)(signals)
+        out["omega"] = np.asarray(omega, dtype=float)
+        return {k: np.asarray(v, dtype=float) for k, v in out.items()}
+    if kind == "induction":
+        fn, line = _im_numeric(model)
+        res = fn({**x, **u})
+        psi = np.hypot(x["psi_ra"], x["psi_rb"])
+        w_line = line.omega_e(res["T_m"], psi, model.parameter_values)
+        res.update(psi_rd=psi, omega_e=np.asarray(x["omega_e"], dtype=float), omega_e_line=w_line,
+                   omega_e_minus_line=np.asarray(x["omega_e"], dtype=float) - w_line)  # fmt: skip
+        n = psi.shape[0]
+        return {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy() for k, v in res.items()}
+    raise ScenarioError(f"unknown indicator kind {kind!r}")
+
+
+# ---------------------------------------------------------------------------------------------- running
+@dataclass(frozen=True)
+class Run:
+    """The results of one scenario run (what :func:`write_run` writes).
+
+    Attributes
+    ----------
+    scenario
+        The scenario.
+    recording
+        The plant's recording plus the derived true states (e.g. ``T_r``).
+    estimates
+        EKF label -> estimate.
+    true_indicators
+        Indicator -> values from the true signals.
+    estimated_indicators
+        EKF label -> indicator -> values from the filter's estimates.
+    summary
+        The content of ``summary.json``.
+    """
+
+    scenario: Scenario
+    recording: Recording
+    estimates: dict[str, Estimate]
+    true_indicators: dict[str, FloatArray]
+    estimated_indicators: dict[str, dict[str, FloatArray]]
+    summary: dict[str, Any]
+
+    def plot_data(self) -> PlotData:
+        """Everything the figures draw."""
+        rec = self.recording
+        units = {**INDICATOR_UNITS, **rec.units}
+        angles = frozenset(v.name for e in self.scenario.ekfs for v in e.model.states if v.angle)
+        line: Callable[[FloatArray, FloatArray], FloatArray] | None = None
+        ind = self.scenario.indicators
+        if ind is not None and ind.kind == "induction":
+            _, ul = _im_numeric(ind.model)
+            values = ind.model.parameter_values
+
+            def line(T_m: FloatArray, psi: FloatArray) -> FloatArray:
+                return ul.omega_e(T_m, psi, values)
+
+        return PlotData(
+            t=rec.t, true=dict(rec.channels), units=units,
+            estimates={k: {s: e.x_hat[:, j] for j, s in enumerate(e.state_names)} for k, e in self.estimates.items()},
+            true_indicators=self.true_indicators, estimated_indicators=self.estimated_indicators, angles=angles,
+            line=line,
+        )  # fmt: skip
+
+
+def _stack(rec: Recording, names: tuple[str, ...]) -> FloatArray:
+    if not names:
+        return np.zeros((len(rec), 0))
+    return np.ascontiguousarray(np.stack([np.asarray(rec[n], dtype=float) for n in names], axis=1))
+
+
+def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
+    """Simulate, filter, evaluate the indicators and the metrics (no files written).
+
+    Parameters
+    ----------
+    sc
+        The scenario.
+    progress
+        Show a progress bar over the EKF stage (tqdm, on standard error).
+    """
+    timings: dict[str, Any] = {}
+    t_start = time.perf_counter()
+    t0 = time.perf_counter()
+    rec = sc.simulate()
+    timings["simulate"] = time.perf_counter() - t0
+    plant = sc.plant.model
+
+    # true values of every estimated (and indicator) state; derived ones become channels of the recording
+    extra: dict[str, FloatArray] = {}
+    extra_units: dict[str, str] = {}
+    models = [e.model for e in sc.ekfs] + ([sc.indicators.model] if sc.indicators is not None else [])
+    for m in models:
+        for v, (name, values) in zip(m.states, true_states(m, plant, rec).items(), strict=True):
+            if name not in rec and name not in extra:
+                extra[name] = values
+                extra_units[name] = v.unit
+    if extra:
+        rec = rec.with_channels(extra, extra_units)
+
+    estimates: dict[str, Estimate] = {}
+    timings["ekf"] = {}
+    total = len(rec) * len(sc.ekfs)
+    with tqdm(total=total, desc=f"{sc.name}: EKF", unit="step", unit_scale=True, disable=not progress,
+              file=sys.stderr, leave=True, dynamic_ncols=True) as bar:  # fmt: skip
+        for e in sc.ekfs:
+            bar.set_postfix_str(e.label)
+            t0 = time.perf_counter()
+            u = _stack(rec, e.model.input_names)
+            y = _stack(rec, tuple(e.measurement_channel(o, rec) for o in e.model.output_names))
+            try:
+                estimates[e.label] = run_ekf(e.model, rec.t, u, y, e.config(sc.plant.Ts))
+            except DriveObsError as exc:
+                raise ScenarioError(f"{sc.source}: [ekf.{e.label}] {exc}") from None
+            timings["ekf"][e.label] = time.perf_counter() - t0
+            bar.update(len(rec))
+
+    t0 = time.perf_counter()
+    true_ind: dict[str, FloatArray] = {}
+    est_ind: dict[str, dict[str, FloatArray]] = {}
+    if sc.indicators is not None:
+        im = sc.indicators.model
+        u_true = {n: np.asarray(rec[n], dtype=float) for n in im.input_names}
+        true_ind = indicators(sc.indicators.kind, im, {s: rec[s] for s in im.state_names}, u_true)
+        for e in sc.ekfs:
+            if set(e.model.state_names) != set(im.state_names):
+                continue  # the filter estimates another state vector: no indicators from it
+            est = estimates[e.label]
+            x_hat = {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}
+            est_ind[e.label] = indicators(sc.indicators.kind, im, x_hat, u_true)
+    timings["indicators"] = time.perf_counter() - t0
+
+    # metrics
+    windows = sc.windows
+    units: dict[str, str] = {}
+    per_window: dict[str, dict[str, Any]] = {
+        w.name: {"t": [w.t0, w.t1], "description": w.description, "errors": {}, "indicators": {}} for w in windows
+    }
+    for e in sc.ekfs:
+        est = estimates[e.label]
+        truth = {s: rec[s] for s in est.state_names}
+        angles = [v.name for v in e.model.states if v.angle]
+        errs = error_metrics(rec.t, {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}, truth, windows,
+                             angles=angles)  # fmt: skip
+        for w in windows:
+            per_window[w.name]["errors"][e.label] = errs[w.name]
+        units.update({v.name: v.unit for v in e.model.states})
+    if true_ind:
+        sources = {"true": true_ind, **est_ind}
+        for src, values in sources.items():
+            stats = indicator_metrics(rec.t, values, windows)
+            for w in windows:
+                per_window[w.name]["indicators"][src] = stats[w.name]
+        units.update({k: INDICATOR_UNITS.get(k, "") for k in true_ind})
+    for w in windows:
+        mask = (rec.t >= w.t0) & (rec.t <= w.t1)
+        per_window[w.name]["samples"] = int(mask.sum())
+
+    summary: dict[str, Any] = {
+        "scenario": sc.name,
+        "title": sc.title,
+        "paper": sc.paper,
+        "source": str(sc.source),
+        "driveobs_version": __version__,
+        "description": sc.description,
+        "samples": len(rec),
+        **scenario_summary(sc),
+        "indicators": None if sc.indicators is None else {
+            "kind": sc.indicators.kind, "model": sc.indicators.model.name,
+            "from": ["true"] + list(est_ind),
+        },
+        "units": units,
+        "windows": per_window,
+    }  # fmt: skip
+    timings["run_total"] = time.perf_counter() - t_start
+    summary["timings_s"] = timings
+    return Run(sc, rec, estimates, true_ind, est_ind, summary)
+
+
+# ---------------------------------------------------------------------------------------------- writing
+def _clean(value: Any) -> Any:
+    """JSON-safe copy: non-finite floats become None, numpy scalars plain numbers, times rounded."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def write_json(path: Path, data: Any) -> Path:
+    """Write ``data`` as indented JSON, atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _estimate_recording(e: Estimate, model: Model, meta: dict[str, Any]) -> Recording:
+    units = {v.name: v.unit for v in model.states}
+    channels: dict[str, FloatArray] = {s: e.x_hat[:, j] for j, s in enumerate(e.state_names)}
+    channels.update({f"P_{s}": e.P_diag[:, j] for j, s in enumerate(e.state_names)})
+    ch_units = {**units, **{f"P_{s}": f"({units[s]})^2" if units[s] else "" for s in e.state_names}}
+    return Recording(e.t, channels, ch_units, meta)
+
+
+def write_run(run: Run, out: Path) -> list[Path]:
+    """Write the results of ``run`` into ``out`` (layout in the module docstring); returns the files."""
+    sc = run.scenario
+    out.mkdir(parents=True, exist_ok=True)
+    written = [run.recording.save_parquet(out / "recording.parquet")]
+    t_ind = run.recording.t
+    if run.true_indicators:
+        ind_units = {k: INDICATOR_UNITS.get(k, "") for k in run.true_indicators}
+        meta = {"scenario": sc.name, "source": "true signals"}
+        written.append(Recording(t_ind, run.true_indicators, ind_units, meta).save_parquet(out / "indicators.parquet"))
+    for e in sc.ekfs:
+        est = run.estimates[e.label]
+        meta = {"scenario": sc.name, "ekf": e.label, "model": e.model.name, **run.summary["ekf"][e.label]}
+        written.append(_estimate_recording(est, e.model, _clean(meta)).save_parquet(out / e.label / "estimates.parquet"))
+        if e.label in run.estimated_indicators:
+            values = run.estimated_indicators[e.label]
+            meta = {"scenario": sc.name, "source": f"estimates of {e.label}"}
+            written.append(Recording(t_ind, values, {k: INDICATOR_UNITS.get(k, "") for k in values}, meta)
+                           .save_parquet(out / e.label / "indicators.parquet"))  # fmt: skip
+    t0 = time.perf_counter()
+    data = run.plot_data()
+    for fig in sc.figures:
+        written.append(render_figure(fig, data, out / "figures" / f"{fig.file}.png"))
+    run.summary["timings_s"]["figures"] = time.perf_counter() - t0
+    run.summary["figures"] = {f.file: {"title": f.title, "paper": f.paper} for f in sc.figures}
+    written.append(write_json(out / "summary.json", run.summary))
+    return written
+
+
+def reproduce(scenario: str, out: Path, *, progress: bool = True) -> int:
+    """Run a scenario (by name or file) into ``out``, or every scenario (``"all"``) into ``out/<name>/``.
+
+    Returns
+    -------
+    int
+        The exit code: 0.
+
+    Raises
+    ------
+    ScenarioError
+        For an unknown scenario or a bad scenario file (the message names the file and the field).
+    """
+    out = Path(out)
+    if scenario == "all":
+        names = list_scenarios()
+        if not names:
+            raise ScenarioError("no scenarios found (see driveobs.scenario.scenario_dirs)")
+        jobs = [(load_scenario(n), out / n) for n in names]
+    else:
+        jobs = [(load_scenario(scenario), out)]
+    for sc, target in jobs:  # all files are loaded and checked before anything runs
+        t0 = time.perf_counter()
+        run = run_scenario(sc, progress=progress)
+        files = write_run(run, target)
+        run.summary["timings_s"]["total"] = time.perf_counter() - t0
+        write_json(target / "summary.json", run.summary)
+        n_fig = sum(1 for f in files if f.suffix == ".png")
+        print(f"{sc.name}: {len(run.recording)} samples, {len(sc.ekfs)} EKF(s), {n_fig} figures -> {target} "
+              f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip
+    return 0
