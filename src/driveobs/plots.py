@@ -73,9 +73,13 @@ _PRETTY = {
     "omega_e_minus_line": r"$\omega_e - \omega_{e,\mathrm{line}}$",
 }
 
-_TRUE_STYLE = {"color": "black", "linewidth": 1.4}
-_EKF_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
-_SIGNAL_COLOURS = ("black", "tab:gray", "tab:brown", "tab:olive", "tab:cyan")
+#: true signals: black for the first signal of a panel, then these
+_TRUE_COLOURS = ("black", "tab:orange", "tab:purple", "tab:brown", "tab:olive", "tab:cyan")
+#: one colour per EKF; the line style tells a panel's signals apart
+_EKF_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:pink", "tab:gray")
+_EKF_STYLES = ("--", ":", "-.", (0, (5, 1, 1, 1)))
+#: recording channels of a panel with several of them
+_RECORDING_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
 
 class PlotError(DriveObsError):
@@ -137,9 +141,30 @@ def _break_wraps(y: FloatArray) -> FloatArray:
     return out
 
 
+#: lines longer than this many points are drawn through their min/max envelope (same picture, faster)
+_MAX_POINTS = 6000
+
+
+def _decimate(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Keep, in each of ``_MAX_POINTS / 2`` bins, the samples of the minimum and the maximum (in time order):
+    at the figure's resolution the line looks the same, oscillation bands included. Lines with NaN (breaks)
+    are left alone."""
+    n = y.size
+    if n <= _MAX_POINTS or not np.isfinite(y).all():
+        return t, y
+    bins = _MAX_POINTS // 2
+    width = n // bins
+    used = bins * width
+    blocks = y[:used].reshape(bins, width)
+    base = np.arange(bins) * width
+    i, j = base + np.argmin(blocks, axis=1), base + np.argmax(blocks, axis=1)
+    keep = np.unique(np.concatenate([[0], i, j, np.arange(used, n), [n - 1]]))
+    return t[keep], y[keep]
+
+
 def _xy(t: FloatArray, y: FloatArray, wrap: bool) -> tuple[FloatArray, FloatArray]:
     if not wrap:
-        return t, y
+        return _decimate(t, y)
     w = np.asarray(wrap_angle(y), dtype=float)
     jumps = np.flatnonzero(np.abs(np.diff(w)) > math.pi)
     if not jumps.size:
@@ -170,23 +195,41 @@ def _time_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.boo
     all_labels = list(data.estimates)
     labels = list(panel.ekfs) or all_labels
     names: list[str] = []
-    k_sig = 0
+    k = 0  # index of the signal in the panel: picks the true colour and the estimates' line style
+
+    def true_line(x: FloatArray, y: FloatArray, label: str) -> None:
+        x, y = _decimate(x, y)
+        ax.plot(x, y, color=_TRUE_COLOURS[k % len(_TRUE_COLOURS)], linewidth=1.4, label=label)
+
+    def ekf_line(x: FloatArray, y: FloatArray, ekf: str, label: str, solid: bool = False) -> None:
+        x, y = _decimate(x, y)
+        ax.plot(x, y, color=_ekf_colour(all_labels, ekf), linewidth=1.0, alpha=0.9,
+                linestyle="-" if solid else _EKF_STYLES[k % len(_EKF_STYLES)], label=label)  # fmt: skip
+
+    several = len(panel.recording) > 1
+    # with a single signal the axis label names it and the legend only tells the sources apart
+    single = len(panel.recording) + len(panel.states) + len(panel.errors) + len(panel.indicators) == 1
+
+    def name_of(name: str, source: str) -> str:
+        source = source.replace("EKF ekf", "EKF")
+        return source if single else f"{pretty(name)} ({source})"
+
     for name in panel.recording:
         y = _get(data.true, name, "recorded signal")[mask]
         x, yy = _xy(t, y, panel.wrap and name in data.angles)
-        colour = _SIGNAL_COLOURS[k_sig % len(_SIGNAL_COLOURS)]
+        colour = _RECORDING_COLOURS[k % len(_RECORDING_COLOURS)] if several else _TRUE_COLOURS[k]
         ax.plot(x, yy, color=colour, linewidth=1.2, label=pretty(name))
-        k_sig += 1
+        k += 1
         names.append(name)
     for name in panel.states:
         wrap = panel.wrap and name in data.angles
         x, yy = _xy(t, _get(data.true, name, "true state")[mask], wrap)
-        ax.plot(x, yy, label=f"{pretty(name)} (true)", **_TRUE_STYLE)  # type: ignore[arg-type]
+        true_line(x, yy, name_of(name, "true"))
         for label in labels:
             est = _get(data.estimates[label], name, f"state estimated by {label!r}")[mask]
             x, yy = _xy(t, est, wrap)
-            ax.plot(x, yy, color=_ekf_colour(all_labels, label), linewidth=1.0, linestyle="--",
-                    label=f"{pretty(name)} ({label})")  # fmt: skip
+            ekf_line(x, yy, label, name_of(name, f"EKF {label}"))
+        k += 1
         names.append(name)
     for name in panel.errors:
         for label in labels:
@@ -194,20 +237,23 @@ def _time_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.boo
             err = est - _get(data.true, name, "true state")
             if name in data.angles:
                 err = np.asarray(wrap_angle(err), dtype=float)
-            ax.plot(t, err[mask], color=_ekf_colour(all_labels, label), linewidth=1.0,
-                    label=f"{pretty(name)} error, {label}: " + r"$\hat{x} - x$")  # fmt: skip
+            ekf_line(t, err[mask], label, name_of(name, f"EKF {label}") + r": $\hat{x} - x$",
+                     solid=len(panel.errors) == 1)  # fmt: skip
+        k += 1
         names.append(name)
     for name in panel.indicators:
-        y = _get(data.true_indicators, name, "indicator")[mask]
-        ax.plot(t, y, label=f"{pretty(name)} (true signals)", **_TRUE_STYLE)  # type: ignore[arg-type]
+        true_line(t, _get(data.true_indicators, name, "indicator")[mask], name_of(name, "true signals"))
         for label in labels:
             if label not in data.estimated_indicators:
                 continue
             est = _get(data.estimated_indicators[label], name, f"indicator from {label!r}")[mask]
-            ax.plot(t, est, color=_ekf_colour(all_labels, label), linewidth=0.9, alpha=0.85,
-                    label=f"{pretty(name)} ({label} estimates)")  # fmt: skip
+            ekf_line(t, est, label, name_of(name, f"EKF {label} estimates"))
+        k += 1
         names.append(name)
-    ax.set_ylabel(panel.ylabel or f"{', '.join(pretty(n) for n in dict.fromkeys(names))} {_unit_label(names, data.units)}")
+    if panel.errors:
+        ax.axhline(0.0, color="0.5", linewidth=0.6)
+    default = f"{', '.join(pretty(n) for n in dict.fromkeys(names))} {_unit_label(names, data.units)}"
+    ax.set_ylabel(panel.ylabel or default)
 
 
 def _line_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.bool_], fig: Figure) -> None:
@@ -220,13 +266,13 @@ def _line_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.boo
     step = max(1, t.size // 4000)
     sc = ax.scatter(T_m[::step], w[::step], c=t[::step], s=4, cmap="viridis", label="operating point (true)")
     fig.colorbar(sc, ax=ax, label=r"$t$ (s)", pad=0.01)
-    lo, hi = np.nanmin(T_m), np.nanmax(T_m)
+    lo, hi = min(float(np.nanmin(T_m)), 0.0), max(float(np.nanmax(T_m)), 0.0)
     span = max(hi - lo, 1e-9)
     grid = np.linspace(lo - 0.1 * span, hi + 0.1 * span, 200)
-    for q, style in ((np.nanmin(psi), ":"), (np.nanmax(psi), "--")):
+    for q, style in ((float(np.nanmin(psi)), "-"), (float(np.nanmax(psi)), "--")):
         line = data.line(grid, np.full(grid.shape, q))
-        ax.plot(grid, line, color="tab:red", linestyle=style, linewidth=1.3,
-                label=f"unobservability line, $|\\Psi_r|$ = {q:.4f} Wb")  # fmt: skip
+        label = r"unobservability line $\omega_e = -R_r T_m / (p\,|\Psi_r|^2)$" + f", $|\\Psi_r|$ = {q:.4f} Wb"
+        ax.plot(grid, line, color="tab:red", linestyle=style, linewidth=1.3, label=label)
     ax.axhline(0.0, color="0.6", linewidth=0.6)
     ax.axvline(0.0, color="0.6", linewidth=0.6)
     ax.set_xlabel(r"electromagnetic torque $T_m$ (N m)")
@@ -242,7 +288,7 @@ def render_figure(spec: FigureSpec, data: PlotData, path: Path) -> Path:
         If a panel names a signal that ``data`` does not have.
     """
     n = len(spec.panels)
-    fig = Figure(figsize=(10.0, 1.2 + 2.8 * n), dpi=110, layout="constrained")
+    fig = Figure(figsize=(12.5, 1.2 + 2.8 * n), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(n, 1, squeeze=False)[:, 0]
     all_time = all(not p.line for p in spec.panels)
@@ -254,7 +300,7 @@ def render_figure(spec: FigureSpec, data: PlotData, path: Path) -> Path:
         else:
             _time_panel(ax, panel, data, mask)
             for k, (a, b) in enumerate(spec.shade):
-                ax.axvspan(a, b, color="gold", alpha=0.25, linewidth=0,
+                ax.axvspan(a, b, color="gold", alpha=0.25, linewidth=0, zorder=0,
                            label=spec.shade_label if k == 0 and spec.shade_label else None)  # fmt: skip
             lo, hi = (span[0], span[1]) if span else (float(data.t[0]), float(data.t[-1]))
             ax.set_xlim(lo, hi)
@@ -264,11 +310,12 @@ def render_figure(spec: FigureSpec, data: PlotData, path: Path) -> Path:
         if panel.title:
             ax.set_title(panel.title, fontsize=10)
         ax.grid(True, linewidth=0.4, alpha=0.6)
-        ax.legend(loc="best", fontsize=8, framealpha=0.85)
+        # outside the axes, on the right: a legend never hides a curve
+        ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, framealpha=0.9, borderaxespad=0.0)
     if all_time and n > 1 and not any(p.t for p in spec.panels):
         for ax in axes[:-1]:
             ax.set_xlabel("")
-    title = spec.title + (f"  (paper: figure {spec.paper})" if spec.paper else "")
+    title = spec.title + (f"  (paper: {spec.paper})" if spec.paper else "")
     fig.suptitle(title, fontsize=11)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -46,9 +46,14 @@ class MissingChannelError(RecordingError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
-def _float_vector(name: str, value: ArrayLike) -> NDArray[np.float64]:
+def _float_vector(name: str, value: ArrayLike, copy: bool = True) -> NDArray[np.float64]:
     try:
-        arr = np.array(value, dtype=np.float64, copy=True)
+        if copy:
+            arr = np.array(value, dtype=np.float64, copy=True)
+        else:
+            arr = np.asarray(value)
+            if not (isinstance(value, np.ndarray) and arr.dtype == np.float64):
+                raise RecordingError(f"channel {name!r}: Recording.adopt needs float64 numpy arrays, got {arr.dtype}")
     except (TypeError, ValueError) as exc:
         raise RecordingError(f"channel {name!r}: values must be numbers ({exc})") from None
     if arr.ndim != 1:
@@ -89,7 +94,37 @@ class Recording:
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        t = _float_vector("t", self.t)
+        self._validate(copy=True)
+
+    @classmethod
+    def adopt(
+        cls,
+        t: NDArray[np.float64],
+        channels: Mapping[str, NDArray[np.float64]],
+        units: Mapping[str, str] | None = None,
+        metadata: Mapping[str, Any] | None = None,
+    ) -> Recording:
+        """A recording that takes ownership of float64 arrays instead of copying them.
+
+        The checks are those of the constructor; the arrays are made read-only in place, so the caller must
+        not keep writing to them. Meant for recordings of tens of millions of samples read from files
+        (:mod:`driveobs.io`), where a copy of every channel would double the memory.
+
+        Raises
+        ------
+        RecordingError
+            As the constructor; also when an array is not a float64 numpy array.
+        """
+        obj = object.__new__(cls)
+        object.__setattr__(obj, "t", t)
+        object.__setattr__(obj, "channels", dict(channels))
+        object.__setattr__(obj, "units", dict(units or {}))
+        object.__setattr__(obj, "metadata", dict(metadata or {}))
+        obj._validate(copy=False)
+        return obj
+
+    def _validate(self, copy: bool) -> None:
+        t = _float_vector("t", self.t, copy)
         if t.size == 0:
             raise RecordingError("channel 't': a recording needs at least one sample")
         if t.size > 1:
@@ -108,7 +143,7 @@ class Recording:
                 raise RecordingError(f"channel name {name!r}: must be a non-empty string")
             if name == "t":
                 raise RecordingError("channel 't': the name 't' is reserved for the time vector")
-            arr = _float_vector(name, values)
+            arr = _float_vector(name, values, copy)
             if arr.shape != t.shape:
                 raise RecordingError(f"channel {name!r}: {arr.size} samples, but t has {t.size}")
             channels[name] = arr

@@ -57,7 +57,7 @@ from .errors import DriveObsError
 from .estimation import Estimate, run_ekf
 from .frames import park
 from .kernels import compile_model
-from .metrics import error_metrics, indicator_metrics
+from .metrics import error_metrics, indicator_metrics, window_mask
 from .model import Model
 from .observability.conditions import induction_conditions, observability_vector, unobservability_line
 from .plots import PlotData, render_figure
@@ -111,11 +111,11 @@ def _derived_state(model: Model, plant: Model, name: str) -> tuple[tuple[str, ..
         sol = sp.solve(eq, s, dict=False)
         if len(sol) != 1:
             continue
-        expr = sp.nsimplify(sol[0]) if sol[0].is_number else sol[0]
-        args = sorted((str(a) for a in expr.free_symbols), key=str)
+        expr = sol[0]
+        args = sorted(str(a) for a in expr.free_symbols)
         if not set(args) <= signals:
             continue
-        fn = sp.lambdify([plant.sym(a) if a in plant.symbol_map else sp.Symbol(a) for a in args], expr, "numpy")
+        fn = sp.lambdify([plant.sym(a) for a in args], expr, "numpy")
         return tuple(args), fn
     raise ScenarioError(
         f"the state {name!r} of model {model.name!r} is not simulated by the plant {plant.name!r}, and no shared "
@@ -165,7 +165,9 @@ def _derivatives(model: Model, x: Mapping[str, FloatArray], u: Mapping[str, Floa
     return F
 
 
-def indicators(kind: str, model: Model, x: Mapping[str, FloatArray], u: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+def indicators(
+    kind: str, model: Model, x: Mapping[str, FloatArray], u: Mapping[str, FloatArray]
+) -> dict[str, FloatArray]:
     """The observability indicators along a trajectory (true or estimated).
 
     Parameters
@@ -202,7 +204,8 @@ def indicators(kind: str, model: Model, x: Mapping[str, FloatArray], u: Mapping[
         fn, line = _im_numeric(model)
         res = fn({**x, **u})
         psi = np.hypot(x["psi_ra"], x["psi_rb"])
-        w_line = line.omega_e(res["T_m"], psi, model.parameter_values)
+        with np.errstate(divide="ignore", invalid="ignore"):  # NaN where the flux vanishes (t = 0)
+            w_line = line.omega_e(res["T_m"], psi, model.parameter_values)
         res.update(psi_rd=psi, omega_e=np.asarray(x["omega_e"], dtype=float), omega_e_line=w_line,
                    omega_e_minus_line=np.asarray(x["omega_e"], dtype=float) - w_line)  # fmt: skip
         n = psi.shape[0]
@@ -275,6 +278,16 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
         The scenario.
     progress
         Show a progress bar over the EKF stage (tqdm, on standard error).
+
+    Returns
+    -------
+    Run
+        Recording (with the derived true states), estimates, indicators and the summary.
+
+    Raises
+    ------
+    ScenarioError
+        If the simulation or a filter fails (the message names the scenario file and the filter).
     """
     timings: dict[str, Any] = {}
     t_start = time.perf_counter()
@@ -288,9 +301,9 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
     extra_units: dict[str, str] = {}
     models = [e.model for e in sc.ekfs] + ([sc.indicators.model] if sc.indicators is not None else [])
     for m in models:
-        for v, (name, values) in zip(m.states, true_states(m, plant, rec).items(), strict=True):
+        for v, (name, trajectory) in zip(m.states, true_states(m, plant, rec).items(), strict=True):
             if name not in rec and name not in extra:
-                extra[name] = values
+                extra[name] = trajectory
                 extra_units[name] = v.unit
     if extra:
         rec = rec.with_channels(extra, extra_units)
@@ -350,8 +363,7 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
                 per_window[w.name]["indicators"][src] = stats[w.name]
         units.update({k: INDICATOR_UNITS.get(k, "") for k in true_ind})
     for w in windows:
-        mask = (rec.t >= w.t0) & (rec.t <= w.t1)
-        per_window[w.name]["samples"] = int(mask.sum())
+        per_window[w.name]["samples"] = int(window_mask(rec.t, w).sum())
 
     summary: dict[str, Any] = {
         "scenario": sc.name,
@@ -364,7 +376,7 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
         **scenario_summary(sc),
         "indicators": None if sc.indicators is None else {
             "kind": sc.indicators.kind, "model": sc.indicators.model.name,
-            "from": ["true"] + list(est_ind),
+            "from": ["true", *est_ind],
         },
         "units": units,
         "windows": per_window,
@@ -412,31 +424,64 @@ def _estimate_recording(e: Estimate, model: Model, meta: dict[str, Any]) -> Reco
     return Recording(e.t, channels, ch_units, meta)
 
 
-def write_run(run: Run, out: Path) -> list[Path]:
-    """Write the results of ``run`` into ``out`` (layout in the module docstring); returns the files."""
+def _save_indicators(path: Path, t: FloatArray, values: Mapping[str, FloatArray], meta: dict[str, Any]) -> Path:
+    """Write indicators as Parquet (column ``t``, then one column each), atomically.
+
+    Unlike a :class:`Recording`, indicators may be NaN where they are undefined (``omega_s`` where the rotor
+    flux vanishes, at the start of a run from standstill); units and metadata go into the schema metadata
+    under the same keys as a recording's.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = ["t", *values]
+    arrays = [pa.array(np.asarray(t, dtype=float))] + [pa.array(np.asarray(v, dtype=float)) for v in values.values()]
+    units = {"t": "s", **{k: INDICATOR_UNITS.get(k, "") for k in values}}
+    table = pa.Table.from_arrays(arrays, names=names).replace_schema_metadata(
+        {b"driveobs.units": json.dumps(units).encode(), b"driveobs.metadata": json.dumps(_clean(meta)).encode()}
+    )
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_run(run: Run, out: Path, *, started: float | None = None) -> list[Path]:
+    """Write the results of ``run`` into ``out`` (layout in the module docstring); returns the files.
+
+    ``started`` is the :func:`time.perf_counter` reading when the run began; the summary's
+    ``timings_s.total`` is then the wall time up to writing it.
+    """
     sc = run.scenario
     out.mkdir(parents=True, exist_ok=True)
     written = [run.recording.save_parquet(out / "recording.parquet")]
     t_ind = run.recording.t
     if run.true_indicators:
-        ind_units = {k: INDICATOR_UNITS.get(k, "") for k in run.true_indicators}
         meta = {"scenario": sc.name, "source": "true signals"}
-        written.append(Recording(t_ind, run.true_indicators, ind_units, meta).save_parquet(out / "indicators.parquet"))
+        written.append(_save_indicators(out / "indicators.parquet", t_ind, run.true_indicators, meta))
     for e in sc.ekfs:
         est = run.estimates[e.label]
         meta = {"scenario": sc.name, "ekf": e.label, "model": e.model.name, **run.summary["ekf"][e.label]}
-        written.append(_estimate_recording(est, e.model, _clean(meta)).save_parquet(out / e.label / "estimates.parquet"))
+        target = out / e.label / "estimates.parquet"
+        written.append(_estimate_recording(est, e.model, _clean(meta)).save_parquet(target))
         if e.label in run.estimated_indicators:
             values = run.estimated_indicators[e.label]
             meta = {"scenario": sc.name, "source": f"estimates of {e.label}"}
-            written.append(Recording(t_ind, values, {k: INDICATOR_UNITS.get(k, "") for k in values}, meta)
-                           .save_parquet(out / e.label / "indicators.parquet"))  # fmt: skip
+            written.append(_save_indicators(out / e.label / "indicators.parquet", t_ind, values, meta))
     t0 = time.perf_counter()
     data = run.plot_data()
     for fig in sc.figures:
         written.append(render_figure(fig, data, out / "figures" / f"{fig.file}.png"))
     run.summary["timings_s"]["figures"] = time.perf_counter() - t0
     run.summary["figures"] = {f.file: {"title": f.title, "paper": f.paper} for f in sc.figures}
+    if started is not None:
+        run.summary["timings_s"]["total"] = time.perf_counter() - started
     written.append(write_json(out / "summary.json", run.summary))
     return written
 
@@ -465,9 +510,7 @@ def reproduce(scenario: str, out: Path, *, progress: bool = True) -> int:
     for sc, target in jobs:  # all files are loaded and checked before anything runs
         t0 = time.perf_counter()
         run = run_scenario(sc, progress=progress)
-        files = write_run(run, target)
-        run.summary["timings_s"]["total"] = time.perf_counter() - t0
-        write_json(target / "summary.json", run.summary)
+        files = write_run(run, target, started=t0)
         n_fig = sum(1 for f in files if f.suffix == ".png")
         print(f"{sc.name}: {len(run.recording)} samples, {len(sc.ekfs)} EKF(s), {n_fig} figures -> {target} "
               f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip

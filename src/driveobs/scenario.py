@@ -20,6 +20,7 @@ Layout of a file (every key is checked; an unknown key is refused, with the file
     [indicators]          kind = observability_vector | induction, model
     [[windows]]           name, t = [t0, t1], description
     [[figures]]           file, title, paper, t, shade, shade_label, [[figures.panels]]
+    [[figures.panels]]    recording, states, errors, indicators, ekfs, ylabel, title, ylim, t, wrap, line
 
 A profile (set-point, speed, load torque, frequency, amplitude) is a number or a table:
 ``{type = "piecewise_linear", points = [[t, v], ...]}``, ``{type = "sinusoid", amplitude, frequency, phase,
@@ -812,10 +813,13 @@ class _Loader:
             v_init = tab.numbers("v_init", 2) or (0.0, 0.0)
             currents = tab.strings("currents") or ("i_sa", "i_sb")
             voltages = tab.strings("voltages") or ("v_sa", "v_sb")
-            for nm in currents:
-                self._check_name(tab, "currents", nm, model.state_names, "a state", model)
-            for nm in voltages:
-                self._check_name(tab, "voltages", nm, model.input_names, "an input", model)
+            for key, pair, names, what in (("currents", currents, model.state_names, "a state"),
+                                           ("voltages", voltages, model.input_names, "an input")):  # fmt: skip
+                if len(pair) != 2:
+                    raise tab.error(key, f"expected two names [alpha, beta], got {list(pair)!r}")
+                for nm in pair:
+                    self._check_name(tab, key, nm, names, what, model)
+            cur_pair, volt_pair = (currents[0], currents[1]), (voltages[0], voltages[1])
             angle = tab.string("angle", "theta")
             self._check_name(tab, "angle", angle, model.state_names, "a state", model)
             speed = tab.string("speed", "omega")
@@ -823,7 +827,7 @@ class _Loader:
             ctl = self.wrap(tab.where, None, lambda: CurrentPI(
                 d_ref, q_ref, gains["kp_d"], gains["ki_d"], gains["kp_q"], gains["ki_q"], v_max=v_max,
                 anti_windup=aw, k_aw=k_aw, decoupling=decoupling, L_d=L_d, L_q=L_q, M_f=M_f, psi_r=psi_r,
-                currents=tuple(currents), voltages=tuple(voltages), angle=angle, speed=speed, field=fld,
+                currents=cur_pair, voltages=volt_pair, angle=angle, speed=speed, field=fld,
                 v_init=(v_init[0], v_init[1])))  # type: ignore[arg-type]  # fmt: skip
         else:
             ref = self.profile(tab.where, "i_ref", tab.raw("i_ref"))
