@@ -198,3 +198,16 @@ def test_singular_sets_read_like_the_paper() -> None:
     spm = get_machine("spmsm")
     ss = singular_set(derive.sm_delta("spmsm"), spm)
     assert ss.conditions == ("omega = 0",) and [str(f) for f, _ in ss.nonvanishing] == ["psi_r"]
+
+
+@pytest.mark.parametrize(
+    "name", ["pm_dc", "series_dc", "wrsm", "hesm_mech", "ipmsm", "spmsm", "syrm", "im", "im_speed"]
+)
+def test_rational_and_modular_arithmetic_agree(name: str) -> None:
+    """Exact fractions at random rational points and integers modulo 2^31-1 give the same rank profile."""
+    m = get_machine(name)
+    for constant in (False, True):
+        a = generic_rank(m, arithmetic="rational", constant_inputs=constant)
+        b = generic_rank(m, constant_inputs=constant)
+        assert a.profile == b.profile and a.method == "exact rational" and b.method == "exact mod P"
+        assert a.error_probability < 1e-6

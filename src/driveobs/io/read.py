@@ -454,7 +454,7 @@ class _Assembler:
         bad = dt <= 0
         if bad.any():
             k = int(np.argmax(bad))
-            raise self.err(tc, k + 1 + drop, f"time {t[k + 1]!r} s does not come after {t[k]!r} s (row "
+            raise self.err(tc, k + 1 + drop, f"time {float(t[k + 1])!r} s does not come after {float(t[k])!r} s (row "
                                              f"{k + drop + 1}): the time must be strictly increasing")  # fmt: skip
         Ts = m.time.sample_time if m.time.sample_time is not None else float(np.median(dt))
         tol = max(m.time.tolerance, 1e-9)
@@ -468,13 +468,13 @@ class _Assembler:
             first = int(idx[0])
             if not is_gap[0]:
                 raise self.err(tc, first + 1 + drop,
-                               f"time step t[{first + 1}] - t[{first}] = {dt[first]!r} s differs from the sample time "
+                               f"time step t[{first + 1}] - t[{first}] = {float(dt[first])!r} s differs from the sample time "
                                f"Ts = {Ts!r} s by more than the tolerance {m.time.tolerance!r} (relative; "
                                "[time] tolerance in the mapping)")  # fmt: skip
             if not is_gap.all():
                 k = int(idx[np.flatnonzero(~is_gap)[0]])
                 raise self.err(tc, k + 1 + drop,
-                               f"time step t[{k + 1}] - t[{k}] = {dt[k]!r} s differs from the sample time "
+                               f"time step t[{k + 1}] - t[{k}] = {float(dt[k])!r} s differs from the sample time "
                                f"Ts = {Ts!r} s by more than the tolerance {m.time.tolerance!r}")  # fmt: skip
             single = whole == 2
             if not (m.repairs.interpolate_single_missing and single.all()):
@@ -483,7 +483,7 @@ class _Assembler:
                 lost = int(whole[j]) - 1
                 raise self.err(tc, k + 1 + drop,
                                f"gap: {lost} sample(s) missing between rows {k + drop + 1} and {k + drop + 2} "
-                               f"(t = {t[k]!r} .. {t[k + 1]!r} s, Ts = {Ts!r} s)"
+                               f"(t = {float(t[k])!r} .. {float(t[k + 1])!r} s, Ts = {Ts!r} s)"
                                + ("; [repairs] interpolate_single_missing fills single missing samples only"
                                   if lost == 1 or m.repairs.interpolate_single_missing else ""))  # fmt: skip
             gaps = idx

@@ -18,7 +18,7 @@ from ..errors import AnalysisError
 from ..model import Model
 from .lie import input_derivative_name
 from .matrix import Row
-from .taylor import P, Program, program_for, rank_profile_modp, taylor_jets
+from .taylor import FIELDS, Program, program_for, rank_profile, taylor_jets
 
 
 @dataclass(frozen=True)
@@ -135,6 +135,7 @@ def generic_rank(
     trials: int = 2,
     seed: int = 20261212,
     rows: Sequence[Row] | None = None,
+    arithmetic: str = "modp",
 ) -> GenericRank:
     """Generic rank of the observability matrix ``d/dx [h, L_f h, ..., L_f^K h]``.
 
@@ -158,7 +159,12 @@ def generic_rank(
     rows
         A row selection (partial matrix) instead of the full matrix; the profile then counts the
         selected rows order by order.
+    arithmetic
+        ``"modp"`` (integers modulo ``P = 2^31 - 1``: fast, the default) or ``"rational"`` (exact fractions
+        at random rational points: slower, no modular reduction; used to cross-check).
     """
+    if arithmetic not in ("modp", "rational"):
+        raise AnalysisError(f"arithmetic must be 'modp' or 'rational', got {arithmetic!r}")
     if parameters not in ("generic", "model"):
         raise AnalysisError(f"parameters must be 'generic' or 'model', got {parameters!r}")
     program = program_for(model)
@@ -168,6 +174,7 @@ def generic_rank(
         K = max(r.order for r in rows)
     select = _row_selector(model, rows, K)
     rng = np.random.default_rng(seed)
+    field = FIELDS[arithmetic](n + 1, rng)
     base = model.expand_derived()
     exact_params = [sp.Rational(repr(p.value)) for p in base.parameters]
     if not program.exact:
@@ -179,20 +186,18 @@ def generic_rank(
         attempts += 1
         if attempts > 20 * trials:
             raise AnalysisError(f"model {model.name!r}: denominators vanish at every random point tried")
-        x0 = [int(v) for v in rng.integers(1, P, size=n)]
+        draw = field.random
+        x0 = [draw() for _ in range(n)]
         if constant_inputs:
-            ud = [[int(rng.integers(1, P))] + [0] * K for _ in range(program.m)]
+            ud = [[draw()] + [0] * K for _ in range(program.m)]
         else:
-            ud = [[int(v) for v in rng.integers(1, P, size=K + 1)] for _ in range(program.m)]
-        if parameters == "generic":
-            pv = [int(v) for v in rng.integers(1, P, size=program.n_params)]
-        else:
-            pv = [(int(r.p) % P) * pow(int(r.q) % P, P - 2, P) % P for r in exact_params]
+            ud = [[draw() for _ in range(K + 1)] for _ in range(program.m)]
+        pv = [draw() for _ in range(program.n_params)] if parameters == "generic" else exact_params
         try:
-            jets = taylor_jets(program, x0, ud, pv, K, modp=True, rng=rng)
+            jets = taylor_jets(program, x0, ud, pv, K, field=arithmetic, rng=rng)
         except ZeroDivisionError:
             continue
-        profile = _prefix_by_order(rank_profile_modp(jets.matrix()[select]), _order_ends(model, rows, K))
+        profile = _prefix_by_order(rank_profile(jets.matrix()[select], arithmetic), _order_ends(model, rows, K))
         if not best or profile[-1] > best[-1]:
             best = profile
         done += 1
@@ -206,9 +211,9 @@ def generic_rank(
         orders_tried=K,
         profile=tuple(best),
         trials=trials,
-        error_probability=min(1.0, (d / P) ** trials),
+        error_probability=min(1.0, (d / field.support) ** trials),
         degree_bound=d,
-        method="exact mod P",
+        method=field.name,
         constant_inputs=constant_inputs,
         parameters=parameters,
     )

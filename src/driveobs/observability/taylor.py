@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from fractions import Fraction
 from functools import lru_cache
 from typing import Any
 
@@ -191,59 +192,171 @@ def program_for(model: Model, free_parameters: tuple[str, ...] = ()) -> Program:
     return _compile(list(base.f), list(base.h), list(base.x), list(base.u), params)
 
 
-class _Arith:
-    """Dual-number Taylor coefficient arithmetic, float64 or modulo P."""
+class Field:
+    """Dual-number Taylor-coefficient arithmetic over one number field.
 
-    def __init__(self, modp: bool, G: int) -> None:
-        self.modp = modp
+    A dual row is an array of ``G = n + 1`` elements: a value and its gradient with respect to ``x0``.
+    Subclasses: :class:`FloatField` (float64), :class:`ModPField` (integers modulo :data:`P`) and
+    :class:`RationalField` (exact fractions).
+    """
+
+    name = ""
+    dtype: Any = np.float64
+    exact = False
+    #: how many distinct values :meth:`random` draws from (at least): the Schwartz-Zippel denominator
+    support: float = math.nan
+
+    def __init__(self, G: int, rng: np.random.Generator | None = None) -> None:
         self.G = G
-        self.dtype = np.int64 if modp else np.float64
+        self.rng = rng if rng is not None else np.random.default_rng(0)
 
+    # scalars
+    def number(self, v: Any) -> Any:
+        """A number (int, float, sympy Rational) as an element."""
+        raise NotImplementedError
+
+    def inv_int(self, k: int) -> Any:
+        """``1/k`` for a positive integer ``k``."""
+        raise NotImplementedError
+
+    def random(self) -> Any:
+        """A random non-zero element (the value at t = 0 of a transcendental function)."""
+        raise NotImplementedError
+
+    def sin_cos(self, a0: Any) -> tuple[Any, Any]:
+        """``(sin, cos)`` at t = 0: of the value (float) or a random point of the unit circle (exact)."""
+        raise NotImplementedError
+
+    def exp_value(self, a0: Any) -> Any:
+        return self.random()
+
+    def log_value(self, a0: Any) -> Any:
+        return self.random()
+
+    # dual rows
     def red(self, a: np.ndarray) -> np.ndarray:
-        return a % P if self.modp else a
-
-    def scal(self, c: int | float) -> int | float:
-        """A scalar (an integer weight or 1/k) in this arithmetic."""
-        return c % P if self.modp else c
-
-    def inv_scalar(self, k: int) -> int | float:
-        return pow(k, P - 2, P) if self.modp else 1.0 / k
+        return a
 
     def conv(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """sum_i A_i (x) B_i of dual rows A, B with shape (m, G)."""
+        """``sum_i A_i (x) B_i`` of dual rows ``A``, ``B`` with shape ``(m, G)``."""
         out = np.empty(self.G, dtype=self.dtype)
-        if self.modp:
-            a0 = A[:, 0:1]
-            b0 = B[:, 0:1]
-            out[0] = int(np.sum((a0[:, 0] * b0[:, 0]) % P) % P)
-            out[1:] = (np.sum((a0 * B[:, 1:]) % P, axis=0) + np.sum((A[:, 1:] * b0) % P, axis=0)) % P
-        else:
-            out[0] = A[:, 0] @ B[:, 0]
-            out[1:] = A[:, 0] @ B[:, 1:] + B[:, 0] @ A[:, 1:]
+        out[0] = A[:, 0] @ B[:, 0]
+        out[1:] = A[:, 0] @ B[:, 1:] + B[:, 0] @ A[:, 1:]
         return out
 
     def div(self, r: np.ndarray, b0: np.ndarray) -> np.ndarray:
-        """Dual division r / b0."""
+        """Dual division ``r / b0``."""
+        if b0[0] == 0:
+            raise ZeroDivisionError
         out = np.empty(self.G, dtype=self.dtype)
-        if self.modp:
-            bv = int(b0[0])
-            if bv == 0:
-                raise ZeroDivisionError
-            inv = pow(bv, P - 2, P)
-            c0 = (int(r[0]) * inv) % P
-            out[0] = c0
-            out[1:] = (((r[1:] - (c0 * b0[1:]) % P) % P) * inv) % P
-        else:
-            inv = 1.0 / b0[0]
-            c0 = r[0] * inv
-            out[0] = c0
-            out[1:] = (r[1:] - c0 * b0[1:]) * inv
+        inv = 1 / b0[0]
+        c0 = r[0] * inv
+        out[0] = c0
+        out[1:] = (r[1:] - c0 * b0[1:]) * inv
         return out
 
     def weighted(self, A: np.ndarray, w: np.ndarray) -> np.ndarray:
-        if self.modp:
-            return (A * (w[:, None] % P)) % P
-        return A * w[:, None]
+        return self.red(A * w[:, None])
+
+    def _inv(self, v: Any) -> Any:
+        return 1 / v
+
+
+class FloatField(Field):
+    name = "float"
+
+    def number(self, v: Any) -> float:
+        return float(v)
+
+    def inv_int(self, k: int) -> float:
+        return 1.0 / k
+
+    def random(self) -> float:
+        return float(self.rng.uniform(0.5, 1.5))
+
+    def sin_cos(self, a0: Any) -> tuple[float, float]:
+        return math.sin(a0), math.cos(a0)
+
+    def exp_value(self, a0: Any) -> float:
+        return math.exp(a0)
+
+    def log_value(self, a0: Any) -> float:
+        return math.log(a0)
+
+
+class ModPField(Field):
+    name = "exact mod P"
+    dtype = np.int64
+    exact = True
+    support = float(P - 1)
+
+    def number(self, v: Any) -> int:
+        r = sp.Rational(v)
+        return (int(r.p) % P) * pow(int(r.q) % P, P - 2, P) % P
+
+    def inv_int(self, k: int) -> int:
+        return pow(k, P - 2, P)
+
+    def _inv(self, v: Any) -> int:
+        if int(v) % P == 0:
+            raise ZeroDivisionError
+        return pow(int(v), P - 2, P)
+
+    def random(self) -> int:
+        return int(self.rng.integers(1, P))
+
+    def sin_cos(self, a0: Any) -> tuple[int, int]:
+        t = self.random()
+        den = self._inv((1 + t * t) % P)
+        return (2 * t * den) % P, ((1 - t * t) * den) % P
+
+    def red(self, a: np.ndarray) -> np.ndarray:
+        return a % P
+
+    def conv(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        out = np.empty(self.G, dtype=self.dtype)
+        a0 = A[:, 0:1]
+        b0 = B[:, 0:1]
+        out[0] = int(np.sum((a0[:, 0] * b0[:, 0]) % P) % P)
+        out[1:] = (np.sum((a0 * B[:, 1:]) % P, axis=0) + np.sum((A[:, 1:] * b0) % P, axis=0)) % P
+        return out
+
+    def div(self, r: np.ndarray, b0: np.ndarray) -> np.ndarray:
+        inv = self._inv(b0[0])
+        out = np.empty(self.G, dtype=self.dtype)
+        c0 = (int(r[0]) * inv) % P
+        out[0] = c0
+        out[1:] = (((r[1:] - (c0 * b0[1:]) % P) % P) * inv) % P
+        return out
+
+    def weighted(self, A: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return (A * (w[:, None] % P)) % P
+
+
+class RationalField(Field):
+    """Exact rationals (Python fractions in object arrays): slower, no modular reduction at all."""
+
+    name = "exact rational"
+    dtype = object
+    exact = True
+    support = float(2**20 - 1)  # the numerators alone take that many values
+
+    def number(self, v: Any) -> Fraction:
+        r = sp.Rational(v)
+        return Fraction(int(r.p), int(r.q))
+
+    def inv_int(self, k: int) -> Fraction:
+        return Fraction(1, k)
+
+    def random(self) -> Fraction:
+        return Fraction(int(self.rng.integers(1, 2**20)), int(self.rng.integers(1, 2**10)))
+
+    def sin_cos(self, a0: Any) -> tuple[Fraction, Fraction]:
+        t = self.random()
+        return 2 * t / (1 + t * t), (1 - t * t) / (1 + t * t)
+
+
+FIELDS: dict[str, type[Field]] = {"float": FloatField, "modp": ModPField, "rational": RationalField}
 
 
 @dataclass(frozen=True)
@@ -269,12 +382,13 @@ class Jets:
 
 def taylor_jets(
     program: Program,
-    x0: np.ndarray | list[int],
-    input_derivs: np.ndarray | list[list[int]],
-    params: np.ndarray | list[int],
+    x0: Any,
+    input_derivs: Any,
+    params: Any,
     order: int,
     *,
     modp: bool = False,
+    field: str | None = None,
     rng: np.random.Generator | None = None,
 ) -> Jets:
     """Evaluate the observability rows up to ``order`` at one point.
@@ -286,54 +400,53 @@ def taylor_jets(
     x0
         State (n,).
     input_derivs
-        ``(m, order)``: ``input_derivs[j, k]`` is the k-th time derivative of input j (k = 0: value).
+        ``(m, order + 1)``: ``input_derivs[j, k]`` is the k-th time derivative of input j (k = 0: value).
     params
         Parameter values in the model's order.
     order
         Highest Lie derivative order ``K``.
     modp
-        Exact arithmetic modulo :data:`P` (all numbers must then be integers mod P).
+        Shorthand for ``field="modp"``.
+    field
+        ``"float"`` (default), ``"modp"`` (exact modulo :data:`P`) or ``"rational"`` (exact fractions);
+        in the exact fields every number must be an integer or a rational.
     rng
-        For the values of transcendental functions at ``t = 0`` in the modular arithmetic.
+        For the values of transcendental functions at ``t = 0`` in the exact fields.
 
     Raises
     ------
     ZeroDivisionError
-        In modular arithmetic, when a denominator vanishes at the point (draw another point).
+        In an exact field, when a denominator vanishes at the point (draw another point).
     """
     n, K = program.n, order
     G = n + 1
-    ar = _Arith(modp, G)
-    dt = ar.dtype
+    F = FIELDS[field or ("modp" if modp else "float")](G, rng)
+    dt = F.dtype
     nodes = program.nodes
     S = [np.zeros((K + 1, G), dtype=dt) for _ in nodes]
-    x0a = np.asarray(x0)
-    ud = np.asarray(input_derivs) if program.m else np.zeros((0, K + 1))
-    pa = np.asarray(params)
+    if dt is object:
+        for arr in S:
+            arr[...] = F.number(0)
+    x0a = list(np.asarray(x0, dtype=object).ravel())
+    ud = np.asarray(input_derivs, dtype=object) if program.m else np.zeros((0, K + 1), dtype=object)
+    pa = list(np.asarray(params, dtype=object).ravel())
     fact = [math.factorial(k) for k in range(K + 2)]
     # input series coefficients u^(k)/k!
     useries = np.zeros((program.m, K + 1), dtype=dt)
     for j in range(program.m):
         for k in range(K + 1):
             val = ud[j, k] if k < ud.shape[1] else 0
-            if modp:
-                useries[j, k] = (int(val) * pow(fact[k], P - 2, P)) % P
-            else:
-                useries[j, k] = float(val) / fact[k]
+            useries[j, k] = F.number(val) * F.inv_int(fact[k])
+    useries = F.red(useries)
     # state series (rows filled as they become known)
     X = np.zeros((n, K + 1, G), dtype=dt)
+    if dt is object:
+        X[...] = F.number(0)
     for i in range(n):
-        X[i, 0, 0] = int(x0a[i]) % P if modp else float(x0a[i])
-        X[i, 0, 1 + i] = 1
-    w = np.arange(K + 1, dtype=np.int64 if modp else np.float64)
-    if rng is None:
-        rng = np.random.default_rng(0)
-
-    def const_value(v: Any) -> int | float:
-        if modp:
-            r = sp.Rational(v)
-            return (int(r.p) % P) * pow(int(r.q) % P, P - 2, P) % P
-        return float(v)
+        X[i, 0, 0] = F.number(x0a[i])
+        X[i, 0, 1 + i] = F.number(1)
+    w = np.array([F.number(k) for k in range(K + 1)], dtype=dt)
+    values_p = [F.number(v) for v in pa]
 
     for k in range(K + 1):
         for idx, node in enumerate(nodes):
@@ -341,75 +454,67 @@ def taylor_jets(
             kind = node.kind
             if kind == "const":
                 if k == 0:
-                    row[0, 0] = const_value(node.value)
+                    row[0, 0] = F.number(node.value)
             elif kind == "state":
                 row[k] = X[int(node.value), k]
             elif kind == "input":
                 row[k, 0] = useries[int(node.value), k]
             elif kind == "param":
                 if k == 0:
-                    row[0, 0] = int(pa[int(node.value)]) % P if modp else float(pa[int(node.value)])
+                    row[0, 0] = values_p[int(node.value)]
             elif kind == "add":
                 acc = S[node.args[0]][k].copy()
                 for a in node.args[1:]:
                     acc = acc + S[a][k]
-                row[k] = ar.red(acc)
+                row[k] = F.red(acc)
             elif kind == "mul":
                 A, B = S[node.args[0]], S[node.args[1]]
-                row[k] = ar.conv(A[: k + 1], B[k::-1])
+                row[k] = F.conv(A[: k + 1], B[k::-1])
             elif kind == "div":
                 A, B = S[node.args[0]], S[node.args[1]]
                 r = A[k].copy()
                 if k:
-                    r = ar.red(r - ar.conv(B[1 : k + 1], row[k - 1 :: -1][:k]))
-                row[k] = ar.div(r, B[0])
+                    r = F.red(r - F.conv(B[1 : k + 1], row[k - 1 :: -1][:k]))
+                row[k] = F.div(r, B[0])
             elif kind in ("sin", "cos"):
                 if kind == "cos":
                     continue  # computed with its sine partner
                 s_row, c_row = row, S[int(node.value)]
                 A = S[node.args[0]]
                 if k == 0:
-                    sv: float
-                    cv: float
-                    if modp:
-                        tau = int(rng.integers(1, P))
-                        den = pow((1 + tau * tau) % P, P - 2, P)
-                        sv, cv = (2 * tau * den) % P, ((1 - tau * tau) * den) % P
-                    else:
-                        sv, cv = math.sin(A[0, 0]), math.cos(A[0, 0])
+                    sv, cv = F.sin_cos(A[0, 0])
                     s_row[0, 0], c_row[0, 0] = sv, cv
-                    s_row[0, 1:] = ar.red(A[0, 1:] * cv)
-                    c_row[0, 1:] = ar.red(-A[0, 1:] * sv)
+                    s_row[0, 1:] = F.red(A[0, 1:] * cv)
+                    c_row[0, 1:] = F.red(-A[0, 1:] * sv)
                 else:
-                    Aw = ar.weighted(A[1 : k + 1], w[1 : k + 1])
-                    inv_k = ar.inv_scalar(k)
-                    s_new = ar.conv(Aw, c_row[k - 1 :: -1][:k])
-                    c_new = ar.conv(Aw, s_row[k - 1 :: -1][:k])
-                    s_row[k] = ar.red(s_new * inv_k)
-                    c_row[k] = ar.red(-c_new * inv_k)
+                    Aw = F.weighted(A[1 : k + 1], w[1 : k + 1])
+                    inv_k = F.inv_int(k)
+                    s_row[k] = F.red(F.conv(Aw, c_row[k - 1 :: -1][:k]) * inv_k)
+                    c_row[k] = F.red(-F.conv(Aw, s_row[k - 1 :: -1][:k]) * inv_k)
             elif kind == "exp":
                 A = S[node.args[0]]
                 if k == 0:
-                    ev = int(rng.integers(1, P)) if modp else math.exp(A[0, 0])
+                    ev = F.exp_value(A[0, 0])
                     row[0, 0] = ev
-                    row[0, 1:] = ar.red(A[0, 1:] * ev)
+                    row[0, 1:] = F.red(A[0, 1:] * ev)
                 else:
-                    Aw = ar.weighted(A[1 : k + 1], w[1 : k + 1])
-                    row[k] = ar.red(ar.conv(Aw, row[k - 1 :: -1][:k]) * ar.inv_scalar(k))
+                    Aw = F.weighted(A[1 : k + 1], w[1 : k + 1])
+                    row[k] = F.red(F.conv(Aw, row[k - 1 :: -1][:k]) * F.inv_int(k))
             elif kind == "log":
                 A = S[node.args[0]]
                 if k == 0:
-                    lv = int(rng.integers(1, P)) if modp else math.log(A[0, 0])
-                    row[0, 0] = lv
-                    grad = ar.div(np.concatenate([[0], A[0, 1:]]).astype(dt), A[0])
-                    row[0, 1:] = grad[1:]
+                    row[0, 0] = F.log_value(A[0, 0])
+                    grad = np.empty(G, dtype=dt)
+                    grad[0] = F.number(0)
+                    grad[1:] = A[0, 1:]
+                    row[0, 1:] = F.div(grad, A[0])[1:]
                 else:
                     r = A[k].copy()
                     if k > 1:
-                        Lw = ar.weighted(row[1:k], w[1:k])
-                        r = ar.red(r - ar.red(ar.conv(Lw, A[k - 1 : 0 : -1]) * ar.inv_scalar(k)))
-                    row[k] = ar.div(r, A[0])
-            elif kind == "rpow":
+                        Lw = F.weighted(row[1:k], w[1:k])
+                        r = F.red(r - F.red(F.conv(Lw, A[k - 1 : 0 : -1]) * F.inv_int(k)))
+                    row[k] = F.div(r, A[0])
+            elif kind == "rpow":  # float only (the compiler marks such programs inexact)
                 A = S[node.args[0]]
                 rr = float(node.value)
                 if k == 0:
@@ -418,24 +523,46 @@ def taylor_jets(
                 else:
                     jj = np.arange(1, k + 1, dtype=float)
                     Aw = A[1 : k + 1] * (rr * jj - (k - jj))[:, None]
-                    num = ar.conv(Aw, row[k - 1 :: -1][:k])
-                    row[k] = ar.div(num, A[0] * k)
+                    num = F.conv(Aw, row[k - 1 :: -1][:k])
+                    row[k] = F.div(num, A[0] * k)
             else:  # pragma: no cover - _compile emits no other kinds
                 raise AssertionError(kind)
         if k < K:
-            inv = ar.inv_scalar(k + 1)
+            inv = F.inv_int(k + 1)
             for i, fid in enumerate(program.f):
-                X[i, k + 1] = ar.red(S[fid][k] * inv)
+                X[i, k + 1] = F.red(S[fid][k] * inv)
     ny = len(program.h)
     values = np.zeros((K + 1, ny), dtype=dt)
     grads = np.zeros((K + 1, ny, n), dtype=dt)
     for k in range(K + 1):
-        scale = fact[k] % P if modp else float(fact[k])
+        scale = F.number(fact[k])
         for o, hid in enumerate(program.h):
-            row = ar.red(S[hid][k] * scale)
+            row = F.red(S[hid][k] * scale)
             values[k, o] = row[0]
             grads[k, o] = row[1:]
     return Jets(values, grads)
+
+
+def rank_profile(rows: np.ndarray, field: str = "modp") -> list[int]:
+    """Rank of each prefix of ``rows`` over an exact field (``"modp"`` or ``"rational"``), by incremental
+    Gaussian elimination."""
+    if field == "modp":
+        return rank_profile_modp(rows)
+    basis: list[tuple[int, list[Fraction]]] = []
+    profile: list[int] = []
+    for r in rows:
+        v = [Fraction(a) for a in r]
+        for col, b in basis:
+            c = v[col]
+            if c:
+                v = [vi - c * bi for vi, bi in zip(v, b)]
+        piv = next((i for i, a in enumerate(v) if a), None)
+        if piv is not None:
+            v = [a / v[piv] for a in v]
+            basis = [(col, [bi - b[piv] * vi for bi, vi in zip(b, v)]) for col, b in basis]
+            basis.append((piv, v))
+        profile.append(len(basis))
+    return profile
 
 
 def rank_profile_modp(rows: np.ndarray) -> list[int]:
