@@ -133,6 +133,9 @@ def analyze(
     constant_inputs: bool = False,
     at: Mapping[str, float] | None = None,
     symbolic: bool | None = None,
+    parameters: str = "generic",
+    arithmetic: str = "modp",
+    tol: float = 1e-9,
 ) -> Analysis:
     """Observability analysis of ``model``.
 
@@ -151,6 +154,10 @@ def analyze(
         smallest singular value and the condition number there.
     symbolic
         Compute the symbolic matrix (default: when the selection is square or of order <= 2).
+    parameters, arithmetic
+        Of the generic rank (see :func:`~driveobs.observability.rank.generic_rank`).
+    tol
+        Relative singular-value tolerance of the rank at the point.
     """
     if order is not None and order < 0:
         raise AnalysisError("--order must be >= 0")
@@ -158,7 +165,12 @@ def analyze(
     sel = parse_rows(rows, model) if rows is not None else full_rows(model, order)
     K = max(r.order for r in sel)
     g = generic_rank(
-        model, constant_inputs=constant_inputs, rows=sel if partial else None, max_order=None if partial else K
+        model,
+        constant_inputs=constant_inputs,
+        rows=sel if partial else None,
+        max_order=None if partial else K,
+        parameters=parameters,
+        arithmetic=arithmetic,
     )
     square = len(sel) == model.n
     want_symbolic = symbolic if symbolic is not None else (square or K <= 2)
@@ -202,5 +214,5 @@ def analyze(
             pass
     point = None
     if at is not None:
-        point = rank_at(model, at, order=order, rows=sel if partial else None)
+        point = rank_at(model, at, order=order, rows=sel if partial else None, tol=tol)
     return Analysis(model, sel, K, g, lie, matrix, det, det_dq, conds, nonvan, tuple(machine), point, partial)

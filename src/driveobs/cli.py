@@ -89,7 +89,18 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     model = _model(args)
     at = _parse_at(args.at) if args.at else None
     rows = " ".join(args.rows) if args.rows else None
-    result = analyze(model, order=args.order, rows=rows, constant_inputs=args.constant_inputs, at=at)
+    if not (0 < args.tol < 1):
+        raise DriveObsError(f"--tol {args.tol}: must be between 0 and 1")
+    result = analyze(
+        model,
+        order=args.order,
+        rows=rows,
+        constant_inputs=args.constant_inputs,
+        at=at,
+        parameters=args.parameters,
+        arithmetic=args.arithmetic,
+        tol=args.tol,
+    )
     if args.format == "json":
         print(json.dumps(result.to_json(), indent=2))
     elif args.format == "latex":
@@ -155,6 +166,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME=VALUE",
         help="a point: every state and input (input derivatives such as dv_sa default to 0)",
     )
+    a.add_argument(
+        "--parameters",
+        choices=["generic", "model"],
+        default="generic",
+        help="generic rank for almost all parameter values (default) or for the model's values",
+    )
+    a.add_argument(
+        "--arithmetic",
+        choices=["modp", "rational"],
+        default="modp",
+        help="exact arithmetic of the generic rank: modulo 2^31-1 (default) or fractions",
+    )
+    a.add_argument("--tol", type=float, default=1e-9, help="relative singular-value tolerance at --at (1e-9)")
     a.add_argument("--format", choices=["text", "latex", "json"], default="text")
     a.set_defaults(func=cmd_analyze)
 
