@@ -135,3 +135,11 @@ def test_paper_command_derives_everything(tmp_path: Path) -> None:
     assert "delta_wrsm" in md and "$$" in md and "paper misprint" in md
     ranks = {r["machine"]: r for r in data["generic_ranks"]}
     assert ranks["im"]["rank"] == 6 and ranks["spmsm"]["rank"] == 4
+
+
+def test_analyze_arithmetic_and_parameters_options(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, "analyze", "wrsm", "--arithmetic", "rational", "--parameters", "model", "--format", "json")
+    data = json.loads(out)
+    assert code == 0 and data["rank_method"] == "exact rational" and data["rank"] == 5
+    code, _, err = _run(capsys, "analyze", "wrsm", "--tol", "0")
+    assert code == 2 and "--tol" in err
