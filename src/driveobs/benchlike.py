@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +37,7 @@ import sympy as sp
 from numpy.typing import NDArray
 
 from .errors import DriveObsError
-from .frames import inverse_clarke
+from .frames import inverse_clarke, inverse_park
 from .machines import get_machine
 from .machines.synchronous import WRSM_APPENDIX
 from .model import Model, Parameter, make_symbol
@@ -285,7 +285,7 @@ def _jitter(spec: BenchSpec, n: int, rng: np.random.Generator) -> FloatArray:
 
 # ---------------------------------------------------------------------------------------------- WRSM
 #: electrical speed of the WRSM's shaft (rad/s), driven by the external machine
-WRSM_SPEED = ((0.0, 0.0), (0.5, 0.0), (1.5, 100.0), (3.0, 100.0), (5.5, 0.0), (6.5, 0.0), (7.5, -100.0), (8.0, -100.0))
+WRSM_SPEED = ((0.0, 100.0), (3.0, 100.0), (5.5, 0.0), (6.5, 0.0), (7.5, -100.0), (8.0, -100.0))
 
 WRSM_SPEC = BenchSpec(
     seed=61,
@@ -358,12 +358,14 @@ def wrsm_bench(duration: float = 8.0, *, spec: BenchSpec = WRSM_SPEC, name: str 
                theta0: float = 1.0) -> BenchRecording:  # fmt: skip
     """A bench-like log of the WRSM of section 6.1: shaft driven through standstill, dq current control.
 
-    The external machine imposes the electrical speed :data:`WRSM_SPEED` (0 until 0.5 s, a ramp to
-    100 rad/s, a slow ramp down from 3 s to standstill at 5.5 s, standstill until 6.5 s, then -100 rad/s):
-    at standstill with constant currents the observability vector does not turn (omega_O = 0 = omega), so
-    around t = 6 s, as in the paper, the position is not observable. PI current control (appendix values,
-    true position) holds i_d = 2 A, i_q = 15 A, i_f = 4 A; i_q steps to 10 A at 2.25 s (the vector turns
-    a little). Ts = 1e-4 s, the plant integrated with 4 RK4 steps per sample; theta(0) = ``theta0``.
+    The external machine imposes the electrical speed :data:`WRSM_SPEED`: 100 rad/s until 3 s, a slow ramp
+    down to standstill at 5.5 s, standstill until 6.5 s, then a ramp to -100 rad/s at 7.5 s. At standstill
+    with constant currents the observability vector does not turn relative to the rotor (omega_O = 0 =
+    omega), so around t = 6 s, as in the paper, the position is not observable. PI current control
+    (appendix values, true position, decoupling) holds i_d = 2 A, i_q = 15 A, i_f = 4 A; the run starts in
+    that steady state (currents at their set-points, integrators at ``R i``); i_q steps to 10 A at 2.25 s
+    (the vector turns a little). Ts = 1e-4 s, the plant integrated with 4 RK4 steps per sample;
+    theta(0) = ``theta0``.
 
     Parameters
     ----------
@@ -385,11 +387,16 @@ def wrsm_bench(duration: float = 8.0, *, spec: BenchSpec = WRSM_SPEC, name: str 
     pv = model.parameter_values
     speed = PiecewiseLinear(tuple(a for a, _ in WRSM_SPEED), tuple(b for _, b in WRSM_SPEED))
     i_q = PiecewiseLinear((0.0, 2.25, 2.25, 8.0), (15.0, 15.0, 10.0, 10.0))
-    cpi = CurrentPI.from_bandwidth(2 * math.pi * 200.0, R_s=pv["R_s"], L_d=pv["L_d"], L_q=pv["L_q"], i_d_ref=2.0,
-                                   i_q_ref=i_q, decoupling=True, M_f=pv["M_f"], v_max=40.0)  # fmt: skip
+    i_d0, i_q0 = 2.0, 15.0
+    cpi = CurrentPI.from_bandwidth(2 * math.pi * 200.0, R_s=pv["R_s"], L_d=pv["L_d"], L_q=pv["L_q"], i_d_ref=i_d0,
+                                   i_q_ref=i_q, decoupling=True, M_f=pv["M_f"], v_max=40.0,
+                                   v_init=(pv["R_s"] * i_d0, pv["R_s"] * i_q0))  # fmt: skip
+    # start in steady state at standstill: the currents at their set-points, the integrators at R i
+    i_a0, i_b0 = inverse_park(i_d0, i_q0, theta0)
     w_f = 2 * math.pi * 20.0
     fpi = FieldPI(4.0, kp=pv["L_f"] * w_f, ki=pv["R_f"] * w_f, v_max=60.0, v_min=-60.0, v_init=pv["R_f"] * 4.0)
-    truth = simulate(plant, t_end=duration, Ts=Ts, substeps=4, x0={"i_f": 4.0, "theta": theta0},
+    truth = simulate(plant, t_end=duration, Ts=Ts, substeps=4,
+                     x0={"i_sa": float(i_a0), "i_sb": float(i_b0), "i_f": 4.0, "theta": theta0},
                      drivers=[ImposedSpeed(speed)], controllers=[cpi, fpi], params=p,
                      metadata={"bench": spec.describe(), "machine_parameters": dict(zip(plant.parameter_names,
                                                                                         p.tolist()))})  # fmt: skip
@@ -421,18 +428,20 @@ def wrsm_bench(duration: float = 8.0, *, spec: BenchSpec = WRSM_SPEC, name: str 
 
 
 # ---------------------------------------------------------------------------------------------- IM
-#: the IM's stator frequency (Hz): zero (a DC voltage) on [3.5, 5] s
-IM_FREQUENCY = ((0.0, 0.0), (1.0, 8.0), (2.5, 8.0), (3.5, 0.0), (5.0, 0.0), (6.0, 8.0), (8.0, 8.0))
+#: the IM's stator frequency (Hz): zero (a DC voltage) on [6.5, 8] s
+IM_FREQUENCY = ((0.0, 0.0), (1.0, 8.0), (5.5, 8.0), (6.5, 0.0), (8.0, 0.0), (9.0, 8.0), (12.0, 8.0))
 #: load torque (N m): removed before the zero-frequency window, so that the rotor stops
-IM_LOAD = ((0.0, 0.0), (1.5, 0.0), (1.5, 4.0), (2.5, 4.0), (2.5, 0.0), (6.5, 0.0), (6.5, 4.0), (8.0, 4.0))
+IM_LOAD = ((0.0, 0.0), (4.5, 0.0), (4.5, 4.0), (5.5, 4.0), (5.5, 0.0), (9.5, 0.0), (9.5, 4.0), (12.0, 4.0))
+#: the logger runs from this time on (the machine starts at t = 0 from standstill)
+IM_LOG_START = 4.0
 #: V/f law with boost: V = v_boost + v_per_hz |f| (peak phase voltage, V)
 IM_V_PER_HZ = 0.157
 IM_V_BOOST = 0.74
 
 IM_SPEC = BenchSpec(
     seed=62,
-    mismatch={"R_s": 0.08, "R_r": 0.05, "L_s": -0.01, "L_r": -0.01, "M": -0.015},
-    dead_time_voltage=0.02,
+    mismatch={"R_s": 0.02, "R_r": 0.05, "L_s": -0.01, "L_r": -0.01, "M": -0.015},
+    dead_time_voltage=0.01,
     dead_time_current=5.0,
     jitter=1e-6,
 )
@@ -453,7 +462,7 @@ _IM_MAPPING = """\
 
 [time]
 sample_time = 5e-5      # s
-start = 0.0
+start = {start!r}         # s: the logger was started while the machine ran
 
 [signals.i_s]           # two phase currents -> i_sa, i_sb (balanced three-phase machine)
 phases = ["ia_adc", "ib_adc"]
@@ -483,40 +492,70 @@ paper = "section 6.2"
 """
 
 
-def im_bench(duration: float = 8.0, *, spec: BenchSpec = IM_SPEC, name: str = "im_bench") -> BenchRecording:
+def _tiled(points: Sequence[tuple[float, float]], start: float, end: float) -> tuple[tuple[float, float], ...]:
+    """The profile ``points`` until ``start``, then its part from ``start`` on repeated until ``end``."""
+    head = [pt for pt in points if pt[0] < start]
+    period = points[-1][0] - start
+    at_start = float(np.interp(start, [a for a, _ in points], [b for _, b in points]))
+    body = [(start, at_start)] + [pt for pt in points if pt[0] > start]
+    out = list(head)
+    k = 0
+    while start + k * period < end:
+        out.extend((a + k * period, b) for a, b in body)
+        k += 1
+    return tuple(out)
+
+
+def im_bench(duration: float = 8.0, *, spec: BenchSpec = IM_SPEC, name: str = "im_bench",
+             log_start: float = IM_LOG_START, repeat: bool = False) -> BenchRecording:  # fmt: skip
     """A bench-like log of the induction machine of section 6.2: V/f supply through zero frequency.
 
-    The stator frequency :data:`IM_FREQUENCY` ramps to 8 Hz, holds, ramps down to 0 at 3.5 s, stays at 0
-    (a DC voltage) until 5 s, and ramps back to 8 Hz; the load :data:`IM_LOAD` is 4 N m on [1.5, 2.5) s
-    and from 6.5 s, and zero before and during the zero-frequency window, so that the rotor comes to rest:
-    zero speed and zero stator frequency, as in the paper. V/f amplitude with boost
-    ``V = 0.74 V + 0.157 V/Hz |f|`` (rotor flux about 0.02 to 0.03 Wb). Ts = 5e-5 s, two RK4 steps per
-    sample.
+    The machine starts from standstill at t = 0; the stator frequency :data:`IM_FREQUENCY` ramps to 8 Hz,
+    holds, ramps down to 0 at 6.5 s, stays at 0 (a DC voltage) until 8 s, and ramps back to 8 Hz at 9 s.
+    The load :data:`IM_LOAD` is 4 N m on [4.5, 5.5) s and from 9.5 s, and zero before and during the
+    zero-frequency window, so that the rotor comes to rest: zero speed and zero stator frequency, as in
+    the paper. V/f amplitude with boost ``V = 0.74 V + 0.157 V/Hz |f|`` (rotor flux about 0.02 to
+    0.03 Wb). Ts = 5e-5 s, two RK4 steps per sample. The log covers ``[log_start, log_start + duration]``
+    (by default [4, 12] s, so that the paper's study window [5 s, 15 s] meets the zero-frequency window).
 
     Parameters
     ----------
     duration
-        Length, s (at most 8 s).
+        Length of the log, s.
     spec
         Imperfections (default :data:`IM_SPEC`).
     name
         File stem.
+    log_start
+        Time of the first logged sample, s (a multiple of the sample time).
+    repeat
+        Repeat the profiles' part from 4 s on (8 s long) as often as needed: a log of any length (the
+        benchmark's recordings of millions of samples).
     """
-    if not 0 < duration <= IM_FREQUENCY[-1][0]:
-        raise BenchError(f"duration must be in (0, {IM_FREQUENCY[-1][0]}] s, got {duration!r}")
+    end = IM_FREQUENCY[-1][0]
+    if not (duration > 0 and log_start >= 0 and (log_start + duration <= end + 1e-9 or repeat)):
+        raise BenchError(f"the log [{log_start!r}, {log_start + duration!r}] s must lie in [0, {end}] s "
+                         "(or repeat=True)")  # fmt: skip
     Ts = 5e-5
     model = get_machine("im_plant")
     plant = with_dead_time(model, V_dt=spec.dead_time_voltage, i_dt=spec.dead_time_current)
     p = _machine_params(plant, spec.mismatch)
-    f = PiecewiseLinear(tuple(a for a, _ in IM_FREQUENCY), tuple(b for _, b in IM_FREQUENCY))
-    load = PiecewiseLinear(tuple(a for a, _ in IM_LOAD), tuple(b for _, b in IM_LOAD))
+    f_points: tuple[tuple[float, float], ...] = IM_FREQUENCY
+    load_points: tuple[tuple[float, float], ...] = IM_LOAD
+    if repeat and log_start + duration > end:
+        f_points = _tiled(IM_FREQUENCY, IM_LOG_START, log_start + duration)
+        load_points = _tiled(IM_LOAD, IM_LOG_START, log_start + duration)
+    f = PiecewiseLinear(tuple(a for a, _ in f_points), tuple(b for _, b in f_points))
+    load = PiecewiseLinear(tuple(a for a, _ in load_points), tuple(b for _, b in load_points))
     source = VoltageSource(VfAmplitude(f, IM_V_PER_HZ, IM_V_BOOST), f)
-    truth = simulate(plant, t_end=duration, Ts=Ts, substeps=2, drivers=[source, InputProfile("T_l", load)], params=p,
-                     metadata={"bench": spec.describe(), "machine_parameters": dict(zip(plant.parameter_names,
-                                                                                        p.tolist()))})  # fmt: skip
+    run = simulate(plant, t_end=log_start + duration, Ts=Ts, substeps=2, drivers=[source, InputProfile("T_l", load)],
+                   params=p, metadata={"bench": spec.describe(), "log_start": log_start,
+                                       "machine_parameters": dict(zip(plant.parameter_names, p.tolist()))})  # fmt: skip
+    truth = run.window(log_start, log_start + duration)
     rng = np.random.default_rng(spec.seed)
     t = truth.t
     delta = _jitter(spec, t.size, rng)
+    delta[0] = abs(delta[0])  # the interpolation holds no sample before the first
     cols: dict[str, np.ndarray] = {}
     i_abc = inverse_clarke(jittered(t, truth["i_sa"], delta), jittered(t, truth["i_sb"], delta))
     for ph, values in zip(("ia", "ib"), i_abc[:2], strict=True):
@@ -526,9 +565,11 @@ def im_bench(duration: float = 8.0, *, spec: BenchSpec = IM_SPEC, name: str = "i
     pp = int(model.parameter_values["p"])
     rpm = jittered(t, truth["omega_e"], delta) / pp * 60.0 / (2 * math.pi)
     cols["speed_001rpm"] = np.rint(IM_SPEED_SENSOR.read(rpm, rng) * 100).astype(np.int32)
-    text = _IM_MAPPING.format(name=name, lsb=IM_ADC_LSB, offset=-IM_ADC_ZERO * IM_ADC_LSB, p=pp)
+    text = _IM_MAPPING.format(name=name, lsb=IM_ADC_LSB, offset=-IM_ADC_ZERO * IM_ADC_LSB, p=pp,
+                              start=float(truth.t[0]))  # fmt: skip
     desc = (f"IM (appendix) on a V/f supply with boost through zero stator frequency (section 6.2): f = "
-            f"{list(IM_FREQUENCY)} Hz, load {list(IM_LOAD)} N m; Ts = {Ts} s, {duration} s")  # fmt: skip
+            f"{list(IM_FREQUENCY)} Hz, load {list(IM_LOAD)} N m; Ts = {Ts} s, logged on "
+            f"[{log_start}, {log_start + duration}] s")  # fmt: skip
     return BenchRecording(name, cols, text, truth, spec, desc)
 
 
@@ -540,7 +581,7 @@ EXAMPLES = {"wrsm_bench": ("parquet", "mat"), "im_bench": ("csv.gz", "hdf5")}
 def write_examples(directory: str | Path, *, names: Sequence[str] | None = None) -> list[Path]:
     """Write the shipped bench-like examples (:data:`EXAMPLES`) with their mapping files."""
     files: list[Path] = []
-    makers = {"wrsm_bench": wrsm_bench, "im_bench": im_bench}
+    makers: dict[str, Callable[[], BenchRecording]] = {"wrsm_bench": wrsm_bench, "im_bench": im_bench}
     for name in names or list(EXAMPLES):
         bench = makers[name]()
         files.extend(bench.write(directory, EXAMPLES[name]))

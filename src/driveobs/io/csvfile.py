@@ -182,6 +182,8 @@ class CsvSource(TableSource):
                     n = batch.num_rows
                     if n == 0:
                         continue
+                    if not self.ends_with_newline and row + n >= self.n_rows:
+                        raise self._unterminated()
                     out: dict[str, FloatArray] = {}
                     for name, w in zip(names, wanted, strict=True):
                         col = batch.column(w).to_numpy(zero_copy_only=False)
@@ -207,6 +209,13 @@ class CsvSource(TableSource):
                     continue
                 yield row, line, fields
                 row += 1
+
+    def _unterminated(self) -> RecordingFileError:
+        last = self._header_lines
+        for _, line, _fields in self._lines():
+            last = line
+        return RecordingFileError(f"{self.path}: the last line (line {last}) has no line end: the file looks truncated "
+                                  "(if it is complete, end it with a newline)")  # fmt: skip
 
     def where(self, row: int) -> str:
         for r, line, _ in self._lines():

@@ -249,9 +249,10 @@ def _read_native(src: TableSource, chunk_rows: int) -> tuple[Recording, ReadRepo
         rec = Recording.adopt(t, chans, {k: v for k, v in units.items() if k in chans}, metadata)
     except RecordingError as exc:
         raise RecordingFileError(f"{src.path}: {exc}") from None
-    steps = np.diff(t)
-    Ts = float(np.median(steps)) if steps.size else math.nan
-    dev = float(np.max(np.abs(steps - Ts)) / Ts) if steps.size else 0.0
+    with np.errstate(all="ignore"):  # any increasing time vector is valid here, even one near overflow
+        steps = np.diff(t)
+        Ts = float(np.median(steps)) if steps.size else math.nan
+        dev = float(np.max(np.abs(steps - Ts)) / Ts) if steps.size else 0.0
     report = ReadReport(str(src.path), src.format, None, n, total, Ts, f"column {time_col!r} (s)", dev)
     return rec, report
 
@@ -277,7 +278,8 @@ def _check_columns(src: TableSource, names: Sequence[str], m: RecordingMapping |
             where = f" (mapping {m.source}, {', '.join(keys)})"
         count = src.columns.count(name)
         if count == 0:
-            close = difflib.get_close_matches(name, list(src.columns), n=3)
+            lower = {c.lower(): c for c in src.columns}
+            close = [lower[c] for c in difflib.get_close_matches(name.lower(), list(lower), n=3)]
             hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
             raise RecordingFileError(
                 f"{src.path}: no column {name!r}{where}{hint}; the file has: {_listing(src.columns)}"
@@ -468,8 +470,8 @@ class _Assembler:
             first = int(idx[0])
             if not is_gap[0]:
                 raise self.err(tc, first + 1 + drop,
-                               f"time step t[{first + 1}] - t[{first}] = {float(dt[first])!r} s differs from the sample time "
-                               f"Ts = {Ts!r} s by more than the tolerance {m.time.tolerance!r} (relative; "
+                               f"time step t[{first + 1}] - t[{first}] = {float(dt[first])!r} s differs from the "
+                               f"sample time Ts = {Ts!r} s by more than the tolerance {m.time.tolerance!r} (relative; "
                                "[time] tolerance in the mapping)")  # fmt: skip
             if not is_gap.all():
                 k = int(idx[np.flatnonzero(~is_gap)[0]])

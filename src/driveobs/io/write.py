@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..recording import Recording
 from .base import NativeInfo, RecordingFileError, native_info_json
-from .read import detect_format
+from .read import _EXTENSIONS
 
 __all__ = ["WRITE_FORMATS", "write_recording"]
 
@@ -43,7 +43,10 @@ def write_recording(rec: Recording, path: str | os.PathLike[str], *, format: str
     from .matfile import write_mat5
 
     target = Path(path)
-    fmt = format or (detect_format(target) if target.suffix else None)
+    fmt = format or _EXTENSIONS.get(target.suffix.lower())
+    if fmt is None:
+        raise RecordingFileError(f"{target}: cannot tell the format from the name; give format= one of "
+                                 f"{', '.join(WRITE_FORMATS)}")  # fmt: skip
     if fmt not in WRITE_FORMATS:
         raise RecordingFileError(f"{target}: cannot write format {fmt!r} (one of {', '.join(WRITE_FORMATS)})")
     names = list(rec.channels)

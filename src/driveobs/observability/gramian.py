@@ -47,7 +47,7 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Gramian", "GramianSeries", "empirical_gramian", "gramian_module", "sliding_gramians"]
+__all__ = ["Gramian", "GramianSeries", "empirical_gramian", "gramian_batch", "gramian_module", "sliding_gramians"]
 
 GRAMIAN_VERSION = "driveobs-gramian-1"
 
@@ -252,7 +252,7 @@ def _output_scale(model: Model, output_scale: Sequence[float] | None) -> FloatAr
     return np.array([nominal.get(str(o.expr), 1.0) for o in model.outputs], dtype=float)
 
 
-def _windows(
+def gramian_batch(
     model: Model,
     X0: FloatArray,
     U: FloatArray,
@@ -260,11 +260,32 @@ def _windows(
     length: int,
     Ts: float,
     *,
-    epsilon: float,
-    substeps: int,
-    params: Any,
-    output_scale: Sequence[float] | None,
+    epsilon: float = 1e-3,
+    substeps: int = 1,
+    params: Any = None,
+    output_scale: Sequence[float] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Empirical Gramians of many windows at once (compiled, windows in parallel).
+
+    Parameters
+    ----------
+    X0
+        ``(n_w, n)`` state at the start of each window.
+    U
+        ``(N, m)`` inputs; window ``w`` uses ``U[starts[w] + k]`` over its sample ``k = 0..length-1``.
+    starts
+        ``(n_w,)`` first input sample of each window.
+    length
+        Samples per window (the window spans ``length Ts``).
+    Ts
+        Sample time, s.
+
+    Returns
+    -------
+    W, eigenvalues, eigenvectors
+        ``(n_w, n, n)`` scaled Gramians (see :class:`Gramian`), their eigenvalues ``(n_w, n)`` (ascending)
+        and eigenvectors ``(n_w, n, n)`` (columns).
+    """
     if not (isinstance(epsilon, (int, float)) and 0 < epsilon < 1):
         raise AnalysisError(f"epsilon must be in (0, 1) (scaled units), got {epsilon!r}")
     if not (isinstance(substeps, int) and substeps >= 1):
@@ -327,10 +348,7 @@ def empirical_gramian(
     t0
         Time of the window start (for the record).
     """
-    if isinstance(x0, Mapping):
-        x = np.array([float(x0[s]) for s in model.state_names])
-    else:
-        x = np.asarray(x0, dtype=float)
+    x = np.array([float(x0[s]) for s in model.state_names]) if isinstance(x0, Mapping) else np.asarray(x0, dtype=float)
     if x.shape != (model.n,):
         raise AnalysisError(f"x0 must have {model.n} entries ({', '.join(model.state_names)}), got {x.shape}")
     U = np.asarray(u, dtype=float)
@@ -342,7 +360,7 @@ def empirical_gramian(
     if not (math.isfinite(Ts) and Ts > 0):
         raise AnalysisError(f"Ts must be a positive number of seconds, got {Ts!r}")
     length = U.shape[0] - 1
-    W, ev, vec = _windows(model, x[None, :], U, np.zeros(1, dtype=np.int64), length, Ts, epsilon=epsilon,
+    W, ev, vec = gramian_batch(model, x[None, :], U, np.zeros(1, dtype=np.int64), length, Ts, epsilon=epsilon,
                           substeps=substeps, params=params, output_scale=output_scale)
     return Gramian(W[0], ev[0], vec[0], float(t0), float(t0 + length * Ts), float(epsilon),
                    tuple(v.nominal for v in model.states), tuple(float(v) for v in _output_scale(model, output_scale)),
@@ -386,8 +404,8 @@ def sliding_gramians(
     Ts = float(t[1] - t[0])
     if np.max(np.abs(np.diff(t) - Ts)) > 1e-6 * Ts:
         raise AnalysisError("sliding Gramians need a uniformly sampled recording")
-    length = int(round(window / Ts))
-    hop = length if step is None else int(round(step / Ts))
+    length = round(window / Ts)
+    hop = length if step is None else round(step / Ts)
     if length < 1 or hop < 1:
         raise AnalysisError(f"window ({window!r} s) and step ({step!r} s) must span at least one sample of {Ts:g} s")
     if length >= len(t):
@@ -402,8 +420,8 @@ def sliding_gramians(
     U = (np.stack([recording.channel(nm) for nm in model.input_names], axis=1) if model.input_names
          else np.zeros((len(t), 0)))  # fmt: skip
     starts = np.arange(0, len(t) - length, hop, dtype=np.int64)
-    W, ev, vec = _windows(model, X[starts], U, starts, length, Ts, epsilon=epsilon, substeps=substeps, params=params,
-                          output_scale=output_scale)
+    W, ev, vec = gramian_batch(model, X[starts], U, starts, length, Ts, epsilon=epsilon, substeps=substeps,
+                               params=params, output_scale=output_scale)  # fmt: skip
     dirs = np.stack([_signed(vec[w][:, 0]) for w in range(len(starts))]) if len(starts) else np.zeros((0, model.n))
     return GramianSeries(
         t0=t[starts].astype(float), t1=t[starts + length].astype(float), W=W, eigenvalues=ev, directions=dirs,

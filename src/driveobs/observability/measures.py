@@ -928,8 +928,9 @@ class TrajectoryMeasures:
     @property
     def condition_number(self) -> FloatArray:
         """``sigma_max / sigma_min`` (``inf`` where ``sigma_min = 0``)."""
+        smin = self.sigma_min
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self.sigma_min > 0, self.sigma_max / np.where(self.sigma_min > 0, self.sigma_min, 1), np.inf)
+            return np.where(smin > 0, self.sigma_max / np.where(smin > 0, smin, 1.0), np.inf)
 
     @property
     def rank(self) -> IntArray:
@@ -959,8 +960,12 @@ class TrajectoryMeasures:
 
 
 # ---------------------------------------------------------------------------------------------- API
+def _max_threads() -> int:
+    return int(getattr(numba.config, "NUMBA_NUM_THREADS", 1))
+
+
 def _threads(threads: int | None) -> int:
-    avail = numba.config.NUMBA_NUM_THREADS
+    avail = _max_threads()
     if threads is None:
         return int(numba.get_num_threads())
     if not (isinstance(threads, int) and threads >= 1):
@@ -983,6 +988,8 @@ def _prepare(
     X = np.ascontiguousarray(np.asarray(x, dtype=float))
     if X.ndim == 1:
         X = X[None, :]
+        if ud is not None and np.ndim(ud) == 2:
+            ud = np.asarray(ud, dtype=float)[None]  # one point: (m, K+1)
     if X.ndim != 2 or X.shape[1] != n:
         raise AnalysisError(f"x must have shape (N, {n}) (states {', '.join(model.state_names)}), got {X.shape}")
     N = X.shape[0]
@@ -1005,7 +1012,6 @@ def _prepare(
     if p.shape != (arr.n_params,):
         raise AnalysisError(f"params must have shape ({arr.n_params},) (order of model.parameters), got {p.shape}")
     rowsel = _row_selector(model, sel, K).astype(np.int64)
-    scale = np.array([v.nominal for v in model.states], dtype=float)
     return arr, X, UD, K, rowsel, sel, p.astype(float)
 
 
@@ -1017,12 +1023,13 @@ def _run(arr: ProgramArrays, X: FloatArray, UD: FloatArray, K: int, rowsel: IntA
     out_dir = np.zeros((N, n)) if svd else np.zeros((0, n))
     n_chunks = max(1, min(threads, N // (4 * BLOCK) or 1))
     prev = numba.get_num_threads()
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    numba.set_num_threads(max(1, min(threads, _max_threads())))
     try:
         with np.errstate(all="ignore"):
             _measures_kernel(
-                arr.kind, arr.arg_ptr, arr.args, arr.coef, arr.ival, arr.fval, arr.cls, arr.last, arr.f_nodes, arr.h_nodes,
-                arr.slot, arr.n_slots, p, X, UD, int(K), rowsel, scale, int(n_chunks), bool(svd), out_O, out_sv, out_dir,
+                arr.kind, arr.arg_ptr, arr.args, arr.coef, arr.ival, arr.fval, arr.cls, arr.last, arr.f_nodes,
+                arr.h_nodes, arr.slot, arr.n_slots, p, X, UD, int(K), rowsel, scale, int(n_chunks), bool(svd), out_O,
+                out_sv, out_dir,
             )  # fmt: skip
     finally:
         numba.set_num_threads(prev)
@@ -1172,7 +1179,7 @@ def input_derivatives(
     win = 2 * po + 3 if window is None else int(window)
     if win % 2 == 0 or win <= po:
         raise AnalysisError(f"input derivatives: window must be odd and larger than polyorder {po}, got {win}")
-    if N < win:
+    if win > N:
         raise AnalysisError(f"input derivatives: {N} samples, fewer than the window of {win}")
     dt = float(np.mean(np.diff(tt))) if N > 1 else 1.0
     for k in range(1, order + 1):

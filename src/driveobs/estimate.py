@@ -1,0 +1,1332 @@
+"""``driveobs estimate``: the paper's experimental analyses (section 6) on a recording, measured or simulated.
+
+``driveobs estimate RECORDING --mapping MAP.toml --machine wrsm|im | --model-file M.toml --config EKF.toml
+--out DIR`` reads the recording (:mod:`driveobs.io`; the mapping names the columns), runs the EKF(s) of the
+configuration open loop over it (:func:`driveobs.estimation.run_ekf`), computes the observability
+indicators of :mod:`driveobs.monitor` and writes, like ``driveobs reproduce``:
+
+- ``DIR/recording.parquet``: the recording as read (SI units, the model's symbols);
+- ``DIR/<label>/estimates.parquet``: ``t``, every estimated state, ``P_<state>`` (its variance);
+- ``DIR/indicators.parquet`` (from the measured signals, when the recording has every state) and
+  ``DIR/<label>/indicators.parquet`` (from each filter's estimates);
+- ``DIR/figures/*.png`` and ``DIR/summary.json`` (the read report, the tunings, the metrics, the stages'
+  wall times and peak memory: ``read``, ``ekf:<label>``, ``indicators``, ``write``; the Parquet files are
+  written by two threads while the figures are drawn, all within ``write``).
+
+Synchronous machines (section 6.1, WRSM): measured versus estimated speed and position, the position error,
+``omega - omega_O`` (the image of the determinant), and the same three on a zoom window (the paper's
+[5 s, 7 s]). The summary gives the spans where the monitor raises "observability not guaranteed", the
+position and speed errors there (at the start, at the end, the change: is the error corrected?), and the
+position error binned by ``|omega - omega_O|`` (does it follow the relative speed?).
+
+Induction machine (section 6.2): two EKFs, with and without the speed measured; the one with the speed is
+the reference for the flux and the torque, as in the paper (neither is measured). Figures of the stator
+voltages, the rotor fluxes, the load torque and the speed on the study window (the paper's [5 s, 15 s]),
+and the indicator; the summary gives the differences between the two filters in the zero-stator-frequency
+spans and where the machine is observable.
+
+The EKF runs on the regular grid ``t_0 + k Ts``; logged time stamps may deviate from it within the
+mapping's tolerance (the summary says by how much). A recording whose sample time is not the filter's is
+refused. Errors are :class:`~driveobs.errors.DriveObsError` (the CLI prints one line, exit code 2);
+nothing is written before every filter has run, and every file is written to a temporary name first.
+
+The configuration (``--config EKF.toml``; without it the built-in section-6 configuration of the machine,
+:func:`default_config`)::
+
+    [analysis]
+    window = [5.0, 15.0]      # study window, s (default: the whole recording; clipped to it, with a note)
+    zoom = [5.0, 7.0]         # synchronous machines: the zoomed figures
+    reference = "with-speed"  # induction machine: the filter whose flux and torque are the reference
+    settle = 0.5              # s after the start and after each unobservable span before "observable"
+
+    [monitor]                 # driveobs.monitor.MonitorConfig (threshold, release, tau: the flag)
+    threshold = 6.283185307179586
+    tau = 0.02
+
+    [[filter]]
+    label = "ekf"
+    outputs = ["i_sa", "i_sb", "i_f"]   # measured outputs (default: the model's)
+    Ts = 1e-4
+    q_kind = "discrete"                 # or "continuous" (Q_d = Q Ts)
+    method = "euler"                    # or "rk4"
+    Q = [1.0, 1.0, 1.0, 200.0, 5.0]     # a diagonal, or a full matrix as a list of rows
+    R = [1.0, 1.0, 1.0]
+    P0 = [1.0, 1.0, 1.0, 100.0, 10.0]
+    x0 = { i_sa = "measured", i_sb = "measured", i_f = "measured", omega = 0.0, theta = 0.0 }
+
+    [paper]                   # optional: the paper's own tuning, shown side by side in the summary
+    note = "..."
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import itertools
+import json
+import math
+import os
+import time
+import tomllib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import DriveObsError
+from .estimation import EKFConfig, Estimate, run_ekf, wrap_angle
+from .io import ReadReport, RecordingMapping, read_recording_report
+from .model import Model
+from .recording import Recording
+
+__all__ = [
+    "AnalysisSpec",
+    "EstimateConfig",
+    "EstimateError",
+    "FilterSpec",
+    "add_arguments",
+    "default_config",
+    "estimate",
+    "run",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class EstimateError(DriveObsError):
+    """``driveobs estimate`` was given inconsistent inputs (configuration, recording, model)."""
+
+
+# ---------------------------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class FilterSpec:
+    """One EKF of the configuration (a ``[[filter]]`` table).
+
+    Attributes
+    ----------
+    label
+        Name of the filter (the results folder ``DIR/<label>``).
+    outputs
+        Measured outputs; ``None`` for the model's outputs.
+    Ts
+        Sample time, s.
+    q_kind, method
+        See :class:`~driveobs.estimation.EKFConfig`.
+    Q, R, P0
+        Diagonals (1-D) or full matrices (2-D), as lists.
+    x0
+        Initial estimate: state -> value, or ``"measured"`` (the first sample of the recording's channel of
+        that name).
+    note
+        Free text (e.g. where the tuning comes from).
+    """
+
+    label: str
+    outputs: tuple[str, ...] | None
+    Ts: float
+    q_kind: str
+    method: str
+    Q: tuple[Any, ...]
+    R: tuple[Any, ...]
+    P0: tuple[Any, ...]
+    x0: tuple[tuple[str, float | str], ...]
+    note: str = ""
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "label": self.label,
+            "outputs": list(self.outputs) if self.outputs else None,
+            "Ts": self.Ts,
+            "q_kind": self.q_kind,
+            "method": self.method,
+            "Q": list(self.Q),
+            "R": list(self.R),
+            "P0": list(self.P0),
+            "x0": dict(self.x0),
+            "note": self.note,
+        }
+
+
+@dataclass(frozen=True)
+class AnalysisSpec:
+    """The ``[analysis]`` and ``[monitor]`` tables.
+
+    Attributes
+    ----------
+    window
+        Study window, s, or ``None`` (the whole recording).
+    zoom
+        Zoom window of the synchronous-machine figures, s, or ``None``.
+    reference
+        Induction machine: the label of the filter whose estimates are the reference.
+    settle
+        Time after the start and after each unobservable span before samples count as observable, s.
+    core_level, core_smoothing, core_min_duration
+        The *cores* of the unobservable spans, where the metrics ask "is the error corrected?": the
+        samples where the indicator (``omega - omega_O``, or the IM condition), averaged over a centred
+        window of ``core_smoothing`` s, is below ``core_level`` rad/s in magnitude, for at least
+        ``core_min_duration`` s.
+    monitor
+        Keyword arguments of :class:`driveobs.monitor.MonitorConfig` (without ``Ts``).
+    """
+
+    window: tuple[float, float] | None = None
+    zoom: tuple[float, float] | None = None
+    reference: str | None = None
+    settle: float = 0.5
+    core_level: float = 1.0
+    core_smoothing: float = 0.01
+    core_min_duration: float = 0.1
+    monitor: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EstimateConfig:
+    """A configuration file of ``driveobs estimate`` (see the module docstring).
+
+    Attributes
+    ----------
+    source
+        Where it comes from, for messages.
+    analysis
+        Windows, reference, monitor.
+    filters
+        The EKFs, in order.
+    paper
+        The ``[paper]`` table (the paper's tuning and a note), copied into the summary.
+    machine
+        The ``machine`` key of ``[analysis]`` (the library model the file is written for), or ``None``.
+    """
+
+    source: str
+    analysis: AnalysisSpec
+    filters: tuple[FilterSpec, ...]
+    paper: dict[str, Any] = field(default_factory=dict)
+    machine: str | None = None
+
+    @classmethod
+    def from_toml(cls, text: str, *, source: str = "<config>") -> EstimateConfig:
+        """Parse a configuration file's text (errors name the file and the key)."""
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise EstimateError(f"{source}: not valid TOML ({exc})") from None
+        return _parse_config(data, source)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> EstimateConfig:
+        p = Path(path)
+        if not p.is_file():
+            raise EstimateError(f"{p}: no such configuration file")
+        return cls.from_toml(p.read_text(encoding="utf-8"), source=str(p))
+
+
+def _number(source: str, where: str, value: Any, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+        raise EstimateError(f"{source}: {where}: expected a finite number, got {value!r}")
+    if positive and not float(value) > 0:
+        raise EstimateError(f"{source}: {where}: must be positive, got {value!r}")
+    return float(value)
+
+
+def _span(source: str, where: str, value: Any) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    if not (isinstance(value, list) and len(value) == 2):
+        raise EstimateError(f"{source}: {where}: expected [t0, t1] in s, got {value!r}")
+    a, b = (_number(source, where, v) for v in value)
+    if b <= a:
+        raise EstimateError(f"{source}: {where}: the end {b!r} s is not after the start {a!r} s")
+    return a, b
+
+
+def _check_keys(source: str, where: str, table: Mapping[str, Any], allowed: Sequence[str]) -> None:
+    extra = sorted(set(table) - set(allowed))
+    if extra:
+        raise EstimateError(f"{source}: [{where}] {extra[0]}: unknown key (allowed: {', '.join(allowed)})")
+
+
+def _matrix(source: str, where: str, value: Any) -> tuple[Any, ...]:
+    if not isinstance(value, list) or not value:
+        raise EstimateError(f"{source}: {where}: expected a list (diagonal) or a list of rows, got {value!r}")
+    if all(isinstance(r, list) for r in value):
+        return tuple(tuple(_number(source, where, v) for v in r) for r in value)
+    return tuple(_number(source, where, v) for v in value)
+
+
+_FILTER_KEYS = ("label", "outputs", "Ts", "q_kind", "method", "Q", "R", "P0", "x0", "note")
+
+
+def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
+    _check_keys(source, "top level", data, ("analysis", "monitor", "filter", "paper"))
+    an = data.get("analysis", {})
+    if not isinstance(an, dict):
+        raise EstimateError(f"{source}: [analysis] must be a table")
+    _check_keys(source, "analysis", an, ("machine", "window", "zoom", "reference", "settle", "core_level",
+                                         "core_smoothing", "core_min_duration", "description"))
+    mon = data.get("monitor", {})
+    if not isinstance(mon, dict):
+        raise EstimateError(f"{source}: [monitor] must be a table")
+    allowed_mon = ("derivatives", "omega_c", "zeta", "threshold", "release", "tau")
+    _check_keys(source, "monitor", mon, allowed_mon)
+    analysis = AnalysisSpec(
+        window=_span(source, "[analysis] window", an.get("window")),
+        zoom=_span(source, "[analysis] zoom", an.get("zoom")),
+        reference=an.get("reference"),
+        settle=_number(source, "[analysis] settle", an.get("settle", 0.5)),
+        core_level=_number(source, "[analysis] core_level", an.get("core_level", 1.0), positive=True),
+        core_smoothing=_number(source, "[analysis] core_smoothing", an.get("core_smoothing", 0.01), positive=True),
+        core_min_duration=_number(source, "[analysis] core_min_duration", an.get("core_min_duration", 0.1),
+                                  positive=True),
+        monitor=dict(mon),
+    )
+    filters_data = data.get("filter")
+    if not isinstance(filters_data, list) or not filters_data:
+        raise EstimateError(f"{source}: no [[filter]] table: describe at least one EKF")
+    filters: list[FilterSpec] = []
+    for k, f in enumerate(filters_data):
+        where = f"[[filter]] #{k + 1}"
+        if not isinstance(f, dict):
+            raise EstimateError(f"{source}: {where} must be a table")
+        _check_keys(source, where, f, _FILTER_KEYS)
+        label = f.get("label")
+        if not isinstance(label, str) or not label or "/" in label or label.startswith("."):
+            raise EstimateError(f"{source}: {where} label: expected a name usable as a folder, got {label!r}")
+        where = f"[[filter]] {label!r}"
+        if any(x.label == label for x in filters):
+            raise EstimateError(f"{source}: {where}: two filters have this label")
+        for key in ("Ts", "Q", "R", "P0", "x0"):
+            if key not in f:
+                raise EstimateError(f"{source}: {where} {key}: missing")
+        outputs = f.get("outputs")
+        good = isinstance(outputs, list) and outputs and all(isinstance(o, str) for o in outputs)
+        if outputs is not None and not good:
+            raise EstimateError(f"{source}: {where} outputs: expected a list of output names, got {outputs!r}")
+        x0 = f["x0"]
+        if isinstance(x0, list):
+            x0_items: list[tuple[str, float | str]] = [(f"#{j}", _number(source, f"{where} x0", v)) for j, v in
+                                                       enumerate(x0)]  # fmt: skip
+        elif isinstance(x0, dict):
+            x0_items = []
+            for name, v in x0.items():
+                if v == "measured":
+                    x0_items.append((name, "measured"))
+                else:
+                    x0_items.append((name, _number(source, f"{where} x0.{name}", v)))
+        else:
+            raise EstimateError(f"{source}: {where} x0: expected a list (state order) or a table state = value")
+        q_kind = f.get("q_kind", "discrete")
+        method = f.get("method", "euler")
+        if q_kind not in ("discrete", "continuous"):
+            raise EstimateError(f"{source}: {where} q_kind: 'discrete' or 'continuous', got {q_kind!r}")
+        if method not in ("euler", "rk4"):
+            raise EstimateError(f"{source}: {where} method: 'euler' or 'rk4', got {method!r}")
+        filters.append(FilterSpec(
+            label=label,
+            outputs=tuple(outputs) if outputs else None,
+            Ts=_number(source, f"{where} Ts", f["Ts"], positive=True),
+            q_kind=q_kind,
+            method=method,
+            Q=_matrix(source, f"{where} Q", f["Q"]),
+            R=_matrix(source, f"{where} R", f["R"]),
+            P0=_matrix(source, f"{where} P0", f["P0"]),
+            x0=tuple(x0_items),
+            note=str(f.get("note", "")),
+        ))  # fmt: skip
+    if analysis.reference is not None and analysis.reference not in [f.label for f in filters]:
+        raise EstimateError(f"{source}: [analysis] reference: no filter labelled {analysis.reference!r} "
+                            f"(filters: {', '.join(f.label for f in filters)})")  # fmt: skip
+    paper = data.get("paper", {})
+    if not isinstance(paper, dict):
+        raise EstimateError(f"{source}: [paper] must be a table")
+    machine = an.get("machine")
+    return EstimateConfig(source, analysis, tuple(filters), dict(paper), machine if isinstance(machine, str) else None)
+
+
+# ---------------------------------------------------------------------------------------------- defaults
+#: the paper's section-6 tunings, verbatim
+PAPER_WRSM = {"Ts": 1e-4, "Q": [1e10, 1e10, 0.02, 2.0, 1e-8], "R": [1e8, 1e8, 1.0]}
+PAPER_IM = {"Ts": 5e-5, "Q": [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4], "R_with_speed": [1e10, 1e10, 1e5],
+            "R_without_speed": [1e10, 1e10]}  # fmt: skip
+
+_WRSM_DEFAULT = """
+[analysis]
+machine = "wrsm"
+zoom = [5.0, 7.0]          # the paper's zoom around the standstill at t = 6 s
+settle = 0.5               # s after the start and after an unobservable span before "observable"
+core_level = 1.0           # rad/s: |omega - omega_O| (10 ms average) below it is the core of a span
+core_smoothing = 0.01
+core_min_duration = 0.1
+
+[monitor]                  # driveobs.monitor: causal derivative filter, flag below 2 pi rad/s (RMS, 20 ms)
+derivatives = "filter"
+threshold = 6.283185307179586
+tau = 0.02
+
+[[filter]]
+label = "ekf"
+outputs = ["i_sa", "i_sb", "i_f"]
+Ts = 1e-4
+q_kind = "discrete"
+method = "euler"
+Q = [1.0, 1.0, 1.0, 200.0, 5.0]
+R = [1.0, 1.0, 1.0]
+P0 = [1.0, 1.0, 1.0, 100.0, 10.0]
+x0 = { i_sa = "measured", i_sb = "measured", i_f = "measured", omega = "measured", theta = 0.0 }
+note = "the paper's section-5.1 tuning (the section-6.1 one is in [paper] and wrsm-6.1-paper.toml)"
+
+[paper]
+section = "6.1"
+Ts = 1e-4
+Q = [1e10, 1e10, 0.02, 2.0, 1e-8]
+R = [1e8, 1e8, 1.0]
+note = "the paper's section-6.1 tuning; in SI units its Q/R ratios leave the speed and position almost uncorrected"
+"""
+
+_IM_DEFAULT = """
+[analysis]
+machine = "im"
+window = [5.0, 15.0]
+reference = "with-speed"
+settle = 0.75              # s after the start and after a zero-frequency span before "observable"
+core_level = 1.0           # rad/s: |d/dt arctan(tau_r omega_e) + omega_s| (50 ms average) below it is a core
+core_smoothing = 0.05
+core_min_duration = 0.1
+
+[monitor]                  # driveobs.monitor: derivatives from the model (the EKF's states), flag below 2 pi
+derivatives = "model"
+threshold = 6.283185307179586
+tau = 0.02
+
+[[filter]]
+label = "with-speed"
+outputs = ["i_sa", "i_sb", "omega_e"]
+Ts = 5e-5
+q_kind = "discrete"
+method = "euler"
+Q = [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4]
+R = [1e10, 1e10, 1e5]
+P0 = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]
+x0 = [0.0, 0.0, -0.02, -0.02, 50.0, 5.0]
+note = "the paper's section-6.2 tuning; x0 and P0 of section 5.2"
+
+[[filter]]
+label = "without-speed"
+outputs = ["i_sa", "i_sb"]
+Ts = 5e-5
+q_kind = "discrete"
+method = "euler"
+Q = [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4]
+R = [1e10, 1e10]
+P0 = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]
+x0 = [0.0, 0.0, -0.02, -0.02, 50.0, 5.0]
+note = "the paper's section-6.2 tuning; x0 and P0 of section 5.2"
+
+[paper]
+section = "6.2"
+note = "the tuning above is the paper's, verbatim"
+"""
+
+
+def default_config(machine: str) -> EstimateConfig:
+    """The built-in configuration of ``driveobs estimate --machine wrsm|im`` without ``--config``.
+
+    WRSM: the paper's section-5.1 tuning of the same EKF at the section-6.1 sample time (the section-6.1
+    matrices are kept in ``[paper]``; ``examples/configs/wrsm-6.1-paper.toml`` runs them). IM: the paper's
+    section-6.2 tuning and study window.
+    """
+    key = machine.strip().lower().replace("-", "_")
+    if key in ("wrsm",):
+        return EstimateConfig.from_toml(_WRSM_DEFAULT, source="built-in configuration for wrsm")
+    if key in ("im", "im_speed"):
+        return EstimateConfig.from_toml(_IM_DEFAULT, source="built-in configuration for im")
+    raise EstimateError(f"no built-in configuration for the machine {machine!r} (there is one for wrsm and im): "
+                        "give --config EKF.toml")  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------- stages
+def _peak_rss() -> int | None:
+    """Peak resident memory of this process since the last reset, bytes (Linux ``VmHWM``)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def _reset_peak() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w", encoding="ascii") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+class _Stages:
+    """Wall time and peak memory of each stage of a run (the peak is per stage where Linux lets us reset it)."""
+
+    def __init__(self) -> None:
+        self.items: list[dict[str, Any]] = []
+
+    @contextmanager
+    def __call__(self, name: str) -> Iterator[None]:
+        reset = _reset_peak()
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            peak = _peak_rss()
+            self.items.append({"stage": name, "wall_s": time.perf_counter() - t0,
+                               "peak_rss_bytes": peak, "peak_is_per_stage": reset})  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------- running
+@dataclass(frozen=True, eq=False)
+class _Filter:
+    spec: FilterSpec
+    model: Model
+    config: EKFConfig
+
+
+def _filter_model(base: Model, spec: FilterSpec, source: str) -> Model:
+    if spec.outputs is None or tuple(spec.outputs) == base.output_names:
+        return base
+    for o in spec.outputs:
+        if o not in base.output_names and o not in base.state_names:
+            raise EstimateError(f"{source}: [[filter]] {spec.label!r} outputs: {o!r} is neither an output nor a state "
+                                f"of model {base.name!r} (outputs {', '.join(base.output_names)}; states "
+                                f"{', '.join(base.state_names)})")  # fmt: skip
+    exprs = {o: next((str(x.expr) for x in base.outputs if x.name == o), o) for o in spec.outputs}
+    return base.with_outputs(exprs, replace_all=True, name=f"{base.name}[{','.join(spec.outputs)}]")
+
+
+def _x0(spec: FilterSpec, model: Model, rec: Recording, source: str) -> list[float]:
+    names = model.state_names
+    items = dict(spec.x0)
+    if all(k.startswith("#") for k in items):
+        if len(items) != len(names):
+            raise EstimateError(f"{source}: [[filter]] {spec.label!r} x0: {len(items)} values, the model has "
+                                f"{len(names)} states ({', '.join(names)})")  # fmt: skip
+        return [float(v) for v in items.values()]  # type: ignore[arg-type]
+    unknown = [k for k in items if k not in names]
+    if unknown:
+        raise EstimateError(f"{source}: [[filter]] {spec.label!r} x0: {unknown[0]!r} is not a state of "
+                            f"{model.name!r} ({', '.join(names)})")  # fmt: skip
+    missing = [n for n in names if n not in items]
+    if missing:
+        raise EstimateError(f"{source}: [[filter]] {spec.label!r} x0: no value for the state {missing[0]!r}")
+    out = []
+    for n in names:
+        v = items[n]
+        if v == "measured":
+            if n not in rec:
+                raise EstimateError(f"{source}: [[filter]] {spec.label!r} x0.{n} = \"measured\", but the recording "
+                                    f"has no channel {n!r} (it has {', '.join(rec.names)})")  # fmt: skip
+            out.append(float(rec[n][0]))
+        else:
+            out.append(float(v))
+    return out
+
+
+def _matrix_value(values: tuple[Any, ...]) -> Any:
+    return [list(r) for r in values] if values and isinstance(values[0], tuple) else list(values)
+
+
+def _prepare(base: Model, config: EstimateConfig, rec: Recording, report: ReadReport | None) -> list[_Filter]:
+    models = [_filter_model(base, spec, config.source) for spec in config.filters]
+    _check_channels(rec, list(zip(config.filters, models, strict=True)), report)
+    out = []
+    for spec, model in zip(config.filters, models, strict=True):
+        where = f"{config.source}: [[filter]] {spec.label!r}"
+        x0 = _x0(spec, model, rec, config.source)
+        try:
+            cfg = EKFConfig(Q=_matrix_value(spec.Q), R=_matrix_value(spec.R), P0=_matrix_value(spec.P0), x0=x0,
+                            Ts=spec.Ts, q_kind=spec.q_kind, method=spec.method, label=spec.label)  # type: ignore[arg-type]  # fmt: skip
+        except DriveObsError as exc:
+            raise EstimateError(f"{where}: {exc}") from None
+        n, ny = len(model.state_names), len(model.output_names)
+        if cfg.x0.shape[0] != n or cfg.Q.shape != (n, n) or cfg.P0.shape != (n, n) or cfg.R.shape != (ny, ny):
+            raise EstimateError(f"{where}: Q and P0 must be {n} x {n} and x0 {n} long (states "
+                                f"{', '.join(model.state_names)}), R {ny} x {ny} (outputs "
+                                f"{', '.join(model.output_names)}); got Q {cfg.Q.shape[0]}, P0 {cfg.P0.shape[0]}, "
+                                f"x0 {cfg.x0.shape[0]}, R {cfg.R.shape[0]}")  # fmt: skip
+        out.append(_Filter(spec, model, cfg))
+    return out
+
+
+def _check_channels(rec: Recording, filters: Sequence[tuple[FilterSpec, Model]], report: ReadReport | None) -> None:
+    src = report.path if report else "the recording"
+    for spec, model in filters:
+        for kind, names, vars_ in (("input", model.input_names, model.inputs), ("output", model.output_names, None)):
+            for k, name in enumerate(names):
+                if name not in rec:
+                    raise EstimateError(f"{src}: no channel {name!r} ({kind} of the model {model.name!r} used by "
+                                        f"filter {spec.label!r}); the recording has {', '.join(rec.names)}: "
+                                        "map it in the mapping file")  # fmt: skip
+                want = vars_[k].unit if vars_ is not None else model.outputs[k].unit
+                have = rec.unit(name)
+                if want and have and want != have:
+                    raise EstimateError(f"{src}: channel {name!r} is in {have!r}, but the {kind} {name!r} of model "
+                                        f"{model.name!r} is in {want!r}: check the mapping's unit")  # fmt: skip
+
+
+def _sample_time(rec: Recording) -> float:
+    ts = rec.metadata.get("Ts")
+    if isinstance(ts, (int, float)) and math.isfinite(float(ts)) and ts > 0:
+        return float(ts)
+    if len(rec) < 2:
+        raise EstimateError("the recording has a single sample")
+    return float(np.median(np.diff(rec.t)))
+
+
+def _regular(rec: Recording, Ts: float) -> Recording:
+    """The recording on the grid ``t_0 + k Ts`` (the channels are shared, not copied)."""
+    t = rec.t[0] + np.arange(len(rec), dtype=np.float64) * Ts
+    return Recording.adopt(t, dict(rec.channels), dict(rec.units), dict(rec.metadata))
+
+
+def _stack(rec: Recording, names: Sequence[str]) -> FloatArray:
+    out = np.empty((len(rec), len(names)), dtype=np.float64)
+    for j, n in enumerate(names):
+        out[:, j] = rec[n]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- metrics
+def _clip_window(span: tuple[float, float] | None, t: FloatArray, what: str, notes: list[str]) -> tuple[float, float]:
+    lo, hi = float(t[0]), float(t[-1])
+    if span is None:
+        return lo, hi
+    a, b = span
+    if b < lo or a > hi:
+        raise EstimateError(f"the {what} [{a:g}, {b:g}] s does not meet the recording, which spans [{lo:g}, {hi:g}] s; "
+                            f"set [analysis] {what} in the configuration or --{what} T0 T1")  # fmt: skip
+    if a < lo or b > hi:
+        notes.append(f"the {what} [{a:g}, {b:g}] s is clipped to the recording: [{max(a, lo):g}, {min(b, hi):g}] s")
+    return max(a, lo), min(b, hi)
+
+
+def _rms(v: FloatArray) -> float | None:
+    v = v[np.isfinite(v)]
+    return float(np.sqrt(np.mean(v * v))) if v.size else None
+
+
+def _max_abs(v: FloatArray) -> float | None:
+    v = v[np.isfinite(v)]
+    return float(np.max(np.abs(v))) if v.size else None
+
+
+def _observable_mask(t: FloatArray, spans: Sequence[tuple[float, float]], settle: float, window: tuple[float, float]
+                     ) -> NDArray[np.bool_]:  # fmt: skip
+    """Samples in ``window``, out of every span, at least ``settle`` after the start and after every span."""
+    mask = (t >= window[0]) & (t <= window[1]) & (t >= t[0] + settle)
+    for a, b in spans:
+        mask &= ~((t >= a) & (t <= b + settle))
+    return mask
+
+
+def _cores(t: FloatArray, q: FloatArray, spec: AnalysisSpec, window: tuple[float, float]) -> list[tuple[float, float]]:
+    """Spans where ``|q|`` averaged over ``spec.core_smoothing`` s is below ``spec.core_level``, at least
+    ``spec.core_min_duration`` long, within ``window`` (see :class:`AnalysisSpec`)."""
+    n = t.size
+    Ts = float(t[1] - t[0])
+    h = max(0, round(spec.core_smoothing / Ts / 2))
+    qq = np.nan_to_num(np.asarray(q, dtype=np.float64), nan=0.0)
+    c = np.concatenate([[0.0], np.cumsum(qq)])
+    lo = np.clip(np.arange(n) - h, 0, n)
+    hi = np.clip(np.arange(n) + h + 1, 0, n)
+    mean = (c[hi] - c[lo]) / (hi - lo)
+    below = (np.abs(mean) < spec.core_level) & (t >= window[0]) & (t <= window[1])
+    edges = np.diff(np.concatenate([[0], below.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends, strict=True)
+            if t[b] - t[a] >= spec.core_min_duration]  # fmt: skip
+
+
+def _span_mask(t: FloatArray, a: float, b: float) -> NDArray[np.bool_]:
+    return (t >= a) & (t <= b)
+
+
+def _value_at(t: FloatArray, v: FloatArray, at: float) -> float:
+    k = int(np.clip(np.searchsorted(t, at), 0, t.size - 1))
+    return float(v[k])
+
+
+# ---------------------------------------------------------------------------------------------- writing
+def _write_parquet(path: Path, t: FloatArray, columns: Mapping[str, FloatArray], units: Mapping[str, str],
+                   metadata: Mapping[str, Any], chunk: int = 1 << 20) -> Path:  # fmt: skip
+    """A table ``t`` + columns as Parquet, in row groups of ``chunk`` rows (bounded memory), atomically; units
+    and metadata in the schema metadata (readable by :meth:`Recording.load_parquet` when finite)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .io.base import atomic_target
+
+    names = ["t", *columns]
+    schema = pa.schema([(n, pa.float64()) for n in names]).with_metadata({
+        b"driveobs.format": b"driveobs.recording/1",
+        b"driveobs.units": json.dumps({"t": "s", **{k: units.get(k, "") for k in columns}}).encode(),
+        b"driveobs.metadata": json.dumps(_clean(metadata), allow_nan=False).encode(),
+    })  # fmt: skip
+    arrays = [t, *columns.values()]
+    with atomic_target(path) as tmp:
+        writer = pq.ParquetWriter(str(tmp), schema, compression="snappy", use_dictionary=False)
+        try:
+            for r0 in range(0, t.shape[0], chunk):
+                batch = [pa.array(np.ascontiguousarray(a[r0 : r0 + chunk])) for a in arrays]
+                writer.write_table(pa.Table.from_arrays(batch, schema=schema))
+        finally:
+            writer.close()
+    return path
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe copy: non-finite floats become None, numpy scalars plain numbers."""
+    if isinstance(value, Mapping):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def _write_json(path: Path, data: Any) -> Path:
+    from .io.base import atomic_target
+
+    text = json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"
+    with atomic_target(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------------------------------- figures
+_MAX_POINTS = 6000
+
+
+def _decimate(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Min/max envelope in ``_MAX_POINTS / 2`` bins (the same picture at the figure's resolution)."""
+    n = y.size
+    if n <= _MAX_POINTS or not np.isfinite(y).all():
+        step = max(1, n // (4 * _MAX_POINTS))
+        return t[::step], y[::step]
+    bins = _MAX_POINTS // 2
+    width = n // bins
+    used = bins * width
+    blocks = y[:used].reshape(bins, width)
+    base = np.arange(bins) * width
+    keep = np.unique(np.concatenate([[0], base + np.argmin(blocks, axis=1), base + np.argmax(blocks, axis=1),
+                                     np.arange(used, n), [n - 1]]))  # fmt: skip
+    return t[keep], y[keep]
+
+
+def _wrapped_line(t: FloatArray, y: FloatArray, wrap: bool = True) -> tuple[FloatArray, FloatArray]:
+    """An angle (in [0, 2 pi) with ``wrap``) with breaks (NaN) where it jumps by more than pi."""
+    w = np.mod(y, 2 * math.pi) if wrap else y
+    step = max(1, w.size // (8 * _MAX_POINTS))
+    t, w = t[::step], w[::step]
+    jumps = np.flatnonzero(np.abs(np.diff(w)) > math.pi)
+    return np.insert(t, jumps + 1, np.nan), np.insert(w, jumps + 1, np.nan)
+
+
+@dataclass(frozen=True)
+class _Line:
+    t: FloatArray
+    y: FloatArray
+    label: str
+    colour: str
+    style: str = "-"
+    width: float = 1.1
+    wrapped: bool = False
+    breaks: bool = False
+    zorder: float = 2.0
+
+
+def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]], span: tuple[float, float],
+            shade: Sequence[tuple[float, float]] = (), shade_label: str = "") -> Path:  # fmt: skip
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .io.base import atomic_target
+
+    n = len(panels)
+    fig = Figure(figsize=(12.5, 1.2 + 2.6 * n), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+    for ax, (ylabel, lines) in zip(axes, panels, strict=True):
+        for ln in lines:
+            sel = (ln.t >= span[0]) & (ln.t <= span[1])
+            if ln.wrapped or ln.breaks:
+                x, y = _wrapped_line(ln.t[sel], ln.y[sel], wrap=ln.wrapped)
+            else:
+                x, y = _decimate(ln.t[sel], ln.y[sel])
+            ax.plot(x, y, color=ln.colour, linestyle=ln.style, linewidth=ln.width, label=ln.label, zorder=ln.zorder)
+        for k, (a, b) in enumerate(shade):
+            if b >= span[0] and a <= span[1]:
+                ax.axvspan(a, b, color="gold", alpha=0.25, linewidth=0, zorder=0,
+                           label=shade_label if k == 0 and shade_label else None)  # fmt: skip
+        ax.axhline(0.0, color="0.6", linewidth=0.5)
+        ax.set_xlim(*span)
+        ax.set_ylabel(ylabel)
+        ax.set_xlabel(r"time $t$ (s)")
+        ax.grid(True, linewidth=0.4, alpha=0.6)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, framealpha=0.9, borderaxespad=0.0)
+    fig.suptitle(title, fontsize=11)
+    with atomic_target(path) as tmp:
+        fig.savefig(str(tmp), format="png")
+    return path
+
+
+def _draw(path: Path, *, title: str, panels: Sequence[tuple[str, Sequence[_Line]]], span: tuple[float, float],
+          shade: Sequence[tuple[float, float]], shade_label: str) -> Path:  # fmt: skip
+    return _figure(path, title, panels, span, shade, shade_label)
+
+
+# ---------------------------------------------------------------------------------------------- analysis
+@dataclass
+class _Run:
+    """Everything computed before anything is written."""
+
+    rec: Recording
+    report: ReadReport | None
+    filters: list[_Filter]
+    estimates: dict[str, Estimate]
+    kind: str
+    indicators: dict[str, dict[str, FloatArray]]
+    indicator_units: dict[str, str]
+    flags: dict[str, Any]
+    summary: dict[str, Any]
+    figures: list[tuple[str, Callable[[Path], Path]]]
+
+
+def _machine_kind(model: Model) -> str:
+    names = set(model.state_names)
+    if {"i_sa", "i_sb", "omega", "theta"} <= names:
+        return "synchronous"
+    if {"i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e"} <= names:
+        return "induction"
+    return "generic"
+
+
+def _monitor_config(config: EstimateConfig, Ts: float) -> Any:
+    from .monitor import MonitorConfig
+
+    try:
+        return MonitorConfig(Ts=Ts, **config.analysis.monitor)
+    except (TypeError, DriveObsError) as exc:
+        raise EstimateError(f"{config.source}: [monitor]: {exc}") from None
+
+
+def _spans_in(spans: Sequence[Sequence[float]], window: tuple[float, float]) -> list[tuple[float, float]]:
+    return [(float(a), float(b)) for a, b in spans if b >= window[0] and a <= window[1]]
+
+
+def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float], zoom: tuple[float, float] | None,
+                 Ts: float) -> None:  # fmt: skip
+    from .monitor import monitor_recording
+
+    rec, t = run.rec, run.rec.t
+    est = run.estimates
+    base_model = run.filters[0].model
+    mcfg = _monitor_config(config, Ts)
+    measured = all(s in rec for s in base_model.state_names)
+    units = {"theta": "rad", "omega": "rad/s"}
+    if measured:
+        res = monitor_recording(rec, base_model, mcfg)
+        run.indicators["measured"] = res.indicators
+        run.indicator_units.update(res.units)
+        run.flags["measured"] = res.summary
+    for f in run.filters:
+        res = monitor_recording(rec, f.model, mcfg, estimate=est[f.spec.label])
+        run.indicators[f.spec.label] = res.indicators
+        run.indicator_units.update(res.units)
+        run.flags[f.spec.label] = res.summary
+    source = "measured" if measured else run.filters[0].spec.label
+    spans = _spans_in(run.flags[source]["spans"], window)
+    q = run.indicators[source]["omega_minus_omega_O"]
+    cores = _cores(t, q, config.analysis, window)
+    metrics: dict[str, Any] = {"indicator_source": source, "unobservable_spans": [list(s) for s in spans],
+                               "unobservable_cores": [list(c) for c in cores]}  # fmt: skip
+    per_filter: dict[str, Any] = {}
+    have_ref = "theta" in rec and "omega" in rec
+    for f in run.filters:
+        e = est[f.spec.label]
+        if not have_ref:
+            continue
+        e_th = wrap_angle(e.state("theta") - rec["theta"])
+        e_w = e.state("omega") - rec["omega"]
+        inw = (t >= window[0]) & (t <= window[1])
+        obs = _observable_mask(t, spans, config.analysis.settle, window)
+        out: dict[str, Any] = {
+            "window": {"t": list(window), "theta_error_rms": _rms(e_th[inw]), "theta_error_max": _max_abs(e_th[inw]),
+                       "omega_error_rms": _rms(e_w[inw]), "omega_error_max": _max_abs(e_w[inw])},
+            "observable": {"theta_error_rms": _rms(e_th[obs]), "omega_error_rms": _rms(e_w[obs]),
+                           "samples": int(obs.sum())},
+        }  # fmt: skip
+        span_rows = []
+        for a, b in cores:
+            sm = _span_mask(t, a, b)
+            th0, th1 = _value_at(t, e_th, a), _value_at(t, e_th, b)
+            span_rows.append({
+                "t": [a, b], "duration": b - a,
+                "theta_error_start": th0, "theta_error_end": th1,
+                "theta_error_change": float(wrap_angle(np.array(th1 - th0))),
+                "theta_error_mean_abs": float(np.mean(np.abs(e_th[sm]))),
+                "theta_error_min_abs": float(np.min(np.abs(e_th[sm]))),
+                "omega_error_rms": _rms(e_w[sm]),
+                "omega_minus_omega_O_rms": _rms(q[sm]),
+            })  # fmt: skip
+        out["unobservable_cores"] = span_rows
+        # does the position error follow omega - omega_O? RMS of the error binned by |omega - omega_O|
+        edges = [0.0, 2.0, 10.0, 30.0, math.inf]
+        aq = np.abs(q)
+        settled = inw & (t >= t[0] + config.analysis.settle)
+        bins = []
+        for lo, hi in itertools.pairwise(edges):
+            sel = settled & (aq >= lo) & (aq < hi)
+            bins.append({"abs_omega_minus_omega_O": [lo, hi if math.isfinite(hi) else None],
+                         "samples": int(sel.sum()), "theta_error_rms": _rms(e_th[sel]),
+                         "omega_error_rms": _rms(e_w[sel])})  # fmt: skip
+        out["theta_error_by_relative_speed"] = bins
+        if zoom is not None:
+            zm = (t >= zoom[0]) & (t <= zoom[1])
+            out["zoom"] = {"t": list(zoom), "theta_error_rms": _rms(e_th[zm]), "theta_error_max": _max_abs(e_th[zm]),
+                           "omega_error_rms": _rms(e_w[zm]),
+                           "omega_minus_omega_O_rms": _rms(q[zm])}  # fmt: skip
+        per_filter[f.spec.label] = out
+    metrics["filters"] = per_filter
+    run.summary["metrics"] = metrics
+
+    # figures (the paper's figures omega_est_exp_wrsm, theta_exp_wrsm, theta_er_exp_wrsm, omega_o_exp_wrsm and
+    # the zoom omega_er_exp_6_wrsm, theta_er_exp_6_wrsm, omega_o_6_wrsm; plus the dq currents i_dqf_exp_wrsm)
+    colours = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
+
+    def lines_speed() -> list[_Line]:
+        out = [_Line(t, rec["omega"], r"$\omega$ measured", "black", width=1.4)] if "omega" in rec else []
+        out += [_Line(t, est[f.spec.label].state("omega"), rf"$\hat\omega$ ({f.spec.label})", colours[k % 4], "--")
+                for k, f in enumerate(run.filters)]  # fmt: skip
+        return out
+
+    def lines_theta() -> list[_Line]:
+        if "theta" not in rec:
+            return [_Line(t, est[f.spec.label].state("theta"), rf"$\hat\theta$ ({f.spec.label})", colours[k % 4], "--",
+                          wrapped=True) for k, f in enumerate(run.filters)]  # fmt: skip
+        shown = np.mod(rec["theta"], 2 * math.pi)
+        out = [_Line(t, shown, r"$\theta$ measured", "black", width=1.4, breaks=True)]
+        # each estimate is drawn as the same angle taken within pi of the measured one (no wrap noise)
+        out += [_Line(t, shown + wrap_angle(est[f.spec.label].state("theta") - rec["theta"]),
+                      rf"$\hat\theta$ ({f.spec.label}), within $\pi$ of the measured", colours[k % 4], "--",
+                      breaks=True) for k, f in enumerate(run.filters)]  # fmt: skip
+        return out
+
+    def lines_error(state: str, symbol: str) -> list[_Line]:
+        if state not in rec:
+            return []
+        out = []
+        for k, f in enumerate(run.filters):
+            err = est[f.spec.label].state(state) - rec[state]
+            if state == "theta":
+                err = wrap_angle(err)
+            out.append(_Line(t, err, rf"{symbol} error ({f.spec.label})", colours[k % 4]))
+        return out
+
+    def lines_q() -> list[_Line]:
+        out = []
+        for k, f in enumerate(run.filters):
+            out.append(_Line(t, run.indicators[f.spec.label]["omega_minus_omega_O"],
+                             rf"$\hat\omega - \hat\omega_\mathcal{{O}}$ ({f.spec.label} estimates)", colours[k % 4],
+                             "-", width=0.6))  # fmt: skip
+        if measured:
+            out.append(_Line(t, run.indicators["measured"]["omega_minus_omega_O"],
+                             r"$\omega - \omega_\mathcal{O}$ (measured signals)", "black", width=1.0,
+                             zorder=3.0))  # fmt: skip
+        return out
+
+    shade_label = "observability not guaranteed (monitor flag)"
+    ylab_w, ylab_th = r"speed $\omega$ (rad/s, electrical)", r"position $\theta$ (rad, electrical, mod $2\pi$)"
+    ylab_eth, ylab_ew = r"position error $\hat\theta - \theta$ (rad)", r"speed error $\hat\omega - \omega$ (rad/s)"
+    ylab_q = r"$\omega - \omega_\mathcal{O}$ (rad/s)"
+    figs: list[tuple[str, Callable[[Path], Path]]] = []
+
+    def add(name: str, title: str, panels: list[tuple[str, list[_Line]]], span: tuple[float, float]) -> None:
+        panels = [p for p in panels if p[1]]
+        if panels:
+            figs.append((name, functools.partial(_draw, title=title, panels=panels, span=span, shade=spans,
+                                                 shade_label=shade_label)))  # fmt: skip
+
+    if measured:
+        i_d = run.indicators["measured"]["i_sd"]
+        i_q = run.indicators["measured"]["i_sq"]
+        cur = [_Line(t, i_d, r"$i_{sd}$", "tab:blue"), _Line(t, i_q, r"$i_{sq}$", "tab:orange")]
+        if "i_f" in rec:
+            cur.append(_Line(t, rec["i_f"], r"$i_f$", "tab:green"))
+        add("currents_dq", "Measured currents in the dq frame (measured position; paper figure i_dqf_exp_wrsm)",
+            [(r"current (A)", cur)], window)
+    add("speed", "Rotor speed, measured and estimated (paper figure omega_est_exp_wrsm)",
+        [(ylab_w, lines_speed())], window)
+    add("position", "Rotor position, measured and estimated (paper figure theta_exp_wrsm)",
+        [(ylab_th, lines_theta())], window)
+    add("position_error", "Position estimation error (paper figure theta_er_exp_wrsm)",
+        [(ylab_eth, lines_error("theta", r"$\theta$"))], window)
+    add("omega_minus_omega_O", "Rotor speed minus the observability vector's (paper figure omega_o_exp_wrsm)",
+        [(ylab_q, lines_q())], window)
+    if zoom is not None:
+        z = f"[{zoom[0]:g} s, {zoom[1]:g} s]"
+        add("zoom_speed_error", f"Speed estimation error on {z} (paper figure omega_er_exp_6_wrsm)",
+            [(ylab_ew, lines_error("omega", r"$\omega$"))], zoom)
+        add("zoom_position_error", f"Position estimation error on {z} (paper figure theta_er_exp_6_wrsm)",
+            [(ylab_eth, lines_error("theta", r"$\theta$"))], zoom)
+        add("zoom_omega_minus_omega_O", f"Rotor speed minus the observability vector's on {z} (paper figure "
+            "omega_o_6_wrsm)", [(ylab_q, lines_q())], zoom)
+        add("zoom", f"Estimation errors and omega - omega_O on {z} (the paper's figure on [5 s, 7 s])",
+            [(ylab_ew, lines_error("omega", r"$\omega$")), (ylab_eth, lines_error("theta", r"$\theta$")),
+             (ylab_q, lines_q())], zoom)  # fmt: skip
+    run.figures.extend(figs)
+    run.summary["units"] = units
+
+
+def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], Ts: float) -> None:
+    from .monitor import monitor_recording
+
+    rec, t = run.rec, run.rec.t
+    est = run.estimates
+    ref = config.analysis.reference or run.filters[0].spec.label
+    if ref not in est:
+        raise EstimateError(f"{config.source}: [analysis] reference {ref!r} is not a filter")
+    mcfg = _monitor_config(config, Ts)
+    # the reference: every indicator of the monitor and its flag; the other filters: the condition of
+    # eq. cond_obsv_im and its parts (the monitor costs about 1 us per sample, the parts a fifth of it)
+    ref_filter = next(f for f in run.filters if f.spec.label == ref)
+    res = monitor_recording(rec, ref_filter.model, mcfg, estimate=est[ref], determinant=False)
+    run.indicators[ref] = res.indicators
+    run.indicator_units.update(res.units)
+    run.flags[ref] = res.summary
+    for f in run.filters:
+        if f.spec.label != ref:
+            run.indicators[f.spec.label] = _im_condition(f.model, est[f.spec.label], rec)
+    spans = _spans_in(run.flags[ref]["spans"], window)
+    cores = _cores(t, run.indicators[ref]["condition"], config.analysis, window)
+    r = est[ref]
+    names = ("psi_ra", "psi_rb", "omega_e", "T_r")
+    psi_ref = np.hypot(r.state("psi_ra"), r.state("psi_rb"))
+    inw = (t >= window[0]) & (t <= window[1])
+    obs = _observable_mask(t, spans, config.analysis.settle, window)
+    metrics: dict[str, Any] = {"reference": ref, "indicator_source": ref,
+                               "zero_frequency_spans": [list(s) for s in spans],
+                               "zero_frequency_cores": [list(c) for c in cores],
+                               "observable_samples": int(obs.sum())}  # fmt: skip
+    per: dict[str, Any] = {}
+    for f in run.filters:
+        lab = f.spec.label
+        e = est[lab]
+        d = {n: e.state(n) - r.state(n) for n in names}
+        d["psi_r"] = np.hypot(e.state("psi_ra"), e.state("psi_rb")) - psi_ref
+        d["psi_r_vector"] = np.hypot(d["psi_ra"], d["psi_rb"])
+        out: dict[str, Any] = {"window": {n: _rms(v[inw]) for n, v in d.items()},
+                               "observable": {n: _rms(v[obs]) for n, v in d.items()}}  # fmt: skip
+        out["zero_frequency_cores"] = [{"t": [a, b], **{n: _rms(v[_span_mask(t, a, b)]) for n, v in d.items()}}
+                                       for a, b in cores]  # fmt: skip
+        if "omega_e" in rec:
+            ew = e.state("omega_e") - rec["omega_e"]
+            out["omega_e_error_vs_measured"] = {"window": _rms(ew[inw]), "observable": _rms(ew[obs])}
+        per[lab] = out
+    metrics["difference_to_reference"] = per
+    metrics["units"] = {"psi_ra": "Wb", "psi_rb": "Wb", "psi_r": "Wb", "psi_r_vector": "Wb", "omega_e": "rad/s",
+                        "T_r": "N m"}
+    metrics["meaning"] = ("RMS of (estimate - reference estimate); psi_r: difference of the flux magnitudes, "
+                          "psi_r_vector: magnitude of the flux vectors' difference")
+    run.summary["metrics"] = metrics
+
+    colours = {f.spec.label: c for f, c in zip(run.filters, ["tab:blue", "tab:red", "tab:green", "tab:purple"])}
+    styles = {f.spec.label: s for f, s in zip(run.filters, ["-", "--", ":", "-."])}
+
+    def state_lines(name: str, symbol: str, measured: bool = False) -> list[_Line]:
+        out = [_Line(t, rec[name], rf"{symbol} measured", "black", width=1.4)] if measured and name in rec else []
+        out += [_Line(t, est[f.spec.label].state(name), rf"$\hat{{{symbol.strip('$')}}}$ ({f.spec.label})",
+                      colours[f.spec.label], styles[f.spec.label]) for f in run.filters]  # fmt: skip
+        return out
+
+    shade_label = "observability not guaranteed (monitor flag, reference estimates)"
+    figs: list[tuple[str, Callable[[Path], Path]]] = []
+
+    def add(name: str, title: str, panels: list[tuple[str, list[_Line]]]) -> None:
+        panels = [p for p in panels if p[1]]
+        if panels:
+            figs.append((name, functools.partial(_draw, title=title, panels=panels, span=window, shade=spans,
+                                                 shade_label=shade_label)))  # fmt: skip
+
+    if "v_sa" in rec and "v_sb" in rec:
+        add("voltages", "Stator voltages in the stationary frame (paper figure v_sab_exp_im_30)",
+            [(r"voltage (V)", [_Line(t, rec["v_sa"], r"$v_{s\alpha}$", "tab:blue"),
+                               _Line(t, rec["v_sb"], r"$v_{s\beta}$", "tab:orange")])])  # fmt: skip
+    add("psi_ra", r"Rotor flux estimation, alpha axis (paper figure psi_ra_est_exp_im)",
+        [(r"$\psi_{r\alpha}$ (Wb)", state_lines("psi_ra", r"$\psi_{r\alpha}$"))])
+    add("psi_rb", r"Rotor flux estimation, beta axis (paper figure psi_rb_est_exp_im)",
+        [(r"$\psi_{r\beta}$ (Wb)", state_lines("psi_rb", r"$\psi_{r\beta}$"))])
+    add("load_torque", "Load (resistant) torque estimation (paper figure cr_esti_exp_im)",
+        [(r"$T_r$ (N m)", state_lines("T_r", r"$T_r$"))])
+    add("speed", "Rotor speed estimation (paper figure omega_est_exp_im)",
+        [(r"$\omega_e$ (rad/s, electrical)", state_lines("omega_e", r"$\omega_e$", measured=True))])
+    ind_lines = [_Line(t, run.indicators[ref]["omega_s_v"], r"$\omega_s$ from the voltage frequency", "0.6", "-",
+                       width=0.5, zorder=1.0)]  # fmt: skip
+    for f in run.filters:
+        ind = run.indicators[f.spec.label]
+        ind_lines.append(_Line(t, ind["omega_s"], rf"$\omega_s$ ({f.spec.label} estimates)", colours[f.spec.label],
+                               styles[f.spec.label]))  # fmt: skip
+    add("omega_s", "Stator frequency (observability condition of the IM: omega_s != 0)",
+        [(r"$\omega_s$ (rad/s)", ind_lines),
+         (r"$\frac{d}{dt}\arctan(\tau_r\omega_e) + \omega_s$ (rad/s)",
+          [_Line(t, run.indicators[f.spec.label]["condition"], f"condition ({f.spec.label} estimates)",
+                 colours[f.spec.label], styles[f.spec.label]) for f in run.filters])])  # fmt: skip
+    run.figures.extend(figs)
+
+
+@functools.cache
+def _im_condition_functions(model: Model) -> dict[str, Callable[..., Any]]:
+    """``omega_s``, ``d/dt arctan(tau_r omega_e)`` and their sum (eq. ``cond_obsv_im``) of ``model``, from the
+    symbolic conditions of :mod:`driveobs.observability.conditions`, as vectorised functions of the states,
+    the inputs and the parameters."""
+    import sympy as sp
+
+    from .observability.conditions import induction_conditions
+
+    cond = induction_conditions(model)
+    args = [*model.x, *model.u, *(p.symbol for p in model.parameters)]
+    exprs = {"omega_s": cond.omega_s, "darctan": cond.darctan, "condition": cond.condition}
+    return {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
+
+
+def _im_condition(model: Model, e: Estimate, rec: Recording, chunk: int = 1 << 18) -> dict[str, FloatArray]:
+    """The IM condition along an estimate, in blocks of ``chunk`` samples (bounded temporaries)."""
+    fns = _im_condition_functions(model)
+    n = e.t.size
+    out = {k: np.empty(n, dtype=np.float64) for k in fns}
+    params = [p.value for p in model.parameters]
+    with np.errstate(all="ignore"):  # NaN where the flux vanishes: reported as a note
+        for a in range(0, n, chunk):
+            b = min(a + chunk, n)
+            args = [e.x_hat[a:b, j] for j in range(e.x_hat.shape[1])] + [rec[u][a:b] for u in model.input_names]
+            for k, fn in fns.items():
+                out[k][a:b] = np.broadcast_to(np.asarray(fn(*args, *params), dtype=np.float64), (b - a,))
+    return out
+
+
+def estimate(
+    recording: str | os.PathLike[str] | Recording,
+    *,
+    model: Model,
+    config: EstimateConfig,
+    out: str | os.PathLike[str],
+    mapping: RecordingMapping | str | os.PathLike[str] | None = None,
+    window: tuple[float, float] | None = None,
+    zoom: tuple[float, float] | None = None,
+    write_recording: bool = True,
+    figures: bool = True,
+) -> dict[str, Any]:
+    """Run the analysis (see the module docstring) and write its outputs into ``out``.
+
+    Parameters
+    ----------
+    recording
+        A file (read with ``mapping``) or a :class:`Recording`.
+    model
+        The filters' model (library machine or model file); each filter may pick its outputs.
+    config
+        The configuration (:class:`EstimateConfig` or :func:`default_config`).
+    out
+        Output folder.
+    mapping
+        Mapping file for ``recording`` (see :mod:`driveobs.io.mapping`).
+    window, zoom
+        Override the configuration's study and zoom windows, s.
+    write_recording
+        Also write ``out/recording.parquet``.
+    figures
+        Draw the figures.
+
+    Returns
+    -------
+    dict
+        The summary (also ``out/summary.json``).
+
+    Raises
+    ------
+    DriveObsError
+        Bad configuration, mapping, recording, or a filter that diverged; nothing is written then.
+    """
+    stages = _Stages()
+    t_start = time.perf_counter()
+    notes: list[str] = []
+    with stages("read"):
+        if isinstance(recording, Recording):
+            rec, report = recording, None
+        else:
+            rec, report = read_recording_report(recording, mapping)
+    if len(rec) < 2:
+        raise EstimateError("the recording has fewer than two samples")
+    kind = _machine_kind(model)
+    filters = _prepare(model, config, rec, report)
+    Ts = _sample_time(rec)
+    for f in filters:
+        if abs(Ts - f.config.Ts) > 1e-6 * f.config.Ts:
+            where = report.path if report else "the recording"
+            raise EstimateError(f"{where}: the sample time is {Ts!r} s, but the filter {f.spec.label!r} of "
+                                f"{config.source} runs at Ts = {f.config.Ts!r} s: resample the recording or set the "
+                                "filter's Ts")  # fmt: skip
+    steps = np.diff(rec.t)
+    deviation = float(np.max(np.abs(steps - Ts)) / Ts)
+    grid = _regular(rec, Ts) if deviation > 1e-9 else rec
+    if deviation > 1e-9:
+        notes.append(f"the filters run on the regular grid t0 + k Ts; the recording's time stamps deviate from it by "
+                     f"up to {deviation:.3g} Ts between samples")  # fmt: skip
+    del steps
+    estimates: dict[str, Estimate] = {}
+    for f in filters:
+        with stages(f"ekf:{f.spec.label}"):
+            u = _stack(grid, f.model.input_names)
+            y = _stack(grid, f.model.output_names)
+            try:
+                estimates[f.spec.label] = run_ekf(f.model, grid.t, u, y, f.config)
+            except DriveObsError as exc:
+                raise EstimateError(f"{config.source}: {exc}") from None
+            del u, y
+    win = _clip_window(window or config.analysis.window, grid.t, "window", notes)
+    zm = zoom or config.analysis.zoom
+    zm = _clip_window(zm, grid.t, "zoom", notes) if zm is not None else None
+    summary: dict[str, Any] = {
+        "command": "estimate",
+        "recording": report.to_json() if report else {"samples": len(rec)},
+        "model": {"name": model.name, "states": list(model.state_names), "inputs": list(model.input_names),
+                  "outputs": list(model.output_names), "parameters": model.parameter_values},
+        "config": config.source,
+        "kind": kind,
+        "Ts": Ts,
+        "window": list(win),
+        "zoom": list(zm) if zm else None,
+        "filters": {f.spec.label: {**f.spec.describe(), "model": f.model.name, "x0_used": f.config.x0.tolist()}
+                    for f in filters},
+        "paper": config.paper or None,
+        "notes": notes,
+    }  # fmt: skip
+    run = _Run(grid, report, filters, estimates, kind, {}, {}, {}, summary, [])
+    with stages("indicators"):
+        if kind == "synchronous":
+            _synchronous(run, config, win, zm, Ts)
+        elif kind == "induction":
+            _induction(run, config, win, Ts)
+    summary["observability_flag"] = run.flags
+    for label, ind in run.indicators.items():  # say where an indicator is undefined (never a silent NaN)
+        for name, values in ind.items():
+            bad = int(np.count_nonzero(~np.isfinite(values)))
+            if bad:
+                notes.append(f"indicator {name!r} from the {label} signals is undefined (NaN) at {bad} of "
+                             f"{values.size} samples (e.g. where the vector it is the angle of vanishes)")  # fmt: skip
+    # ------------------------------------------------------------------ writing (everything has run)
+    target = Path(out)
+    target.mkdir(parents=True, exist_ok=True)
+    written: list[str] = []
+    # the Parquet files are written by two threads (pyarrow releases the GIL) while the figures are drawn
+    jobs: list[tuple[Path, FloatArray, dict[str, FloatArray], dict[str, str], dict[str, Any]]] = []
+    if write_recording:
+        jobs.append((target / "recording.parquet", rec.t, dict(rec.channels), dict(rec.units), dict(rec.metadata)))
+    for f in filters:
+        e = estimates[f.spec.label]
+        units = {v.name: v.unit for v in f.model.states}
+        cols = {s: e.x_hat[:, j] for j, s in enumerate(e.state_names)}
+        cols.update({f"P_{s}": e.P_diag[:, j] for j, s in enumerate(e.state_names)})
+        ch_units = {**units, **{f"P_{s}": f"({units[s]})^2" if units[s] else "" for s in e.state_names}}
+        meta = {"filter": f.spec.describe(), "model": f.model.name, "Ts": Ts}
+        jobs.append((target / f.spec.label / "estimates.parquet", e.t, cols, ch_units, meta))
+    for label, ind in run.indicators.items():
+        path = target / "indicators.parquet" if label == "measured" else target / label / "indicators.parquet"
+        meta = {"source": "measured signals" if label == "measured" else f"estimates of {label}",
+                "observability_flag": run.flags.get(label)}  # fmt: skip
+        jobs.append((path, grid.t, ind, run.indicator_units, meta))
+    from concurrent.futures import ThreadPoolExecutor
+
+    with stages("write"), ThreadPoolExecutor(max_workers=2) as pool:
+        futures = [pool.submit(_write_parquet, *job) for job in jobs]
+        if figures:
+            t_fig = time.perf_counter()
+            for name, draw in run.figures:
+                written.append(str(draw(target / "figures" / f"{name}.png")))
+            summary["figures_wall_s"] = time.perf_counter() - t_fig
+        written[:0] = [str(fut.result()) for fut in futures]
+    summary["outputs"] = written
+    summary["stages"] = stages.items
+    summary["total_wall_s"] = time.perf_counter() - t_start
+    _write_json(target / "summary.json", summary)
+    return summary
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``driveobs estimate``."""
+    parser.add_argument("recording", help="the recorded file: CSV (or .csv.gz), Parquet, MAT (v5 or v7.3) or HDF5")
+    parser.add_argument("--mapping", help="TOML mapping file: which column is which signal, units, time "
+                                          "(not needed for files written by driveobs)")  # fmt: skip
+    parser.add_argument("--machine", help="library model of the filters (wrsm or im; see 'driveobs machines')")
+    parser.add_argument("--model-file", help="a TOML model file instead of --machine")
+    parser.add_argument("--config", help="EKF configuration (TOML); default: the built-in one of --machine "
+                                         "(section 6 of the paper)")  # fmt: skip
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--window", nargs=2, type=float, metavar=("T0", "T1"), help="study window, s")
+    parser.add_argument("--zoom", nargs=2, type=float, metavar=("T0", "T1"), help="zoom window, s (synchronous)")
+    parser.add_argument("--no-figures", action="store_true", help="skip the figures")
+    parser.add_argument("--no-recording", action="store_true", help="do not write DIR/recording.parquet")
+
+
+def _span_arg(value: Sequence[float] | None, name: str) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    a, b = float(value[0]), float(value[1])
+    if not (math.isfinite(a) and math.isfinite(b) and b > a):
+        raise EstimateError(f"--{name} {a:g} {b:g}: expected T0 < T1, finite")
+    return a, b
+
+
+def run(args: argparse.Namespace) -> int:
+    """``driveobs estimate``: prints one line per output group; returns 0."""
+    from .machines import get_machine
+
+    if bool(args.machine) == bool(args.model_file):
+        raise EstimateError("give the filters' model: --machine NAME (wrsm, im, ...) or --model-file M.toml")
+    model = Model.load(args.model_file) if args.model_file else get_machine(args.machine)
+    if args.config:
+        config = EstimateConfig.load(args.config)
+    elif args.machine:
+        config = default_config(args.machine)
+    else:
+        raise EstimateError("--model-file needs --config EKF.toml (there is no built-in tuning for a model file)")
+    if config.machine and args.machine and config.machine.replace("-", "_") != args.machine.replace("-", "_"):
+        raise EstimateError(f"{config.source} is written for the machine {config.machine!r}, not {args.machine!r}")
+    summary = estimate(
+        args.recording,
+        model=model,
+        config=config,
+        out=args.out,
+        mapping=args.mapping,
+        window=_span_arg(args.window, "window"),
+        zoom=_span_arg(args.zoom, "zoom"),
+        write_recording=not args.no_recording,
+        figures=not args.no_figures,
+    )
+    n_fig = sum(1 for p in summary["outputs"] if p.endswith(".png"))
+    print(f"{args.recording}: {summary['recording'].get('samples')} samples, {len(summary['filters'])} EKF(s), "
+          f"{n_fig} figures -> {args.out} ({summary['total_wall_s']:.1f} s)")  # fmt: skip
+    for note in summary["notes"]:
+        print(f"note: {note}")
+    return 0

@@ -1,0 +1,1186 @@
+"""Observability maps over an operating envelope: where a drive becomes weak, and what injection recovers.
+
+Three maps, each a grid of steady operating points derived from the machine's own model (no formula of the
+paper is typed in: steady states are solved by sympy from the model's equations, indicators come from
+:mod:`driveobs.observability.conditions`, numeric measures from :mod:`driveobs.observability.measures` and
+the Gramian from :mod:`driveobs.observability.gramian`):
+
+``im_operating_map`` (induction machine, the ``(omega_e, T_m)`` plane, section 4.4)
+    At each point the rotating steady state with the rotor flux ``psi_rd`` (flux along alpha at ``t = 0``,
+    turning at the stator frequency ``omega_s``), solved from ``dPsi_r/dt = omega_s J_2 Psi_r``,
+    ``dI_s/dt = omega_s J_2 I_s``, ``domega_e/dt = 0`` and the torque ``T_m``. Measures: the paper's
+    indicator ``d/dt arctan(tau_r omega_e) + omega_s`` (eq. ``cond_obsv_im``; ``omega_s`` in steady
+    state), ``Delta_y2`` (eq. ``delta_im``) and the smallest singular value and condition number of the
+    full observability matrix (orders 0..5, the voltage derivatives of the rotating phasor). The
+    unobservability line ``omega_e = -(R_r/p) T_m / psi_rd^2`` (derived by
+    :func:`~driveobs.observability.conditions.unobservability_line`) is drawn over them: the paper's
+    figure ``obsv_line_im``, computed.
+``sm_dq_map`` (synchronous machines at speed, the ``(i_sd, i_sq)`` plane)
+    The steady state with constant rotor-frame currents at electrical speed ``omega``: the observability
+    vector ``|Psi_O|``, the rotor-frame determinant ``Delta`` (eqs. ``delta_wrsm``...``delta_syrm``) and the
+    numeric measures. The currents where ``Psi_O`` vanishes are marked.
+``sm_injection_map`` (synchronous machines at standstill and low speed)
+    A high-frequency current ``I_HF sin(2 pi f_HF t)`` added on the d axis, the q axis or the field winding
+    (WRSM, HESM) of an ideal current control around ``(i_sd, i_sq, i_f)``; the voltages are those the model
+    needs (its inverse dynamics). Measures over a window of whole injection periods: the smallest
+    eigenvalue of the empirical observability Gramian (per second of window, scaled units), the least
+    observable direction, and the RMS of ``omega - omega_O`` (the observability-vector condition of
+    section 3.4). The map tells how much injection amplitude and frequency recover observability.
+
+A map is written by :meth:`ObservabilityMap.write` as ``DIR/map.parquet`` (one column per axis under its
+symbol name, one per measure), ``DIR/map.json`` (axes, units, settings) and PNG figures. The command line
+``driveobs map MACHINE --envelope NAME=LO:HI[:N] ... --out DIR`` is :func:`add_arguments` and :func:`run`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import sympy as sp
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import LogNorm, Normalize, TwoSlopeNorm
+from matplotlib.figure import Figure
+from numpy.typing import NDArray
+
+from .errors import DriveObsError
+from .model import Model
+from .observability.conditions import induction_conditions, observability_vector, unobservability_line
+from .observability.gramian import gramian_batch
+from .observability.measures import measures_at, name_direction, rotating_derivatives
+
+FloatArray = NDArray[np.float64]
+MapKind = Literal["im_operating", "sm_dq", "sm_injection"]
+
+__all__ = [
+    "Axis",
+    "MapError",
+    "ObservabilityMap",
+    "add_arguments",
+    "im_operating_map",
+    "im_operating_points",
+    "im_steady_state",
+    "run",
+    "sm_dq_map",
+    "sm_injection_map",
+    "sm_steady_state",
+]
+
+
+class MapError(DriveObsError):
+    """A map was asked for with a bad option or an unsuitable model; the message names the option."""
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis of a map grid.
+
+    Attributes
+    ----------
+    name
+        Symbol name (the column of ``map.parquet``), e.g. ``"omega_e"``.
+    lo, hi
+        Range, in ``unit``.
+    n
+        Number of grid points (``>= 1``; with 1 the axis is the single value ``lo``).
+    unit
+        SI unit.
+    log
+        Logarithmic spacing (``lo > 0``).
+    points
+        Explicit values instead of a spacing (e.g. a list of speeds, or the indices of categories).
+    """
+
+    name: str
+    lo: float
+    hi: float
+    n: int
+    unit: str = ""
+    log: bool = False
+    points: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        where = f"axis {self.name!r}"
+        if not (math.isfinite(self.lo) and math.isfinite(self.hi)):
+            raise MapError(f"{where}: the range must be finite, got {self.lo!r}:{self.hi!r}")
+        if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 1:
+            raise MapError(f"{where}: the number of points must be a positive integer, got {self.n!r}")
+        if self.points:
+            if len(self.points) != self.n:
+                raise MapError(f"{where}: {len(self.points)} points given for n = {self.n}")
+            return
+        if self.n > 1 and not self.hi > self.lo:
+            raise MapError(f"{where}: the upper bound {self.hi!r} must exceed the lower bound {self.lo!r}")
+        if self.log and self.lo <= 0:
+            raise MapError(f"{where}: a logarithmic axis needs a positive lower bound, got {self.lo!r}")
+
+    def values(self) -> FloatArray:
+        if self.points:
+            return np.array(self.points, dtype=float)
+        if self.n == 1:
+            return np.array([float(self.lo)])
+        if self.log:
+            return np.geomspace(self.lo, self.hi, self.n)
+        return np.linspace(self.lo, self.hi, self.n)
+
+    def describe(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": self.name, "lo": self.lo, "hi": self.hi, "n": self.n, "unit": self.unit,
+                               "log": self.log}
+        if self.points:
+            out["points"] = list(self.points)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class ObservabilityMap:
+    """A grid of operating points and the observability measures there.
+
+    Attributes
+    ----------
+    kind
+        ``"im_operating"``, ``"sm_dq"`` or ``"sm_injection"``.
+    model
+        The machine model's name.
+    axes
+        The grid axes, slowest first (the columns are flattened in C order over them).
+    columns
+        Column name -> values (axes first, then measures and steady-state signals), each of the grid's size.
+    units
+        Column name -> SI unit.
+    measures
+        The names of the measure columns (the rest are axes and steady-state signals).
+    info
+        Settings and derived quantities (JSON-serialisable), e.g. ``psi_rd`` and the line's slope.
+    """
+
+    kind: MapKind
+    model: str
+    axes: tuple[Axis, ...]
+    columns: dict[str, np.ndarray]
+    units: dict[str, str]
+    measures: tuple[str, ...]
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(a.n for a in self.axes)
+
+    def __len__(self) -> int:
+        return int(np.prod(self.shape))
+
+    def grid(self, name: str) -> np.ndarray:
+        """Column ``name`` reshaped to the grid."""
+        if name not in self.columns:
+            raise MapError(f"the map has no column {name!r}; it has {', '.join(self.columns)}")
+        return np.asarray(self.columns[name]).reshape(self.shape)
+
+    def to_frame(self) -> Any:
+        """A :class:`pandas.DataFrame` with the columns in order."""
+        import pandas as pd
+
+        return pd.DataFrame({k: np.asarray(v) for k, v in self.columns.items()})
+
+    def summary(self) -> dict[str, Any]:
+        """What ``map.json`` holds: kind, model, axes, columns with units, measures, settings."""
+        out: dict[str, Any] = {
+            "kind": self.kind,
+            "model": self.model,
+            "points": len(self),
+            "axes": [a.describe() for a in self.axes],
+            "measures": list(self.measures),
+            "units": dict(self.units),
+            "info": self.info,
+        }
+        ranges: dict[str, Any] = {}
+        for name in self.measures:
+            v = np.asarray(self.columns[name])
+            if v.dtype.kind == "f" and np.isfinite(v).any():
+                ranges[name] = [float(np.nanmin(v[np.isfinite(v)])), float(np.nanmax(v[np.isfinite(v)]))]
+        out["ranges"] = ranges
+        return out
+
+    def write(self, out: str | os.PathLike[str], *, figures: bool = True) -> list[Path]:
+        """Write ``map.parquet``, ``map.json`` and (unless ``figures`` is false) the PNG figures into ``out``."""
+        target = Path(out)
+        target.mkdir(parents=True, exist_ok=True)
+        written: list[Path] = []
+        df = self.to_frame()
+        written.append(_atomic(target / "map.parquet", lambda p: df.to_parquet(p, index=False)))
+        pngs: list[Path] = []
+        if figures:
+            pngs = _figures(self, target)
+        summary = self.summary()
+        summary["files"] = ["map.parquet", "map.json", *(p.name for p in pngs)]
+        text = json.dumps(summary, indent=2, allow_nan=False, default=_json_default)
+        written.append(_atomic(target / "map.json", lambda p: Path(p).write_text(text + "\n", encoding="utf-8")))
+        return written + pngs
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def _atomic(path: Path, write: Callable[[str], Any]) -> Path:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _require(model: Model, kind: str) -> None:
+    names = set(model.state_names)
+    if kind == "induction" and not {"i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e"} <= names:
+        raise MapError(f"model {model.name!r} is not an induction machine (states i_sa, i_sb, psi_ra, psi_rb, omega_e)")
+    if kind == "synchronous" and not {"i_sa", "i_sb", "omega", "theta"} <= names:
+        raise MapError(f"model {model.name!r} is not a synchronous machine (states i_sa, i_sb, omega, theta)")
+
+
+# ---------------------------------------------------------------------------------------------- IM
+@dataclass(frozen=True, eq=False)
+class _ImSteady:
+    unknowns: tuple[str, ...]
+    fn: Callable[..., Any]
+    params: tuple[str, ...]
+
+
+@cache
+def _im_steady(model: Model) -> _ImSteady:
+    """The rotating steady state of an induction machine model, solved by sympy (see the module docstring)."""
+    cond = induction_conditions(model)
+    f = dict(zip(model.state_names, model.f))
+    ia, ib, pa, pb, we = model.syms("i_sa i_sb psi_ra psi_rb omega_e")
+    ws, prd, Tm = sp.Symbol("omega_s", real=True), sp.Symbol("psi_rd", positive=True), sp.Symbol("T_m", real=True)
+    sub = {pa: prd, pb: sp.Integer(0)}
+    eqs = [
+        f["psi_ra"].xreplace(sub),  # d psi_ra/dt = -omega_s psi_rb = 0
+        f["psi_rb"].xreplace(sub) - ws * prd,  # d psi_rb/dt = omega_s psi_ra
+        cond.T_m.xreplace(sub) - Tm,
+        f["i_sa"].xreplace(sub) + ws * ib,  # dI/dt = omega_s J_2 I
+        f["i_sb"].xreplace(sub) - ws * ia,
+        f["omega_e"].xreplace(sub),
+    ]
+    unknowns = [ia, ib, ws, *model.u]
+    for s in model.x:
+        if s not in (ia, ib, pa, pb, we) and f[str(s)] == 0:
+            unknowns.append(s)  # e.g. the resistant torque T_r, constant in the model
+    others = [e for name, e in f.items() if name not in ("i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e") and e != 0]
+    if others or len(unknowns) != len(eqs):
+        raise MapError(f"model {model.name!r}: cannot set up its rotating steady state ({len(unknowns)} unknowns)")
+    sol = sp.solve(eqs, unknowns, dict=True)
+    if len(sol) != 1:
+        raise MapError(f"model {model.name!r}: the steady state has {len(sol)} solutions, expected one")
+    exprs = [model.expand(sol[0][u]) for u in unknowns]
+    params = [p.symbol for p in model.parameters]
+    fn = sp.lambdify([we, Tm, prd, *params], exprs, modules="numpy", cse=True)
+    return _ImSteady(tuple(str(u) for u in unknowns), fn, tuple(p.name for p in model.parameters))
+
+
+@cache
+def _im_conditions(model: Model) -> tuple[Callable[[Mapping[str, Any]], dict[str, Any]], Any]:
+    """The IM conditions as numpy functions and the unobservability line (derived once per model)."""
+    cond = induction_conditions(model)
+    return cond.numeric(), unobservability_line(cond)
+
+
+def im_steady_state(model: Model, omega_e: Any, T_m: Any, psi_rd: float | Any) -> dict[str, FloatArray]:
+    """The rotating steady state of an induction machine at electrical speed ``omega_e`` (rad/s), torque
+    ``T_m`` (N m) and rotor flux ``psi_rd`` (Wb).
+
+    Returns every state and input of the model (the flux along alpha at ``t = 0``) and ``omega_s``, the
+    stator angular frequency (rad/s), as arrays of the broadcast shape.
+    """
+    _require(model, "induction")
+    st = _im_steady(model)
+    w, T, p = np.broadcast_arrays(np.asarray(omega_e, dtype=float), np.asarray(T_m, dtype=float),
+                                  np.asarray(psi_rd, dtype=float))
+    if np.any(p <= 0):
+        raise MapError("psi_rd must be positive (Wb)")
+    vals = model.parameter_values
+    with np.errstate(all="ignore"):
+        res = st.fn(w, T, p, *[vals[n] for n in st.params])
+    out = {name: np.broadcast_to(np.asarray(v, dtype=float), w.shape).copy() for name, v in zip(st.unknowns, res)}
+    out["psi_ra"] = p.astype(float).copy()
+    out["psi_rb"] = np.zeros(w.shape)
+    out["omega_e"] = w.astype(float).copy()
+    return out
+
+
+def _default_psi(model: Model) -> float:
+    return float(next(v.nominal for v in model.states if v.name == "psi_ra"))
+
+
+def im_operating_points(
+    omega_e: Any,
+    T_m: Any,
+    *,
+    model: Model | None = None,
+    psi_rd: float | None = None,
+    numeric: bool = True,
+    threads: int | None = None,
+) -> tuple[dict[str, FloatArray], dict[str, str]]:
+    """The IM measures at steady operating points ``(omega_e, T_m)`` (arrays of any common shape, flattened).
+
+    Returns
+    -------
+    columns, units
+        ``omega_e``, ``T_m``, the measures ``indicator`` (eq. ``cond_obsv_im``), ``omega_s``, ``darctan``,
+        ``delta_y2``, and with ``numeric`` ``sigma_min``, ``sigma_max``, ``condition``, ``rank`` of the scaled
+        full observability matrix; then the steady state (``psi_rd``, states, inputs) and
+        ``omega_e_line``, the speed of the unobservability line at that torque.
+    """
+    from .machines import get_machine
+
+    m = model if model is not None else get_machine("im")
+    _require(m, "induction")
+    psi = _default_psi(m) if psi_rd is None else float(psi_rd)
+    w = np.ravel(np.asarray(omega_e, dtype=float))
+    T = np.ravel(np.asarray(T_m, dtype=float))
+    w, T = np.broadcast_arrays(w, T)
+    ss = im_steady_state(m, w, T, psi)
+    cond, line = _im_conditions(m)
+    with np.errstate(all="ignore"):
+        c = cond({**ss})
+    cols: dict[str, FloatArray] = {"omega_e": w.astype(float).copy(), "T_m": T.astype(float).copy()}
+    units = {"omega_e": "rad/s", "T_m": "N m"}
+    cols["indicator"] = np.asarray(c["condition"], dtype=float)
+    cols["omega_s"] = ss["omega_s"]
+    cols["darctan"] = np.broadcast_to(np.asarray(c["darctan"], dtype=float), w.shape).copy()
+    cols["delta_y2"] = np.asarray(c["delta_y2"], dtype=float)
+    units.update(indicator="rad/s", omega_s="rad/s", darctan="rad/s", delta_y2="SI")
+    if numeric:
+        X = np.stack([ss[s] for s in m.state_names], axis=1)
+        K = m.n - 1
+        da, db = rotating_derivatives(ss["v_sa"], ss["v_sb"], ss["omega_s"], K)
+        ud = np.zeros((len(w), len(m.inputs), K + 1))
+        for j, name in enumerate(m.input_names):
+            if name == "v_sa":
+                ud[:, j] = da
+            elif name == "v_sb":
+                ud[:, j] = db
+            else:
+                ud[:, j, 0] = ss[name]
+        meas = measures_at(m, X, ud, threads=threads)
+        cols["sigma_min"] = meas.sigma_min.copy()
+        cols["sigma_max"] = meas.sigma_max.copy()
+        cols["condition"] = meas.condition_number
+        cols["rank"] = meas.rank.astype(float)
+        units.update(sigma_min="1", sigma_max="1", condition="1", rank="1")
+    cols["psi_rd"] = np.full(w.shape, psi)
+    units["psi_rd"] = "Wb"
+    state_units = {v.name: v.unit for v in (*m.states, *m.inputs)}
+    for name in (*m.state_names, *m.input_names):
+        if name not in cols:
+            cols[name] = ss[name]
+            units[name] = state_units.get(name, "")
+    cols["omega_e_line"] = line.omega_e(T, psi, m.parameter_values)
+    units["omega_e_line"] = "rad/s"
+    return cols, units
+
+
+def _im_line_slope(model: Model, psi: float) -> float:
+    line = _im_conditions(model)[1]
+    return float(line.omega_e(1.0, psi, model.parameter_values))
+
+
+def default_im_envelope(model: Model, psi_rd: float | None = None, n: int = 201) -> tuple[Axis, Axis]:
+    """All four quadrants: ``T_m`` within +-10 times the nominal resistant torque, ``omega_e`` within +- the
+    larger of the nominal speed and twice the unobservability line's speed at the largest torque."""
+    psi = _default_psi(model) if psi_rd is None else float(psi_rd)
+    nominal = {v.name: v.nominal for v in model.states}
+    t_max = 10.0 * nominal.get("T_r", 1.0)
+    w_max = max(nominal.get("omega_e", 100.0), 2.0 * abs(_im_line_slope(model, psi)) * t_max)
+    return Axis("omega_e", -w_max, w_max, n, "rad/s"), Axis("T_m", -t_max, t_max, n, "N m")
+
+
+def im_operating_map(
+    model: Model | None = None,
+    *,
+    omega_e: Axis | None = None,
+    T_m: Axis | None = None,
+    psi_rd: float | None = None,
+    numeric: bool = True,
+    threads: int | None = None,
+) -> ObservabilityMap:
+    """The induction machine's observability over the ``(omega_e, T_m)`` plane (see the module docstring).
+
+    Parameters
+    ----------
+    model
+        An induction machine model (default: the library's ``im`` with the appendix parameters).
+    omega_e, T_m
+        The axes (default: :func:`default_im_envelope`).
+    psi_rd
+        Rotor flux of the steady states, Wb (default: the model's nominal flux).
+    numeric
+        Also the numeric full-order measures (``sigma_min``...).
+    """
+    from .machines import get_machine
+
+    m = model if model is not None else get_machine("im")
+    _require(m, "induction")
+    psi = _default_psi(m) if psi_rd is None else float(psi_rd)
+    if not (math.isfinite(psi) and psi > 0):
+        raise MapError(f"--psi-rd: the rotor flux must be a positive number of Wb, got {psi_rd!r}")
+    dw, dT = default_im_envelope(m, psi)
+    aw, aT = omega_e or dw, T_m or dT
+    t0 = time.perf_counter()
+    W, T = np.meshgrid(aw.values(), aT.values(), indexing="ij")
+    cols, units = im_operating_points(W, T, model=m, psi_rd=psi, numeric=numeric, threads=threads)
+    measures = tuple(k for k in ("indicator", "omega_s", "darctan", "delta_y2", "sigma_min", "sigma_max",
+                                 "condition", "rank") if k in cols)  # fmt: skip
+    slope = _im_line_slope(m, psi)
+    info = {
+        "psi_rd": psi,
+        "unobservability_line": {
+            "equation": "omega_e = -(R_r/p) T_m / psi_rd^2",
+            "slope": slope,
+            "unit": "rad/s per N m",
+        },
+        "steady_state": "rotor flux psi_rd along alpha at t = 0, turning at omega_s; domega_e/dt = 0",
+        "indicator": "d/dt arctan(tau_r omega_e) + omega_s (eq. cond_obsv_im); omega_s in steady state",
+        "numeric": (
+            {"orders": f"0..{m.n - 1}", "scaling": {"columns": {v.name: v.nominal for v in m.states},
+                                                    "rows": "unit 2-norm"},
+             "input_derivatives": "exact, of the rotating voltage phasor"} if numeric else None
+        ),
+        "seconds": time.perf_counter() - t0,
+    }  # fmt: skip
+    return ObservabilityMap("im_operating", m.name, (aw, aT), cols, units, measures, info)
+
+
+# ---------------------------------------------------------------------------------------------- SM
+@dataclass(frozen=True, eq=False)
+class _SmSteady:
+    unknowns: tuple[str, ...]
+    fn: Callable[..., Any]
+
+
+def _sm_checks(model: Model) -> None:
+    _require(model, "synchronous")
+
+
+@cache
+def _sm_steady(model: Model) -> _SmSteady:
+    """Inputs (and a constant load torque) of the steady state with constant rotor-frame currents at
+    ``theta = 0``: ``dI_ab/dt = omega J_2 I_ab``, ``di_f/dt = 0``, ``domega/dt = 0``."""
+    f = dict(zip(model.state_names, model.f))
+    ia, ib, w, th = model.syms("i_sa i_sb omega theta")
+    i_d, i_q = sp.Symbol("i_sd", real=True), sp.Symbol("i_sq", real=True)
+    sub = {ia: i_d, ib: i_q, th: sp.Integer(0)}
+    eqs = [f["i_sa"].xreplace(sub) + w * i_q, f["i_sb"].xreplace(sub) - w * i_d]
+    unknowns = list(model.u)
+    if "i_f" in f:
+        eqs.append(f["i_f"].xreplace(sub))
+    if f["omega"] != 0:
+        eqs.append(f["omega"].xreplace(sub))
+        extra = [s for s in model.x if str(s) not in ("i_sa", "i_sb", "i_f", "omega", "theta") and f[str(s)] == 0]
+        unknowns += extra
+    sol = sp.solve(eqs, unknowns, dict=True)
+    if len(sol) != 1:
+        raise MapError(f"model {model.name!r}: the dq steady state has {len(sol)} solutions, expected one")
+    args = [i_d, i_q, *([model.sym("i_f")] if "i_f" in f else []), w, *[p.symbol for p in model.parameters]]
+    fn = sp.lambdify(args, [sol[0][u] for u in unknowns], modules="numpy", cse=True)
+    return _SmSteady(tuple(str(u) for u in unknowns), fn)
+
+
+def sm_steady_state(model: Model, i_sd: Any, i_sq: Any, omega: Any, i_f: Any = None) -> dict[str, FloatArray]:
+    """The steady state of a synchronous machine with constant rotor-frame currents ``i_sd, i_sq`` (A) (and
+    field current ``i_f``) at electrical speed ``omega`` (rad/s), at ``theta = 0``: every state and input
+    of the model, as arrays of the broadcast shape."""
+    _sm_checks(model)
+    wound = "i_f" in model.state_names
+    if wound and i_f is None:
+        raise MapError(f"model {model.name!r} has a field winding: give the field current i_f")
+    parts = [np.asarray(i_sd, dtype=float), np.asarray(i_sq, dtype=float), np.asarray(omega, dtype=float)]
+    if wound:
+        parts.append(np.asarray(i_f, dtype=float))
+    arrs = np.broadcast_arrays(*parts)
+    d, q, w = arrs[0], arrs[1], arrs[2]
+    st = _sm_steady(model)
+    vals = model.parameter_values
+    args = [d, q, *([arrs[3]] if wound else []), w, *[vals[p.name] for p in model.parameters]]
+    with np.errstate(all="ignore"):
+        res = st.fn(*args)
+    out = {n: np.broadcast_to(np.asarray(v, dtype=float), d.shape).copy() for n, v in zip(st.unknowns, res)}
+    out.update(i_sa=d.astype(float).copy(), i_sb=q.astype(float).copy(), omega=w.astype(float).copy(),
+               theta=np.zeros(d.shape))  # fmt: skip
+    if wound:
+        out["i_f"] = arrs[3].astype(float).copy()
+    for s in model.state_names:
+        out.setdefault(s, np.zeros(d.shape))
+    return out
+
+
+@cache
+def _sm_delta(model: Model) -> tuple[Callable[..., Any] | None, tuple[str, ...]]:
+    from .observability.determinant import rotor_frame_determinant
+    from .observability.matrix import observability_matrix
+
+    vec = observability_vector(model)
+    rows = "i_sa:0 i_sb:0 i_f:0 i_sa:1 i_sb:1" if vec.wound else "i_sa:0 i_sb:0 i_sa:1 i_sb:1"
+    if len(rows.split()) != model.n:
+        return None, ()
+    det = rotor_frame_determinant(observability_matrix(model, rows))
+    syms = [*vec.currents, *vec.current_derivatives, model.sym("omega")]
+    fn = sp.lambdify(syms + [p.symbol for p in model.parameters], det, modules="numpy", cse=True)
+    return fn, tuple(str(s) for s in syms)
+
+
+def _psi_o_zero(model: Model, i_f: float | None) -> float | None:
+    """The d-axis current where ``Psi_Od`` vanishes (``i_sq = 0`` makes ``Psi_O = 0`` there), if any."""
+    vec = observability_vector(model)
+    d = vec.symbols
+    expr = vec.psi_Od
+    if vec.wound:
+        expr = expr.xreplace({d["i_f"]: sp.Float(i_f or 0.0)})
+    expr = expr.xreplace(model.numeric_substitution())
+    if not expr.has(d["i_sd"]):
+        return None
+    sol = sp.solve(expr, d["i_sd"])
+    return float(sol[0]) if len(sol) == 1 else None
+
+
+def _nominal(model: Model, name: str, default: float) -> float:
+    return float(next((v.nominal for v in (*model.states, *model.inputs) if v.name == name), default))
+
+
+def default_dq_envelope(model: Model, i_f: float | None = None, n: int = 121) -> tuple[Axis, Axis]:
+    """``i_sd, i_sq`` within +- the larger of three nominal currents and 1.5 times the d current where the
+    observability vector vanishes (so that the weak point is on the map)."""
+    i_nom = _nominal(model, "i_sa", 10.0)
+    zero = _psi_o_zero(model, i_f)
+    lim = max(3.0 * i_nom, 1.5 * abs(zero) if zero is not None else 0.0)
+    return Axis("i_sd", -lim, lim, n, "A"), Axis("i_sq", -lim, lim, n, "A")
+
+
+def _input_derivatives_steady(model: Model, ss: Mapping[str, FloatArray], omega: FloatArray, K: int) -> FloatArray:
+    N = omega.shape[0]
+    ud = np.zeros((N, len(model.inputs), K + 1))
+    da, db = rotating_derivatives(ss["v_sa"], ss["v_sb"], omega, K)
+    for j, name in enumerate(model.input_names):
+        if name == "v_sa":
+            ud[:, j] = da
+        elif name == "v_sb":
+            ud[:, j] = db
+        else:
+            ud[:, j, 0] = ss[name]  # the field voltage is constant in steady state
+    return ud
+
+
+def sm_dq_map(
+    model: Model,
+    *,
+    i_sd: Axis | None = None,
+    i_sq: Axis | None = None,
+    omega: float | None = None,
+    i_f: float | None = None,
+    numeric: bool = True,
+    threads: int | None = None,
+) -> ObservabilityMap:
+    """A synchronous machine's observability at speed over the ``(i_sd, i_sq)`` plane.
+
+    Parameters
+    ----------
+    model
+        A synchronous machine model of the library form (states ``i_sa, i_sb[, i_f], omega, theta``).
+    i_sd, i_sq
+        The axes (default: :func:`default_dq_envelope`).
+    omega
+        Electrical speed, rad/s (default: the model's nominal speed).
+    i_f
+        Field current of a wound rotor, A (default: its nominal value).
+    """
+    _sm_checks(model)
+    wound = "i_f" in model.state_names
+    i_f0 = (_nominal(model, "i_f", 1.0) if i_f is None else float(i_f)) if wound else None
+    w = _nominal(model, "omega", 100.0) if omega is None else float(omega)
+    if not math.isfinite(w):
+        raise MapError(f"--speed: the speed must be finite, got {omega!r}")
+    dd, dq = default_dq_envelope(model, i_f0)
+    ad, aq = i_sd or dd, i_sq or dq
+    t0 = time.perf_counter()
+    D, Q = np.meshgrid(ad.values(), aq.values(), indexing="ij")
+    d, q = D.ravel(), Q.ravel()
+    ww = np.full(d.shape, w)
+    ss = sm_steady_state(model, d, q, ww, i_f0)
+    cols: dict[str, FloatArray] = {"i_sd": d.copy(), "i_sq": q.copy()}
+    units = {"i_sd": "A", "i_sq": "A"}
+    vec = observability_vector(model).numeric()
+    sig: dict[str, Any] = {"i_sd": d, "i_sq": q, "di_sd": 0.0 * d, "di_sq": 0.0 * d, "omega": ww}
+    if wound:
+        sig.update(i_f=ss["i_f"], di_f=0.0 * d)
+    res = vec(sig)
+    cols["psi_O"] = np.hypot(np.broadcast_to(res["psi_Od"], d.shape), np.broadcast_to(res["psi_Oq"], d.shape))
+    cols["indicator"] = np.broadcast_to(np.asarray(res["omega_minus_omega_O"], dtype=float), d.shape).copy()
+    units.update(psi_O="Wb", indicator="rad/s")
+    fn, names = _sm_delta(model)
+    if fn is not None:
+        vals = model.parameter_values
+        dv = fn(*[sig[a] for a in names], *[vals[p.name] for p in model.parameters])
+        cols["delta"] = np.broadcast_to(np.asarray(dv, dtype=float), d.shape).copy()
+        units["delta"] = "SI"
+    if numeric:
+        X = np.stack([ss[s] for s in model.state_names], axis=1)
+        K = model.n - 1
+        meas = measures_at(model, X, _input_derivatives_steady(model, ss, ww, K), threads=threads)
+        cols["sigma_min"] = meas.sigma_min.copy()
+        cols["sigma_max"] = meas.sigma_max.copy()
+        cols["condition"] = meas.condition_number
+        cols["rank"] = meas.rank.astype(float)
+        units.update(sigma_min="1", sigma_max="1", condition="1", rank="1")
+    state_units = {v.name: v.unit for v in (*model.states, *model.inputs)}
+    for name in (*model.input_names, *[s for s in model.state_names if s not in ("i_sa", "i_sb", "theta")]):
+        cols.setdefault(name, ss[name])
+        units.setdefault(name, state_units.get(name, ""))
+    measures = tuple(k for k in ("indicator", "psi_O", "delta", "sigma_min", "sigma_max", "condition", "rank")
+                     if k in cols)  # fmt: skip
+    zero = _psi_o_zero(model, i_f0)
+    info = {
+        "omega": w,
+        "i_f": i_f0,
+        "steady_state": "constant rotor-frame currents at theta = 0, voltages from the model",
+        "psi_O_zero": None if zero is None else {"i_sd": zero, "i_sq": 0.0},
+        "indicator": "omega - omega_O (section 3.4); omega_O = 0 in steady state",
+        "seconds": time.perf_counter() - t0,
+    }
+    return ObservabilityMap("sm_dq", model.name, (ad, aq), cols, units, measures, info)
+
+
+# ---------------------------------------------------------------------------------------------- injection
+@cache
+def _affine_inputs(model: Model) -> tuple[Callable[..., Any], Callable[..., Any]]:
+    """``a(x)`` and ``B(x)`` of the current rows ``dI/dt = a(x) + B(x) u`` (vectorised)."""
+    rows = [j for j, s in enumerate(model.state_names) if s in ("i_sa", "i_sb", "i_f")]
+    fI = sp.Matrix([model.expand(model.f[j]) for j in rows])
+    B = fI.jacobian(model.u)
+    if any(e.free_symbols & set(model.u) for e in B):
+        raise MapError(f"model {model.name!r}: the current dynamics are not affine in the voltages")
+    a = fI.xreplace({s: 0 for s in model.u})
+    args = [*model.x, *[p.symbol for p in model.parameters]]
+    return (sp.lambdify(args, list(a), modules="numpy", cse=True),
+            sp.lambdify(args, [list(B.row(i)) for i in range(B.rows)], modules="numpy", cse=True))  # fmt: skip
+
+
+def _injection_axes(model: Model, axes: Sequence[str] | None) -> tuple[str, ...]:
+    wound = "i_f" in model.state_names
+    allowed = ("d", "q", "f") if wound else ("d", "q")
+    chosen = tuple(axes) if axes else allowed
+    for a in chosen:
+        if a not in allowed:
+            raise MapError(
+                f"--axis: {a!r} is not an injection axis of {model.name!r} (choose from {', '.join(allowed)})"
+            )
+    return chosen
+
+
+def _default_amplitude(model: Model) -> float:
+    """A quarter of the nominal field current for a wound rotor, else a tenth of the nominal stator current."""
+    if "i_f" in model.state_names:
+        return 0.25 * _nominal(model, "i_f", 1.0)
+    return 0.1 * _nominal(model, "i_sa", 10.0)
+
+
+def sm_injection_map(
+    model: Model,
+    *,
+    amplitude: Axis | None = None,
+    frequency: Axis | None = None,
+    axes: Sequence[str] | None = None,
+    speeds: Sequence[float] = (0.0,),
+    i_sd: float | None = None,
+    i_sq: float | None = None,
+    i_f: float | None = None,
+    periods: int = 4,
+    samples_per_period: int = 32,
+    epsilon: float = 1e-3,
+) -> ObservabilityMap:
+    """A synchronous machine's observability at standstill and low speed under high-frequency injection.
+
+    Parameters
+    ----------
+    model
+        A synchronous machine with constant speed (``domega/dt = 0``, the paper's analysis model).
+    amplitude
+        Axis ``I_HF`` of the injected current amplitude, A (default 0 to a quarter of the nominal field current
+        for a wound rotor, else to a tenth of the nominal stator current; 11 points).
+    frequency
+        Axis ``f_HF`` of the injection frequency, Hz (default 50 Hz to 2 kHz, logarithmic, 12 points).
+    axes
+        Injection axes among ``"d"``, ``"q"`` and (wound rotors) ``"f"`` (default: all).
+    speeds
+        Electrical speeds, rad/s (default: standstill).
+    i_sd, i_sq, i_f
+        The operating point the injection is added to, A (default: ``i_sd`` a fifth and ``i_sq`` all of the
+        nominal stator current, the nominal field current).
+    periods, samples_per_period
+        The Gramian window (whole injection periods) and its sampling.
+    epsilon
+        Perturbation of the empirical Gramian, scaled units.
+    """
+    _sm_checks(model)
+    f_dyn = dict(zip(model.state_names, model.f))
+    if f_dyn["omega"] != 0:
+        raise MapError(f"model {model.name!r} has speed dynamics; the injection map uses the constant-speed model "
+                       f"(e.g. {model.name.removesuffix('_mech')!r})")  # fmt: skip
+    wound = "i_f" in model.state_names
+    chosen = _injection_axes(model, axes)
+    i_nom = _nominal(model, "i_sa", 10.0)
+    amp = amplitude or Axis("I_HF", 0.0, _default_amplitude(model), 11, "A")
+    freq = frequency or Axis("f_HF", 50.0, 2000.0, 12, "Hz", log=True)
+    if amp.lo < 0:
+        raise MapError("--envelope I_HF: the amplitude must be non-negative")
+    if freq.lo <= 0:
+        raise MapError("--envelope f_HF: the frequency must be positive")
+    if not (isinstance(periods, int) and periods >= 1 and isinstance(samples_per_period, int)
+            and samples_per_period >= 8):  # fmt: skip
+        raise MapError("periods must be >= 1 and samples_per_period >= 8")
+    d0 = 0.2 * i_nom if i_sd is None else float(i_sd)
+    q0 = i_nom if i_sq is None else float(i_sq)
+    f0 = (_nominal(model, "i_f", 1.0) if i_f is None else float(i_f)) if wound else 0.0
+    speeds_ = tuple(float(s) for s in speeds)
+    if not speeds_ or not all(math.isfinite(s) for s in speeds_):
+        raise MapError(f"--speed: expected finite speeds in rad/s, got {speeds!r}")
+    t0 = time.perf_counter()
+    a_fn, B_fn = _affine_inputs(model)
+    vals = model.parameter_values
+    pvals = [vals[p.name] for p in model.parameters]
+    vec = observability_vector(model).numeric()
+    A_v, F_v = amp.values(), freq.values()
+    n_ax, n_w, n_a, n_f = len(chosen), len(speeds_), len(A_v), len(F_v)
+    shape = (n_ax, n_w, n_a, n_f)
+    lam = np.zeros(shape)
+    lam_max = np.zeros(shape)
+    rms = np.zeros(shape)
+    direction = np.empty(shape, dtype=object)
+    share = np.zeros(shape)
+    S = samples_per_period
+    L = periods * S
+    col = {s: j for j, s in enumerate(model.state_names)}
+    for fi, fh in enumerate(F_v):
+        Ts = 1.0 / (fh * S)
+        tk = (np.arange(L + 1) + 0.5) * Ts  # inputs at the middle of each sample (held over it)
+        tk[-1] = L * Ts
+        wh = 2.0 * math.pi * fh
+        X0s, Us = [], []
+        idx = []
+        for ai, axis in enumerate(chosen):
+            for wi, w in enumerate(speeds_):
+                for mi, A in enumerate(A_v):
+                    e = {"d": (1.0, 0.0, 0.0), "q": (0.0, 1.0, 0.0), "f": (0.0, 0.0, 1.0)}[axis]
+                    s_, c_ = np.sin(wh * tk), np.cos(wh * tk)
+                    i_d = d0 + e[0] * A * s_
+                    i_q = q0 + e[1] * A * s_
+                    i_ff = f0 + e[2] * A * s_
+                    di_d, di_q, di_f = e[0] * A * wh * c_, e[1] * A * wh * c_, e[2] * A * wh * c_
+                    th = w * tk
+                    ct, st = np.cos(th), np.sin(th)
+                    ia, ib = ct * i_d - st * i_q, st * i_d + ct * i_q
+                    # d/dt R(theta) i_dq = R(theta) (di_dq + omega J_2 i_dq)
+                    ga, gb = di_d - w * i_q, di_q + w * i_d
+                    dia, dib = ct * ga - st * gb, st * ga + ct * gb
+                    X = np.zeros((L + 1, model.n))
+                    X[:, col["i_sa"]], X[:, col["i_sb"]] = ia, ib
+                    X[:, col["omega"]], X[:, col["theta"]] = w, th
+                    target = [dia, dib]
+                    if wound:
+                        X[:, col["i_f"]] = i_ff
+                        target.append(di_f)
+                    av = np.array([np.broadcast_to(v, tk.shape) for v in a_fn(*X.T, *pvals)])
+                    Bm = np.array([[np.broadcast_to(v, tk.shape) for v in row] for row in B_fn(*X.T, *pvals)])
+                    rhs = (np.array(target) - av).T[:, :, None]
+                    u = np.linalg.solve(np.moveaxis(Bm, -1, 0), rhs)[:, :, 0]
+                    x0 = X[0].copy()
+                    x0[col["i_sa"]], x0[col["i_sb"]] = d0, q0  # the state at t = 0 (tk[0] is half a sample)
+                    if wound:
+                        x0[col["i_f"]] = f0
+                    x0[col["theta"]] = 0.0
+                    X0s.append(x0)
+                    Us.append(u[:L])
+                    idx.append((ai, wi, mi))
+                    sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": di_d, "di_sq": di_q, "omega": np.full(tk.shape, w)}
+                    if wound:
+                        sig.update(i_f=i_ff, di_f=di_f)
+                    with np.errstate(all="ignore"):
+                        q_ = np.asarray(vec(sig)["omega_minus_omega_O"], dtype=float)[:L]
+                    rms[ai, wi, mi, fi] = float(np.sqrt(np.nanmean(q_ * q_)))
+        U = np.concatenate(Us, axis=0)
+        starts = np.arange(len(Us), dtype=np.int64) * L
+        _, ev, vecs = gramian_batch(model, np.array(X0s), U, starts, L, Ts, epsilon=epsilon)
+        T_w = L * Ts
+        for k, (ai, wi, mi) in enumerate(idx):
+            lam[ai, wi, mi, fi] = max(float(ev[k, 0]), 0.0) / T_w
+            lam_max[ai, wi, mi, fi] = float(ev[k, -1]) / T_w
+            v = vecs[k][:, 0]
+            direction[ai, wi, mi, fi] = name_direction(v, model.state_names)
+            share[ai, wi, mi, fi] = float(np.max(v * v))
+    n_pts = int(np.prod(shape))
+    AX, WW, AA, FF = np.meshgrid(np.arange(n_ax), np.array(speeds_), A_v, F_v, indexing="ij")
+    cols: dict[str, np.ndarray] = {
+        "axis": np.array([chosen[i] for i in AX.ravel()], dtype=object),
+        "omega": WW.ravel().astype(float),
+        "I_HF": AA.ravel().astype(float),
+        "f_HF": FF.ravel().astype(float),
+        "lambda_min": lam.ravel(),
+        "lambda_max": lam_max.ravel(),
+        "indicator": rms.ravel(),
+        "direction": direction.ravel(),
+        "direction_share": share.ravel(),
+    }
+    units = {"axis": "", "omega": "rad/s", "I_HF": "A", "f_HF": "Hz", "lambda_min": "1", "lambda_max": "1",
+             "indicator": "rad/s", "direction": "", "direction_share": "1"}  # fmt: skip
+    info = {
+        "operating_point": {"i_sd": d0, "i_sq": q0, **({"i_f": f0} if wound else {})},
+        "axes": list(chosen),
+        "speeds": list(speeds_),
+        "injection": "I_HF sin(2 pi f_HF t) added to the current of the axis; ideal current control, voltages "
+                     "from the model's inverse dynamics",
+        "lambda_min": "smallest eigenvalue of the empirical observability Gramian (scaled states and outputs) "
+                      "divided by the window length",
+        "window": f"{periods} injection periods, {samples_per_period} samples per period",
+        "epsilon": epsilon,
+        "indicator": "RMS of omega - omega_O over the window (section 3.4)",
+        "seconds": time.perf_counter() - t0,
+        "points": n_pts,
+    }  # fmt: skip
+    axes_ = (Axis("axis", 0.0, float(n_ax - 1), n_ax, "", points=tuple(float(i) for i in range(n_ax))),
+             Axis("omega", min(speeds_), max(speeds_), n_w, "rad/s", points=speeds_), amp, freq)  # fmt: skip
+    return ObservabilityMap("sm_injection", model.name, axes_, cols, units,
+                            ("lambda_min", "lambda_max", "indicator", "direction_share"), info)
+
+
+# ---------------------------------------------------------------------------------------------- figures
+_LABEL = {
+    "omega_e": r"$\omega_e$", "T_m": r"$T_m$", "i_sd": r"$i_{sd}$", "i_sq": r"$i_{sq}$", "I_HF": r"$I_{HF}$",
+    "f_HF": r"$f_{HF}$", "indicator": "indicator", "sigma_min": r"$\sigma_{min}$",
+}  # fmt: skip
+
+
+def _axis_label(a: Axis) -> str:
+    return f"{_LABEL.get(a.name, a.name)} ({a.unit})" if a.unit else _LABEL.get(a.name, a.name)
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    return _atomic(path, lambda p: fig.savefig(p, format="png", dpi=120))
+
+
+def _log_field(v: np.ndarray, floor: float) -> tuple[np.ndarray, float, float]:
+    """Values clipped to ``floor`` and a colour range spanning the data (at least one decade)."""
+    a = np.where(np.isfinite(v) & (v > floor), v, floor)
+    hi = float(np.nanmax(a)) if a.size else 1.0
+    # the 1st percentile, so that a single singular cell does not flatten the rest of the map; lower values
+    # take the darkest colour
+    lo = max(floor, min(float(np.percentile(a, 1.0)), hi / 10.0))
+    return a, lo, max(hi, lo * 10)
+
+
+def _signed_norm(v: np.ndarray) -> tuple[Any, str]:
+    """A diverging colour scale centred on 0 for signed data, a sequential one otherwise."""
+    lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
+    if lo < 0 < hi:
+        lim = max(-lo, hi)
+        return TwoSlopeNorm(0.0, -lim, lim), "RdBu_r"
+    if hi <= 0:
+        return Normalize(lo, 0.0 if lo < 0 else 1.0), "Blues_r"
+    return Normalize(0.0, hi), "Reds"
+
+
+def _figures(mp: ObservabilityMap, out: Path) -> list[Path]:
+    if mp.kind == "im_operating":
+        return [_im_figure(mp, out / "map.png")]
+    if mp.kind == "sm_dq":
+        return [_dq_figure(mp, out / "map.png")]
+    return _injection_figures(mp, out)
+
+
+def _im_figure(mp: ObservabilityMap, path: Path) -> Path:
+    aw, aT = mp.axes
+    W, T = mp.grid("omega_e"), mp.grid("T_m")
+    numeric = "sigma_min" in mp.columns
+    fig = Figure(figsize=(13.5 if numeric else 7.2, 5.6), layout="constrained")
+    axs = fig.subplots(1, 2 if numeric else 1, squeeze=False)[0]
+    slope = float(mp.info["unobservability_line"]["slope"])
+    psi = float(mp.info["psi_rd"])
+    w_line = slope * aT.values()
+
+    def line(ax: Any) -> None:
+        inside = (w_line >= aw.lo) & (w_line <= aw.hi)
+        ax.plot(w_line[inside], aT.values()[inside], "k--", lw=1.8,
+                label=r"unobservability line $\omega_e = -\frac{R_r}{p}\frac{T_m}{\psi_{rd}^2}$")
+        ax.axhline(0.0, color="0.4", lw=0.6)
+        ax.axvline(0.0, color="0.4", lw=0.6)
+        for x, y, txt in ((0.97, 0.97, "motor"), (0.03, 0.97, "generator"), (0.03, 0.03, "motor"),
+                          (0.97, 0.03, "generator")):
+            ax.text(x, y, txt, transform=ax.transAxes, ha="right" if x > 0.5 else "left",
+                    va="top" if y > 0.5 else "bottom", fontsize=9, color="0.15",
+                    bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.75})
+        ax.set_xlabel(_axis_label(aw))
+        ax.set_ylabel(_axis_label(aT))
+        ax.legend(loc="upper center", fontsize=8, framealpha=0.85)
+
+    ind = mp.grid("indicator")
+    lim = float(np.nanmax(np.abs(ind))) or 1.0
+    ax = axs[0]
+    pc = ax.pcolormesh(W, T, ind, cmap="RdBu_r", norm=TwoSlopeNorm(0.0, -lim, lim), shading="auto")
+    ax.contour(W, T, ind, levels=[0.0], colors="white", linewidths=0.8)
+    cb = fig.colorbar(pc, ax=ax)
+    cb.set_label(r"$\frac{d}{dt}\arctan(\tau_r\omega_e) + \omega_s$ (rad/s)")
+    ax.set_title(r"IM observability indicator (steady state, $\psi_{rd}$" + f" = {psi:g} Wb)")
+    line(ax)
+    if numeric:
+        ax = axs[1]
+        s, lo, hi = _log_field(mp.grid("sigma_min"), 1e-12)
+        pc = ax.pcolormesh(W, T, s, cmap="viridis", norm=LogNorm(lo, hi), shading="auto")
+        cb = fig.colorbar(pc, ax=ax)
+        cb.set_label(r"$\sigma_{min}$ of the scaled observability matrix (1)")
+        ax.set_title(r"numeric measure: $\sigma_{min}$, orders 0..5 (floor $10^{-12}$)")
+        line(ax)
+    fig.suptitle(f"{mp.model}: where observability is not guaranteed", fontsize=12)
+    return _save(fig, path)
+
+
+def _dq_figure(mp: ObservabilityMap, path: Path) -> Path:
+    ad, aq = mp.axes
+    D, Q = mp.grid("i_sd"), mp.grid("i_sq")
+    panels = [p for p in ("psi_O", "delta", "sigma_min") if p in mp.columns]
+    fig = Figure(figsize=(5.6 * len(panels), 5.2), layout="constrained")
+    axs = fig.subplots(1, len(panels), squeeze=False)[0]
+    zero = mp.info.get("psi_O_zero")
+    for ax, name in zip(axs, panels):
+        v = mp.grid(name)
+        if name == "delta":
+            norm, cmap = _signed_norm(v)
+            pc = ax.pcolormesh(D, Q, v, cmap=cmap, norm=norm, shading="auto")
+            label, title = r"$\Delta$ (SI)", r"determinant $\Delta$ of the partial matrix, rotor frame"
+        elif name == "psi_O":
+            pc = ax.pcolormesh(D, Q, v, cmap="magma", norm=Normalize(0.0, float(np.nanmax(v)) or 1.0), shading="auto")
+            label, title = r"$|\Psi_\mathcal{O}|$ (Wb)", r"observability vector $|\Psi_\mathcal{O}|$"
+        else:
+            s, lo, hi = _log_field(v, 1e-12)
+            pc = ax.pcolormesh(D, Q, s, cmap="viridis", norm=LogNorm(lo, hi), shading="auto")
+            label, title = r"$\sigma_{min}$ (1)", r"$\sigma_{min}$ of the full matrix (scaled)"
+        cb = fig.colorbar(pc, ax=ax)
+        cb.set_label(label)
+        ax.set_title(title, fontsize=10)
+        if zero:
+            ax.plot([zero["i_sd"]], [zero["i_sq"]], "wx", ms=10, mew=2.5)
+            ax.plot([zero["i_sd"]], [zero["i_sq"]], "kx", ms=10, mew=1.2, label=r"$\Psi_\mathcal{O} = 0$")
+            ax.legend(loc="upper right", fontsize=8)
+        ax.set_xlabel(_axis_label(ad))
+        ax.set_ylabel(_axis_label(aq))
+    w = mp.info.get("omega")
+    fig.suptitle(f"{mp.model} at " + r"$\omega$" + f" = {w:g} rad/s (electrical), steady state", fontsize=12)
+    return _save(fig, path)
+
+
+def _injection_figures(mp: ObservabilityMap, out: Path) -> list[Path]:
+    axes = list(mp.info["axes"])
+    speeds = list(mp.info["speeds"])
+    amp, freq = mp.axes[2], mp.axes[3]
+    shape = mp.shape
+    lam = np.asarray(mp.columns["lambda_min"], dtype=float).reshape(shape)
+    ind = np.asarray(mp.columns["indicator"], dtype=float).reshape(shape)
+    F, A = np.meshgrid(freq.values(), amp.values())
+    pos = lam[lam > 0]
+    lo = max(float(np.min(pos)) if pos.size else 1e-12, float(np.max(lam)) * 1e-10 if lam.size else 1e-12, 1e-16)
+    hi = max(float(np.max(lam)), lo * 10)
+    ipos = ind[np.isfinite(ind) & (ind > 0)]
+    ihi = max(float(np.max(ipos)) if ipos.size else 1.0, 1e-6)
+    ilo = max(float(np.min(ipos)) if ipos.size else ihi * 1e-6, ihi * 1e-6)
+    ihi = max(ihi, ilo * 10)
+    names = {"d": "d axis", "q": "q axis", "f": "field winding"}
+    paths = []
+    for wi, w in enumerate(speeds):
+        fig = Figure(figsize=(4.8 * len(axes) + 1.2, 8.4), layout="constrained")
+        grid = fig.subplots(2, len(axes), squeeze=False)
+        for ai, ax_name in enumerate(axes):
+            ax = grid[0, ai]
+            pc = ax.pcolormesh(F, A, np.maximum(lam[ai, wi], lo), cmap="viridis", norm=LogNorm(lo, hi), shading="auto")
+            ax.set_xscale("log" if freq.log else "linear")
+            ax.set_title(f"injection on the {names[ax_name]}", fontsize=10)
+            ax.set_xlabel(_axis_label(freq))
+            ax.set_ylabel(_axis_label(amp))
+            if ai == len(axes) - 1:
+                fig.colorbar(pc, ax=grid[0, :].tolist()).set_label(
+                    r"$\lambda_{min}(W_o)/T_w$: least observable direction (1)")
+            ax = grid[1, ai]
+            pc = ax.pcolormesh(F, A, np.maximum(ind[ai, wi], ilo), cmap="magma", norm=LogNorm(ilo, ihi),
+                               shading="auto")
+            ax.set_xscale("log" if freq.log else "linear")
+            ax.set_xlabel(_axis_label(freq))
+            ax.set_ylabel(_axis_label(amp))
+            if ai == len(axes) - 1:
+                fig.colorbar(pc, ax=grid[1, :].tolist()).set_label(r"RMS of $\omega - \omega_\mathcal{O}$ (rad/s)")
+            ax.set_title(r"$\omega - \omega_\mathcal{O}$ (section 3.4)", fontsize=10)
+        op = mp.info["operating_point"]
+        opt = ", ".join(f"{k} = {v:g} A" for k, v in op.items())
+        fig.suptitle(f"{mp.model}: HF injection at " + r"$\omega$" + f" = {w:g} rad/s ({opt}); "
+                     f"Gramian over {mp.info['window']}", fontsize=11)  # fmt: skip
+        name = "map.png" if wi == 0 else f"map_omega_{w:g}.png"
+        paths.append(_save(fig, out / name))
+    return paths
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+_KINDS = ("operating", "injection", "dq")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``driveobs map``."""
+    parser.add_argument("machine", nargs="?", help="library machine (im, wrsm, hesm, ipmsm, spmsm, syrm, ...)")
+    parser.add_argument("--model-file", help="a TOML model file instead of a library machine")
+    parser.add_argument("--kind", choices=_KINDS,
+                        help="operating: the IM (omega_e, T_m) plane (default for induction machines); "
+                             "injection: HF injection at standstill/low speed (default for synchronous machines); "
+                             "dq: a synchronous machine at speed over (i_sd, i_sq)")  # fmt: skip
+    parser.add_argument("--envelope", nargs="+", default=[], metavar="NAME=LO:HI[:N]",
+                        help="axis ranges: omega_e, T_m (operating); I_HF (A), f_HF (Hz) (injection); "
+                             "i_sd, i_sq (dq). N is the number of points")  # fmt: skip
+    parser.add_argument("--points", type=int, help="grid points per axis when an axis gives no N")
+    parser.add_argument("--psi-rd", type=float, help="rotor flux of the IM steady states, Wb (default: nominal)")
+    parser.add_argument("--speed", type=float, nargs="+", help="electrical speed(s), rad/s (injection: default 0)")
+    parser.add_argument("--axis", nargs="+", help="injection axes: d, q, f (field winding)")
+    parser.add_argument("--at", nargs="+", default=[], metavar="NAME=VALUE",
+                        help="operating point currents i_sd, i_sq, i_f (A)")
+    parser.add_argument("--no-numeric", action="store_true", help="skip the numeric full-order measures")
+    parser.add_argument("--no-figures", action="store_true", help="write no PNG")
+    parser.add_argument("--threads", type=int, help="worker threads of the numeric measures")
+    parser.add_argument("--out", required=True, help="output directory")
+
+
+def _parse_envelope(items: Sequence[str], allowed: Mapping[str, str], points: int | None,
+                    defaults: Mapping[str, Axis]) -> dict[str, Axis]:
+    out: dict[str, Axis] = {}
+    for item in items:
+        name, sep, spec = item.partition("=")
+        name = name.strip()
+        parts = spec.split(":")
+        if not sep or not name or len(parts) not in (2, 3):
+            raise MapError(f"--envelope {item!r}: expected NAME=LO:HI or NAME=LO:HI:N")
+        if name not in allowed:
+            raise MapError(f"--envelope {item!r}: {name!r} is not an axis of this map (axes: {', '.join(allowed)})")
+        if name in out:
+            raise MapError(f"--envelope: {name!r} is given twice")
+        try:
+            lo, hi = float(parts[0]), float(parts[1])
+        except ValueError:
+            raise MapError(f"--envelope {item!r}: the bounds must be numbers") from None
+        try:
+            n = int(parts[2]) if len(parts) == 3 else (points or defaults[name].n)
+        except ValueError:
+            raise MapError(f"--envelope {item!r}: the number of points must be an integer") from None
+        if n < 2 or n > 4001:
+            raise MapError(f"--envelope {item!r}: the number of points must be between 2 and 4001, got {n}")
+        try:
+            out[name] = Axis(name, lo, hi, n, allowed[name], log=defaults[name].log and lo > 0)
+        except MapError as exc:
+            raise MapError(f"--envelope {item!r}: {exc}") from None
+    for name, ax in defaults.items():
+        if name not in out:
+            n = points if points else ax.n
+            out[name] = Axis(name, ax.lo, ax.hi, n, ax.unit, ax.log)
+    return out
+
+
+def _parse_at(items: Sequence[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name.strip() not in ("i_sd", "i_sq", "i_f"):
+            raise MapError(f"--at {item!r}: expected i_sd=VALUE, i_sq=VALUE or i_f=VALUE (A)")
+        try:
+            v = float(value)
+        except ValueError:
+            raise MapError(f"--at {item!r}: {value!r} is not a number") from None
+        if not math.isfinite(v):
+            raise MapError(f"--at {item!r}: the value must be finite")
+        out[name.strip()] = v
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """``driveobs map``: compute the map and write ``map.parquet``, ``map.json`` and the figures."""
+    from .machines import get_machine
+
+    if args.model_file and args.machine:
+        raise MapError("give either a library MACHINE or --model-file, not both")
+    if args.model_file:
+        model = Model.load(args.model_file)
+    elif args.machine:
+        model = get_machine(args.machine)
+    else:
+        raise MapError("name a machine (e.g. 'driveobs map im --out DIR') or give --model-file")
+    if args.points is not None and not (2 <= args.points <= 4001):
+        raise MapError(f"--points: expected 2..4001 points per axis, got {args.points}")
+    if args.threads is not None and args.threads < 1:
+        raise MapError(f"--threads: expected a positive number, got {args.threads}")
+    if args.psi_rd is not None and not (math.isfinite(args.psi_rd) and args.psi_rd > 0):
+        raise MapError(f"--psi-rd: the rotor flux must be a positive number of Wb, got {args.psi_rd}")
+    names = set(model.state_names)
+    is_im = {"psi_ra", "psi_rb", "omega_e"} <= names
+    is_sm = {"omega", "theta"} <= names
+    kind = args.kind or ("operating" if is_im else "injection" if is_sm else None)
+    if kind is None:
+        raise MapError(f"model {model.name!r} is neither an induction machine nor a synchronous machine; "
+                       "maps exist for those")  # fmt: skip
+    if kind == "operating" and not is_im:
+        raise MapError(f"--kind operating: {model.name!r} is not an induction machine")
+    if kind in ("injection", "dq") and not is_sm:
+        raise MapError(f"--kind {kind}: {model.name!r} is not a synchronous machine")
+    at = _parse_at(args.at)
+    numeric = not args.no_numeric
+    if kind == "operating":
+        if args.speed or args.axis or at:
+            raise MapError("--speed, --axis and --at apply to synchronous machines, not to the IM operating map")
+        dw, dT = default_im_envelope(model, args.psi_rd)
+        env = _parse_envelope(args.envelope, {"omega_e": "rad/s", "T_m": "N m"}, args.points,
+                              {"omega_e": dw, "T_m": dT})  # fmt: skip
+        mp = im_operating_map(model, omega_e=env["omega_e"], T_m=env["T_m"], psi_rd=args.psi_rd, numeric=numeric,
+                              threads=args.threads)  # fmt: skip
+    elif kind == "dq":
+        if args.axis:
+            raise MapError("--axis applies to the injection map")
+        if args.psi_rd is not None:
+            raise MapError("--psi-rd applies to the induction machine")
+        if args.speed is not None and len(args.speed) != 1:
+            raise MapError("--speed: the dq map takes one speed")
+        if "i_f" in at and "i_f" not in names:
+            raise MapError(f"--at i_f: {model.name!r} has no field winding")
+        i_f = at.get("i_f")
+        dd, dq = default_dq_envelope(model, i_f if i_f is not None else (_nominal(model, "i_f", 1.0) if "i_f" in names
+                                                                         else None))  # fmt: skip
+        env = _parse_envelope(args.envelope, {"i_sd": "A", "i_sq": "A"}, args.points, {"i_sd": dd, "i_sq": dq})
+        mp = sm_dq_map(model, i_sd=env["i_sd"], i_sq=env["i_sq"], omega=args.speed[0] if args.speed else None,
+                       i_f=i_f, numeric=numeric, threads=args.threads)  # fmt: skip
+    else:
+        if args.psi_rd is not None:
+            raise MapError("--psi-rd applies to the induction machine")
+        if "i_f" in at and "i_f" not in names:
+            raise MapError(f"--at i_f: {model.name!r} has no field winding")
+        env = _parse_envelope(args.envelope, {"I_HF": "A", "f_HF": "Hz"}, args.points,
+                              {"I_HF": Axis("I_HF", 0.0, _default_amplitude(model), 11, "A"),
+                               "f_HF": Axis("f_HF", 50.0, 2000.0, 12, "Hz", log=True)})  # fmt: skip
+        mp = sm_injection_map(model, amplitude=env["I_HF"], frequency=env["f_HF"], axes=args.axis,
+                              speeds=tuple(args.speed) if args.speed else (0.0,), i_sd=at.get("i_sd"),
+                              i_sq=at.get("i_sq"), i_f=at.get("i_f"))  # fmt: skip
+    written = mp.write(args.out, figures=not args.no_figures)
+    secs = mp.info.get("seconds", 0.0)
+    print(f"{mp.kind} map of {mp.model}: {len(mp)} points in {secs:.2f} s -> " + ", ".join(str(p) for p in written))
+    return 0

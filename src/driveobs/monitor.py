@@ -1,0 +1,783 @@
+"""Online observability indicators: what a drive controller can run, sample by sample, next to its observer.
+
+A :class:`ObservabilityMonitor` is updated with one sample at a time (the measured currents, the known
+voltages and the observer's estimate) and keeps a fixed, small memory: the states of its derivative
+filters, the previous sample, a first-order RMS filter and the flag's state. :func:`monitor_recording`
+runs the same computation over a whole :class:`~driveobs.recording.Recording` (vectorised, same numbers
+up to rounding) and writes the indicators into it as channels.
+
+Indicators (all reuse the symbolic conditions of :mod:`driveobs.observability.conditions`, lambdified: no
+formula of the paper is typed in here):
+
+* synchronous machines (WRSM, HESM, IPMSM, SPMSM, SyRM; section 3.4): the rotor-frame currents
+  ``i_sd, i_sq`` (Park rotation with the estimated angle) and their derivatives, the observability
+  vector ``Psi_O`` (``psi_Od, psi_Oq``), its angle ``theta_O``, its speed ``omega_O = d theta_O/dt`` and
+  ``omega - omega_O``, and the determinant ``Delta`` of the paper's partial matrix in the rotor frame
+  (eqs. ``delta_wrsm``, ``delta_ipmsm``, ``delta_spmsm``, ``delta_syrm``). Observability is guaranteed where
+  ``omega != omega_O`` (proposition of section 3.4).
+* induction machine (section 4.4): the stator frequency ``omega_s`` from the estimated rotor-flux angle
+  and ``omega_s_v`` from the voltage frequency, ``d/dt arctan(tau_r omega_e)``, their sum, the condition
+  of eq. ``cond_obsv_im``, and ``Delta_y2`` of eq. ``delta_im``.
+
+Derivatives. ``derivatives="filter"`` (the default, the online path) differentiates the signals with a
+causal second-order *state-variable filter*, :class:`DerivativeFilter`::
+
+    value:       H_v(s) = omega_c^2 / (s^2 + 2 zeta omega_c s + omega_c^2)
+    derivative:  H_d(s) = s H_v(s)
+
+discretised exactly for signals that are linear between samples (first-order hold), so a ramp's slope is
+exact and the filter uses only the present and past samples. Its bandwidth is ``omega_c`` (for the default
+``zeta = 1/sqrt(2)``, the -3 dB frequency of ``H_v``), its low-frequency delay ``2 zeta / omega_c``. Every
+signal of an indicator passes through the same filter, so values and derivatives stay aligned (all delayed
+by the same ``2 zeta / omega_c``). ``derivatives="model"`` takes them from the model's own prediction
+``f(x_hat, u)`` instead (no delay; as good as the model and the estimate). No non-causal smoother is used.
+
+Flag. The indicator ``q`` (``omega - omega_O`` or the IM condition, rad/s) is turned into a level by a
+causal RMS, ``q_rms^2 = LPF_tau(q^2)`` (first order, time constant ``tau``): a 1 kHz injection makes
+``omega_O`` oscillate about zero, and observability over a short window is what matters. The flag
+"observability not guaranteed" is raised when ``q_rms < threshold`` and lowered when ``q_rms > release``
+(hysteresis, ``release >= threshold``). The spans where it is raised are returned, written into the
+Recording (channel ``obs_flag``, 1 where raised) and into the summary (for ``summary.json``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cache
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+import sympy as sp
+from numba import njit
+from numpy.typing import NDArray
+from scipy.linalg import expm
+
+from .errors import DriveObsError
+from .frames import park
+from .kernels import compile_model
+from .model import Model
+from .observability.conditions import induction_conditions, observability_vector
+from .recording import Recording
+
+if TYPE_CHECKING:
+    from .estimation.ekf import Estimate
+
+FloatArray = NDArray[np.float64]
+Derivatives = Literal["filter", "model"]
+Kind = Literal["synchronous", "induction"]
+
+__all__ = [
+    "DerivativeFilter",
+    "MonitorConfig",
+    "MonitorError",
+    "MonitorResult",
+    "ObservabilityMonitor",
+    "flag_spans",
+    "machine_kind",
+    "monitor_recording",
+]
+
+
+class MonitorError(DriveObsError):
+    """The monitor was set up wrongly or given inconsistent signals; the message names the field."""
+
+
+# ---------------------------------------------------------------------------------------------- filter
+@njit(cache=True, error_model="numpy")
+def _svf_run(P: FloatArray, G0: FloatArray, G1: FloatArray, u: FloatArray, z0: FloatArray,
+             out_v: FloatArray, out_d: FloatArray) -> None:  # pragma: no cover - compiled
+    """The filter recursion over ``u (N, c)`` from the state ``z0 (2, c)`` (see :class:`DerivativeFilter`)."""
+    N, c = u.shape
+    for j in range(c):
+        z1 = z0[0, j]
+        z2 = z0[1, j]
+        out_v[0, j] = z1
+        out_d[0, j] = z2
+        for k in range(1, N):
+            up = u[k - 1, j]
+            uk = u[k, j]
+            n1 = (P[0, 0] * z1 + P[0, 1] * z2) + (G0[0] * up + G1[0] * uk)
+            n2 = (P[1, 0] * z1 + P[1, 1] * z2) + (G0[1] * up + G1[1] * uk)
+            z1 = n1
+            z2 = n2
+            out_v[k, j] = z1
+            out_d[k, j] = z2
+
+
+@dataclass(frozen=True, eq=False)
+class DerivativeFilter:
+    """A causal second-order state-variable filter that returns a signal and its derivative.
+
+    Continuous prototype, with state ``z = (z_1, z_2)``::
+
+        dz_1/dt = z_2
+        dz_2/dt = omega_c^2 (u - z_1) - 2 zeta omega_c z_2
+
+    so ``z_1 = H_v u`` with ``H_v(s) = omega_c^2 / (s^2 + 2 zeta omega_c s + omega_c^2)`` and
+    ``z_2 = dz_1/dt = s H_v u``. The recursion ``z_k = Phi z_{k-1} + Gamma_0 u_{k-1} + Gamma_1 u_k`` is the
+    exact solution for ``u`` linear between samples (first-order hold), so it is causal (the output at
+    ``t_k`` uses ``u_0..u_k`` only), the slope of a ramp is exact in steady state, and the start from
+    ``z = (u_0, 0)`` has no transient for a constant signal.
+
+    Attributes
+    ----------
+    Ts
+        Sample time, s.
+    omega_c
+        Bandwidth, rad/s (the natural frequency of the prototype).
+    zeta
+        Damping (default ``1/sqrt(2)``: Butterworth, ``|H_v(j omega_c)| = 1/sqrt(2)``).
+    """
+
+    Ts: float
+    omega_c: float
+    zeta: float = 1.0 / math.sqrt(2.0)
+    Phi: FloatArray = field(init=False, repr=False)
+    Gamma0: FloatArray = field(init=False, repr=False)
+    Gamma1: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in ("Ts", "omega_c", "zeta"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise MonitorError(f"derivative filter: {name} must be a positive number, got {v!r}")
+        if self.omega_c * self.Ts > math.pi:
+            raise MonitorError(
+                f"derivative filter: omega_c = {self.omega_c:g} rad/s is above the Nyquist frequency "
+                f"pi/Ts = {math.pi / self.Ts:g} rad/s"
+            )
+        w, z, T = float(self.omega_c), float(self.zeta), float(self.Ts)
+        A = np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
+        Bv = np.array([0.0, w * w])
+        # augmented system: u(t) = w1, dw1/dt = w2 / T, dw2/dt = 0 (u linear over the sample)
+        M = np.zeros((4, 4))
+        M[:2, :2] = A * T
+        M[:2, 2] = Bv * T
+        M[2, 3] = 1.0
+        E = expm(M)
+        Phi = E[:2, :2].copy()
+        E12, E13 = E[:2, 2], E[:2, 3]
+        object.__setattr__(self, "Phi", Phi)
+        object.__setattr__(self, "Gamma0", (E12 - E13).copy())
+        object.__setattr__(self, "Gamma1", E13.copy())
+
+    @property
+    def delay(self) -> float:
+        """Low-frequency group delay of both outputs, ``2 zeta / omega_c`` (s)."""
+        return 2.0 * self.zeta / self.omega_c
+
+    @property
+    def bandwidth(self) -> float:
+        """``omega_c`` in rad/s (the -3 dB frequency of the value output when ``zeta = 1/sqrt(2)``)."""
+        return float(self.omega_c)
+
+    def response(self, omega: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous frequency responses ``H_v(j omega)`` and ``H_d(j omega)``."""
+        s = 1j * np.asarray(omega, dtype=float)
+        hv = self.omega_c**2 / (s * s + 2 * self.zeta * self.omega_c * s + self.omega_c**2)
+        return hv, s * hv
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "type": "second-order state-variable filter, first-order-hold discretisation",
+            "omega_c": self.omega_c,
+            "bandwidth_hz": self.omega_c / (2 * math.pi),
+            "zeta": self.zeta,
+            "delay": self.delay,
+            "Ts": self.Ts,
+        }
+
+    def run(self, u: Any) -> tuple[FloatArray, FloatArray]:
+        """Filter whole signals ``u (N,)`` or ``(N, c)``: returns (values, derivatives), same shape."""
+        U = np.asarray(u, dtype=float)
+        one = U.ndim == 1
+        U2 = np.ascontiguousarray(U[:, None] if one else U)
+        if U2.ndim != 2 or U2.shape[0] < 1:
+            raise MonitorError(f"derivative filter: expected a signal of shape (N,) or (N, c), got {U.shape}")
+        z0 = np.zeros((2, U2.shape[1]))
+        z0[0] = U2[0]
+        v = np.empty_like(U2)
+        d = np.empty_like(U2)
+        _svf_run(self.Phi, self.Gamma0, self.Gamma1, U2, z0, v, d)
+        return (v[:, 0], d[:, 0]) if one else (v, d)
+
+
+class _OnlineFilter:
+    """The :class:`DerivativeFilter` recursion for a few named channels, one sample at a time."""
+
+    __slots__ = ("c", "names", "p", "prev", "z1", "z2")
+
+    def __init__(self, filt: DerivativeFilter, names: Sequence[str]) -> None:
+        P, g0, g1 = filt.Phi, filt.Gamma0, filt.Gamma1
+        self.c = (float(P[0, 0]), float(P[0, 1]), float(P[1, 0]), float(P[1, 1]), float(g0[0]), float(g0[1]),
+                  float(g1[0]), float(g1[1]))  # fmt: skip
+        self.names = tuple(names)
+        self.p = False
+        self.prev: list[float] = []
+        self.z1: list[float] = []
+        self.z2: list[float] = []
+
+    def update(self, values: Sequence[float]) -> tuple[list[float], list[float]]:
+        p00, p01, p10, p11, a0, a1, b0, b1 = self.c
+        if not self.p:
+            self.p = True
+            self.z1 = [float(v) for v in values]
+            self.z2 = [0.0 for _ in values]
+        else:
+            for j, uk in enumerate(values):
+                up = self.prev[j]
+                z1, z2 = self.z1[j], self.z2[j]
+                self.z1[j] = (p00 * z1 + p01 * z2) + (a0 * up + b0 * uk)
+                self.z2[j] = (p10 * z1 + p11 * z2) + (a1 * up + b1 * uk)
+        self.prev = [float(v) for v in values]
+        return list(self.z1), list(self.z2)
+
+
+# ---------------------------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class MonitorConfig:
+    """Settings of an observability monitor.
+
+    Attributes
+    ----------
+    Ts
+        Sample time of the signals, s.
+    derivatives
+        ``"filter"`` (causal state-variable filter of the signals) or ``"model"`` (the model's prediction
+        ``f(x_hat, u)``).
+    omega_c
+        Bandwidth of the derivative filter, rad/s (default ``2 pi / (5 Ts)``, a fifth of the sample rate:
+        2 kHz at 10 kHz, which passes the paper's 1 kHz injection).
+    zeta
+        Damping of the derivative filter.
+    threshold
+        The flag is raised when the RMS indicator falls below it, rad/s (default ``2 pi``: 1 Hz).
+    release
+        The flag is lowered when the RMS indicator exceeds it, rad/s (default ``1.5 threshold``).
+    tau
+        Time constant of the RMS filter of the indicator, s (default 20 ms).
+    prefix
+        Prefix of the channels written into a recording.
+    """
+
+    Ts: float
+    derivatives: Derivatives = "filter"
+    omega_c: float | None = None
+    zeta: float = 1.0 / math.sqrt(2.0)
+    threshold: float = 2.0 * math.pi
+    release: float | None = None
+    tau: float = 0.02
+    prefix: str = "obs_"
+
+    def __post_init__(self) -> None:
+        if self.derivatives not in ("filter", "model"):
+            raise MonitorError(f"monitor: derivatives must be 'filter' or 'model', got {self.derivatives!r}")
+        for name in ("Ts", "threshold", "tau"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise MonitorError(f"monitor: {name} must be a positive number, got {v!r}")
+        if self.release is not None and not (math.isfinite(self.release) and self.release >= self.threshold):
+            raise MonitorError(
+                f"monitor: release ({self.release!r} rad/s) must be at least the threshold ({self.threshold!r} rad/s)"
+            )
+
+    @property
+    def release_level(self) -> float:
+        return float(self.release) if self.release is not None else 1.5 * self.threshold
+
+    @property
+    def filter(self) -> DerivativeFilter:
+        omega_c = self.omega_c if self.omega_c is not None else 2.0 * math.pi / (5.0 * self.Ts)
+        return DerivativeFilter(self.Ts, float(omega_c), self.zeta)
+
+    @property
+    def rms_pole(self) -> float:
+        """``a = exp(-Ts / tau)`` of the RMS filter ``m_k = a m_{k-1} + (1 - a) q_k^2``."""
+        return math.exp(-self.Ts / self.tau)
+
+
+# ---------------------------------------------------------------------------------------------- symbolic parts
+def machine_kind(model: Model) -> Kind:
+    """``"synchronous"`` for a model with states ``i_sa, i_sb, omega, theta``; ``"induction"`` for one with
+    ``i_sa, i_sb, psi_ra, psi_rb, omega_e``."""
+    names = set(model.state_names)
+    if {"i_sa", "i_sb", "omega", "theta"} <= names:
+        return "synchronous"
+    if {"i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e"} <= names:
+        return "induction"
+    raise MonitorError(
+        f"monitor: model {model.name!r} is neither a synchronous machine (states i_sa, i_sb, omega, theta) nor an "
+        "induction machine (states i_sa, i_sb, psi_ra, psi_rb, omega_e)"
+    )
+
+
+@cache
+def _angle_speed() -> Callable[..., Any]:
+    """``d/dt atan2(b, a)`` as a function of ``(a, b, da, db)``, derived by sympy."""
+    a, b, da, db = sp.symbols("a b da db", real=True)
+    expr = sp.simplify(sp.diff(sp.atan2(b, a), a) * da + sp.diff(sp.atan2(b, a), b) * db)
+    return sp.lambdify([a, b, da, db], expr, modules="numpy")  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True, eq=False)
+class _Synchronous:
+    wound: bool
+    vector: Callable[[Mapping[str, Any]], dict[str, Any]]
+    delta: Callable[..., Any] | None
+    delta_args: tuple[str, ...]
+
+
+@cache
+def _synchronous(model: Model, determinant: bool) -> _Synchronous:
+    from .observability.determinant import rotor_frame_determinant
+    from .observability.matrix import observability_matrix
+
+    vec = observability_vector(model)
+    wound = vec.wound
+    delta = None
+    args: tuple[str, ...] = ()
+    rows = "i_sa:0 i_sb:0 i_f:0 i_sa:1 i_sb:1" if wound else "i_sa:0 i_sb:0 i_sa:1 i_sb:1"
+    if determinant and len(rows.split()) == model.n:
+        det = rotor_frame_determinant(observability_matrix(model, rows))
+        syms = [*vec.currents, *vec.current_derivatives, model.sym("omega")]
+        params = [p.symbol for p in model.parameters]
+        delta = sp.lambdify(syms + params, det, modules="numpy", cse=True)
+        args = tuple(str(s) for s in syms)
+    return _Synchronous(wound, vec.numeric(), delta, args)
+
+
+@dataclass(frozen=True, eq=False)
+class _Induction:
+    model_fn: Callable[[Mapping[str, Any]], dict[str, Any]]
+    darctan_gain: Callable[..., Any]
+    gain_params: tuple[str, ...]
+
+
+@cache
+def _induction(model: Model) -> _Induction:
+    cond = induction_conditions(model)
+    w = model.sym("omega_e")
+    f_omega = dict(zip(model.state_names, model.f))["omega_e"]
+    gain = sp.cancel(cond.darctan / f_omega)  # d/domega_e arctan(tau_r omega_e)
+    if gain.free_symbols & (set(model.x) - {w}) or gain.free_symbols & set(model.u):
+        raise MonitorError(f"monitor: cannot separate d/dt arctan(tau_r omega_e) of model {model.name!r}")
+    gain = model.expand(gain)
+    params = sorted((s for s in gain.free_symbols if s != w), key=str)
+    fn = sp.lambdify([w, *params], gain, modules="numpy")
+    return _Induction(cond.numeric(), fn, tuple(str(p) for p in params))
+
+
+# ---------------------------------------------------------------------------------------------- flag
+def flag_spans(t: Any, flag: Any) -> list[tuple[float, float]]:
+    """The spans ``(t_raise, t_lower)`` where a 0/1 flag is 1; a span still open at the end ends at ``t[-1]``."""
+    tt = np.asarray(t, dtype=float)
+    f = np.asarray(flag, dtype=float) > 0.5
+    spans: list[tuple[float, float]] = []
+    start: float | None = None
+    for k in range(tt.shape[0]):
+        if f[k] and start is None:
+            start = float(tt[k])
+        elif not f[k] and start is not None:
+            spans.append((start, float(tt[k])))
+            start = None
+    if start is not None:
+        spans.append((start, float(tt[-1])))
+    return spans
+
+
+@njit(cache=True, error_model="numpy")
+def _flag_run(q: FloatArray, a: float, threshold: float, release: float, out_rms: FloatArray,
+              out_flag: FloatArray) -> None:  # pragma: no cover - compiled
+    m = q[0] * q[0]
+    raised = math.sqrt(m) < threshold
+    for k in range(q.shape[0]):
+        if k:
+            m = a * m + (1.0 - a) * (q[k] * q[k])
+        r = math.sqrt(m)
+        if raised:
+            if r > release:
+                raised = False
+        elif r < threshold:
+            raised = True
+        out_rms[k] = r
+        out_flag[k] = 1.0 if raised else 0.0
+
+
+# ---------------------------------------------------------------------------------------------- units
+_UNITS = {
+    "i_sd": "A", "i_sq": "A", "i_f": "A", "di_sd": "A/s", "di_sq": "A/s", "di_f": "A/s",
+    "psi_Od": "Wb", "psi_Oq": "Wb", "theta_O": "rad", "omega_O": "rad/s", "omega_minus_omega_O": "rad/s",
+    "delta": "SI", "omega_s": "rad/s", "omega_s_v": "rad/s", "darctan": "rad/s", "condition": "rad/s",
+    "delta_y2": "SI", "omega_r": "rad/s", "T_m": "N m", "indicator": "rad/s", "flag": "1",
+}  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------- online
+class ObservabilityMonitor:
+    """Observability indicators updated one sample at a time (fixed memory, causal).
+
+    Parameters
+    ----------
+    model
+        The observer's model: a synchronous machine (states ``i_sa, i_sb[, i_f], omega, theta``) or the
+        induction machine (states ``i_sa, i_sb, psi_ra, psi_rb, omega_e, T_r``).
+    config
+        Settings (sample time, derivative source, flag levels).
+    determinant
+        Also evaluate the rotor-frame determinant ``Delta`` (synchronous machines with constant speed).
+
+    Examples
+    --------
+    >>> mon = ObservabilityMonitor(get_machine("spmsm"), MonitorConfig(Ts=1e-4))  # doctest: +SKIP
+    >>> out = mon.update(0.0, x={"i_sa": 1.0, ...}, u={"v_sa": 0.0, ...})           # doctest: +SKIP
+    >>> out["omega_minus_omega_O"], out["flag"]                                       # doctest: +SKIP
+    """
+
+    def __init__(self, model: Model, config: MonitorConfig, *, determinant: bool = True) -> None:
+        self.model = model
+        self.config = config
+        self.kind: Kind = machine_kind(model)
+        self.filter = config.filter
+        self._determinant = determinant
+        if self.kind == "synchronous":
+            self._sm = _synchronous(model, determinant)
+        else:
+            self._im = _induction(model)
+        if config.derivatives == "model":
+            self._kernels = compile_model(model)
+        self._params = model.parameter_values
+        self.reset()
+
+    @property
+    def indicator_name(self) -> str:
+        """The indicator the flag watches: ``omega_minus_omega_O`` or ``condition``."""
+        return "omega_minus_omega_O" if self.kind == "synchronous" else "condition"
+
+    def reset(self) -> None:
+        """Forget every sample (filters, RMS and flag)."""
+        if self.kind == "synchronous":
+            names = ["i_sd", "i_sq"] + (["i_f"] if self._sm.wound else []) + ["omega"]
+        else:
+            names = ["psi_ra", "psi_rb", "omega_e", "v_sa", "v_sb"]
+        self._filt = _OnlineFilter(self.filter, names)
+        self._m: float | None = None
+        self._raised = False
+        self._t_raised: float | None = None
+        self._spans: list[tuple[float, float]] = []
+        self._t_last: float | None = None
+
+    @property
+    def flag(self) -> bool:
+        """Whether "observability not guaranteed" is raised now."""
+        return self._raised
+
+    @property
+    def spans(self) -> list[tuple[float, float]]:
+        """Closed spans where the flag was raised, plus the open one (ending at the last sample)."""
+        out = list(self._spans)
+        if self._raised and self._t_raised is not None and self._t_last is not None:
+            out.append((self._t_raised, self._t_last))
+        return out
+
+    def update(self, t: float, x: Mapping[str, float], u: Mapping[str, float],
+               y: Mapping[str, float] | None = None) -> dict[str, float]:
+        """Process one sample.
+
+        Parameters
+        ----------
+        t
+            Time, s.
+        x
+            The observer's estimate (or the true state) of every state of the model, by name.
+        u
+            Every input of the model (voltages), by name.
+        y
+            Measured outputs by output name (default: taken from ``x``); the synchronous machines' rotor
+            frame currents use the measured currents.
+
+        Returns
+        -------
+        dict
+            The indicators at ``t`` (see the module docstring), ``indicator`` (the RMS level) and ``flag``.
+        """
+        try:
+            xs = {s: float(x[s]) for s in self.model.state_names}
+            us = {s: float(u[s]) for s in self.model.input_names}
+        except KeyError as exc:
+            raise MonitorError(f"monitor: the sample has no value for {exc.args[0]!r}") from None
+        ys = {o: float(y[o]) if y is not None and o in y else xs.get(o, math.nan) for o in self.model.output_names}
+        if self.kind == "synchronous":
+            out = self._update_sm(xs, us, ys)
+            q = out["omega_minus_omega_O"]
+        else:
+            out = self._update_im(xs, us)
+            q = out["condition"]
+        if not math.isfinite(q):
+            q = 0.0
+        a = self.config.rms_pole
+        self._m = q * q if self._m is None else a * self._m + (1.0 - a) * (q * q)
+        r = math.sqrt(self._m)
+        if self._t_last is None:
+            self._raised = r < self.config.threshold
+            if self._raised:
+                self._t_raised = float(t)
+        elif self._raised:
+            if r > self.config.release_level:
+                self._raised = False
+                assert self._t_raised is not None
+                self._spans.append((self._t_raised, float(t)))
+                self._t_raised = None
+        elif r < self.config.threshold:
+            self._raised = True
+            self._t_raised = float(t)
+        self._t_last = float(t)
+        out["indicator"] = r
+        out["flag"] = 1.0 if self._raised else 0.0
+        return out
+
+    def _update_sm(self, xs: dict[str, float], us: dict[str, float], ys: dict[str, float]) -> dict[str, float]:
+        wound = self._sm.wound
+        theta, omega = xs["theta"], xs["omega"]
+        c, s = math.cos(theta), math.sin(theta)
+        ia, ib = ys["i_sa"], ys["i_sb"]
+        i_d, i_q = c * ia + s * ib, -s * ia + c * ib
+        i_f = ys["i_f"] if wound else 0.0
+        if self.config.derivatives == "filter":
+            vals = [i_d, i_q] + ([i_f] if wound else []) + [omega]
+            v, d = self._filt.update(vals)
+            sig = {"i_sd": v[0], "i_sq": v[1], "di_sd": d[0], "di_sq": d[1], "omega": v[-1]}
+            if wound:
+                sig.update(i_f=v[2], di_f=d[2])
+        else:
+            k = self._kernels
+            X = np.array([xs[n] for n in self.model.state_names])
+            U = np.array([us[n] for n in self.model.input_names])
+            F = k.f(X, U, k.params)
+            col = {n: j for j, n in enumerate(self.model.state_names)}
+            a_d = c * F[col["i_sa"]] + s * F[col["i_sb"]]
+            a_q = -s * F[col["i_sa"]] + c * F[col["i_sb"]]
+            sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d, "omega": omega}
+            if wound:
+                sig.update(i_f=i_f, di_f=float(F[col["i_f"]]))
+        res = self._sm.vector(sig)
+        out = {k: float(v) for k, v in sig.items() if k != "omega"}
+        out.update({k: float(np.asarray(v)) for k, v in res.items()})
+        if self._sm.delta is not None:
+            args: list[float] = [float(np.float64(sig[a])) for a in self._sm.delta_args]
+            args += [self._params[p.name] for p in self.model.parameters]
+            with np.errstate(all="ignore"):
+                out["delta"] = float(self._sm.delta(*args))
+        return out
+
+    def _update_im(self, xs: dict[str, float], us: dict[str, float]) -> dict[str, float]:
+        res = self._im.model_fn({**xs, **us})
+        out = {k: float(np.asarray(v)) for k, v in res.items()}
+        vals = [xs["psi_ra"], xs["psi_rb"], xs["omega_e"], us["v_sa"], us["v_sb"]]
+        v_, d_ = self._filt.update(vals)
+        v, d = np.array(v_), np.array(d_)  # numpy scalars: a zero flux gives nan, as in the batch path
+        speed = _angle_speed()
+        with np.errstate(all="ignore"):
+            out["omega_s_v"] = float(speed(v[3], v[4], d[3], d[4]))
+            if self.config.derivatives == "filter":
+                out["omega_s"] = float(speed(v[0], v[1], d[0], d[1]))
+                gain = self._im.darctan_gain(v[2], *[self._params[p] for p in self._im.gain_params])
+                out["darctan"] = float(gain * d[2])
+                out["condition"] = out["darctan"] + out["omega_s"]
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """The flag's settings and spans, for ``summary.json``."""
+        return _summary(self.config, self.filter, self.indicator_name, self.spans, None)
+
+
+def _summary(config: MonitorConfig, filt: DerivativeFilter, indicator: str, spans: list[tuple[float, float]],
+             duration: float | None) -> dict[str, Any]:
+    raised = sum(b - a for a, b in spans)
+    out: dict[str, Any] = {
+        "flag": "observability not guaranteed",
+        "indicator": indicator,
+        "level": f"RMS of {indicator} over tau",
+        "threshold": config.threshold,
+        "release": config.release_level,
+        "tau": config.tau,
+        "unit": "rad/s",
+        "derivatives": config.derivatives,
+        "filter": filt.describe() if config.derivatives == "filter" else None,
+        "spans": [[a, b] for a, b in spans],
+        "n_spans": len(spans),
+        "raised_time": raised,
+    }
+    if duration:
+        out["raised_fraction"] = raised / duration
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- batch
+@dataclass(frozen=True, eq=False)
+class MonitorResult:
+    """The indicators over a recording.
+
+    Attributes
+    ----------
+    t
+        Sample times, s.
+    indicators
+        Name -> values (see the module docstring), plus ``indicator`` (RMS level) and ``flag`` (0/1).
+    units
+        Name -> SI unit.
+    spans
+        Where the flag is raised, ``[(t_raise, t_lower), ...]`` (s).
+    summary
+        The flag's settings and spans (for ``summary.json``).
+    """
+
+    t: FloatArray
+    indicators: dict[str, FloatArray]
+    units: dict[str, str]
+    spans: list[tuple[float, float]]
+    summary: dict[str, Any]
+    prefix: str = "obs_"
+
+    def channels(self) -> tuple[dict[str, FloatArray], dict[str, str]]:
+        """The indicators as recording channels ``<prefix><name>`` (non-finite values become 0)."""
+        ch = {f"{self.prefix}{k}": np.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0)
+              for k, v in self.indicators.items()}  # fmt: skip
+        return ch, {f"{self.prefix}{k}": self.units.get(k, "") for k in self.indicators}
+
+    def apply(self, recording: Recording) -> Recording:
+        """``recording`` with the indicator channels and ``metadata["observability_flag"]`` added."""
+        ch, units = self.channels()
+        return recording.with_channels(ch, units).with_metadata(observability_flag=self.summary)
+
+
+def _signals(recording: Recording, model: Model, estimate: Estimate | None,
+             measured: Mapping[str, str] | None) -> tuple[dict[str, FloatArray], dict[str, FloatArray],
+                                                          dict[str, FloatArray]]:
+    if estimate is not None:
+        if tuple(estimate.state_names) != model.state_names:
+            raise MonitorError(f"monitor: the estimate's states {estimate.state_names} are not those of {model.name!r}")
+        if estimate.x_hat.shape[0] != len(recording):
+            raise MonitorError("monitor: the estimate and the recording have different numbers of samples")
+        x = {s: np.asarray(estimate.x_hat[:, j], dtype=float) for j, s in enumerate(model.state_names)}
+    else:
+        x = {s: np.asarray(recording.channel(s), dtype=float) for s in model.state_names}
+    u = {s: np.asarray(recording.channel(s), dtype=float) for s in model.input_names}
+    meas = dict(measured or {})
+    if not meas:
+        names = recording.metadata.get("measurements")
+        outs = recording.metadata.get("outputs")
+        if isinstance(names, list) and isinstance(outs, list) and len(names) == len(outs):
+            meas = {o: c for o, c in zip(outs, names) if o in model.output_names and c in recording}
+    y = {o: np.asarray(recording.channel(meas.get(o, o)), dtype=float) if meas.get(o, o) in recording else x[o]
+         for o in model.output_names if o in x or meas.get(o, o) in recording}  # fmt: skip
+    return x, u, y
+
+
+def monitor_recording(
+    recording: Recording,
+    model: Model,
+    config: MonitorConfig | None = None,
+    *,
+    estimate: Estimate | None = None,
+    measured: Mapping[str, str] | None = None,
+    determinant: bool = True,
+) -> MonitorResult:
+    """Run the monitor over a whole recording (same results as :class:`ObservabilityMonitor` fed sample by
+    sample, up to rounding).
+
+    Parameters
+    ----------
+    recording
+        Uniformly sampled; holds the inputs, the measured outputs and (unless ``estimate``) the states.
+    model
+        The observer's model (see :class:`ObservabilityMonitor`).
+    config
+        Settings (default: ``MonitorConfig(Ts)`` with the recording's sample time).
+    estimate
+        The EKF's estimate of ``model``'s states; without it the recording's (true) states are used.
+    measured
+        Output name -> channel of its measurement (default: ``metadata["measurements"]`` of a simulated
+        recording, else the output's own name).
+    """
+    t = recording.t
+    if len(t) < 2:
+        raise MonitorError("monitor: the recording needs at least two samples")
+    Ts = float(t[1] - t[0])
+    if np.max(np.abs(np.diff(t) - Ts)) > 1e-6 * Ts:
+        raise MonitorError("monitor: the recording must be uniformly sampled")
+    cfg = config if config is not None else MonitorConfig(Ts=Ts)
+    if abs(cfg.Ts - Ts) > 1e-9 * Ts:
+        raise MonitorError(f"monitor: config.Ts = {cfg.Ts!r} s but the recording is sampled every {Ts!r} s")
+    kind = machine_kind(model)
+    filt = cfg.filter
+    x, u, y = _signals(recording, model, estimate, measured)
+    params = model.parameter_values
+    ind: dict[str, FloatArray] = {}
+    with np.errstate(all="ignore"):
+        if kind == "synchronous":
+            sm = _synchronous(model, determinant)
+            theta, omega = x["theta"], x["omega"]
+            i_d, i_q = park(y["i_sa"], y["i_sb"], theta)
+            if cfg.derivatives == "filter":
+                cols = [i_d, i_q] + ([y["i_f"]] if sm.wound else []) + [omega]
+                v, d = filt.run(np.stack(cols, axis=1))
+                sig = {"i_sd": v[:, 0], "i_sq": v[:, 1], "di_sd": d[:, 0], "di_sq": d[:, 1], "omega": v[:, -1]}
+                if sm.wound:
+                    sig.update(i_f=v[:, 2], di_f=d[:, 2])
+            else:
+                F = _model_derivatives(model, x, u)
+                col = {n: j for j, n in enumerate(model.state_names)}
+                c, s = np.cos(theta), np.sin(theta)
+                a_d = c * F[:, col["i_sa"]] + s * F[:, col["i_sb"]]
+                a_q = -s * F[:, col["i_sa"]] + c * F[:, col["i_sb"]]
+                sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d, "omega": omega}
+                if sm.wound:
+                    sig.update(i_f=y["i_f"], di_f=F[:, col["i_f"]])
+            res = sm.vector(sig)
+            ind.update({k: np.asarray(v_, dtype=float) for k, v_ in sig.items() if k != "omega"})
+            ind.update({k: np.broadcast_to(np.asarray(v_, dtype=float), t.shape).copy() for k, v_ in res.items()})
+            if sm.delta is not None:
+                args = [sig[a] for a in sm.delta_args] + [params[p.name] for p in model.parameters]
+                ind["delta"] = np.broadcast_to(np.asarray(sm.delta(*args), dtype=float), t.shape).copy()
+            q = ind["omega_minus_omega_O"]
+            name = "omega_minus_omega_O"
+        else:
+            im = _induction(model)
+            res = im.model_fn({**x, **u})
+            ind.update({k: np.broadcast_to(np.asarray(v_, dtype=float), t.shape).copy() for k, v_ in res.items()})
+            v, d = filt.run(np.stack([x["psi_ra"], x["psi_rb"], x["omega_e"], u["v_sa"], u["v_sb"]], axis=1))
+            speed = _angle_speed()
+            ind["omega_s_v"] = np.asarray(speed(v[:, 3], v[:, 4], d[:, 3], d[:, 4]), dtype=float)
+            if cfg.derivatives == "filter":
+                ind["omega_s"] = np.asarray(speed(v[:, 0], v[:, 1], d[:, 0], d[:, 1]), dtype=float)
+                gain = im.darctan_gain(v[:, 2], *[params[p] for p in im.gain_params])
+                ind["darctan"] = np.asarray(gain * d[:, 2], dtype=float)
+                ind["condition"] = ind["darctan"] + ind["omega_s"]
+            q = ind["condition"]
+            name = "condition"
+    rms = np.empty_like(t)
+    flag = np.empty_like(t)
+    _flag_run(np.ascontiguousarray(np.nan_to_num(q, nan=0.0)), cfg.rms_pole, cfg.threshold, cfg.release_level,
+              rms, flag)
+    ind["indicator"] = rms
+    ind["flag"] = flag
+    spans = flag_spans(t, flag)
+    summary = _summary(cfg, filt, name, spans, float(t[-1] - t[0]))
+    summary["source"] = "estimate" if estimate is not None else "recording states"
+    units = {k: _UNITS.get(k, "") for k in ind}
+    return MonitorResult(t.copy(), ind, units, spans, summary, cfg.prefix)
+
+
+def _model_derivatives(model: Model, x: Mapping[str, FloatArray], u: Mapping[str, FloatArray]) -> FloatArray:
+    """``f(x_k, u_k)`` of the model's compiled kernels at every sample, ``(N, n)``."""
+    k = compile_model(model)
+    X = np.ascontiguousarray(np.stack([x[s] for s in model.state_names], axis=1))
+    N = X.shape[0]
+    U = (np.ascontiguousarray(np.stack([u[s] for s in model.input_names], axis=1)) if model.input_names
+         else np.zeros((N, 0)))  # fmt: skip
+    F = np.empty_like(X)
+    for i in range(N):
+        F[i] = k.f(X[i], U[i], k.params)
+    return F

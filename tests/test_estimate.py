@@ -1,0 +1,268 @@
+"""``driveobs estimate`` (section 6 of the paper) on the shipped bench-like recordings: the paper's conclusions
+(WRSM: the position error follows omega - omega_O and is not corrected while it is zero; IM: without the
+speed the estimates part from the with-speed ones only while the stator frequency is zero), the outputs,
+and every refused input with its one-line message."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from driveobs.cli import main
+from driveobs.errors import DriveObsError
+from driveobs.estimate import EstimateConfig, EstimateError, default_config, estimate
+from driveobs.io import write_recording
+from driveobs.machines import get_machine
+from driveobs.recording import Recording
+
+ROOT = Path(__file__).resolve().parent.parent
+REC = ROOT / "examples" / "recordings"
+CFG = ROOT / "examples" / "configs"
+
+
+@pytest.fixture(scope="module")
+def wrsm_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+    out = tmp_path_factory.mktemp("wrsm")
+    s = estimate(REC / "wrsm_bench.parquet", mapping=REC / "wrsm_bench.toml", model=get_machine("wrsm"),
+                 config=EstimateConfig.load(CFG / "wrsm-6.1.toml"), out=out)  # fmt: skip
+    return s, out
+
+
+@pytest.fixture(scope="module")
+def im_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+    out = tmp_path_factory.mktemp("im")
+    s = estimate(REC / "im_bench.csv.gz", mapping=REC / "im_bench.toml", model=get_machine("im"),
+                 config=EstimateConfig.load(CFG / "im-6.2.toml"), out=out)  # fmt: skip
+    return s, out
+
+
+# ---------------------------------------------------------------------------------------------- WRSM
+def test_wrsm_position_error_is_not_corrected_while_omega_equals_omega_O(wrsm_run: tuple[dict[str, Any], Path]) -> None:
+    s, out = wrsm_run
+    m = s["metrics"]
+    f = m["filters"]["ekf"]
+    # the paper's instant: around t = 6 s (standstill, constant currents) omega - omega_O is zero
+    cores = f["unobservable_cores"]
+    assert len(cores) == 1
+    core = cores[0]
+    assert core["t"][0] < 5.6 and core["t"][1] > 6.4
+    observable = f["observable"]["theta_error_rms"]
+    assert observable < 0.1  # where omega != omega_O the position is estimated
+    # while omega = omega_O the error stays away from zero: several times the observable error ...
+    assert core["theta_error_mean_abs"] > 4 * observable
+    assert abs(core["theta_error_end"]) > 2 * observable
+    # ... and the speed stays estimated (the paper: "whereas the speed estimation error is zero")
+    assert core["omega_error_rms"] < f["observable"]["omega_error_rms"]
+    # once omega - omega_O is non-zero again the error is corrected within 0.3 s
+    est = Recording.load_parquet(out / "ekf" / "estimates.parquet")
+    rec = Recording.load_parquet(out / "recording.parquet")
+    t = est.t
+    err = np.angle(np.exp(1j * (est["theta"] - rec["theta"])))
+    after = (t > core["t"][1] + 0.3) & (t < core["t"][1] + 1.3)
+    assert np.sqrt(np.mean(err[after] ** 2)) < 0.1
+
+
+def test_wrsm_position_error_follows_omega_minus_omega_O(wrsm_run: tuple[dict[str, Any], Path]) -> None:
+    bins = wrsm_run[0]["metrics"]["filters"]["ekf"]["theta_error_by_relative_speed"]
+    rms = [b["theta_error_rms"] for b in bins]
+    assert all(b["samples"] > 1000 for b in bins)
+    # the smaller |omega - omega_O|, the larger the position error
+    assert all(a > 0.9 * b for a, b in itertools.pairwise(rms))
+    assert rms[0] > 4 * rms[-1]
+
+
+def test_wrsm_outputs(wrsm_run: tuple[dict[str, Any], Path]) -> None:
+    _s, out = wrsm_run
+    figures = {p.stem for p in (out / "figures").glob("*.png")}
+    assert figures == {"currents_dq", "speed", "position", "position_error", "omega_minus_omega_O", "zoom",
+                       "zoom_speed_error", "zoom_position_error", "zoom_omega_minus_omega_O"}  # fmt: skip
+    est = Recording.load_parquet(out / "ekf" / "estimates.parquet")
+    assert est.names == ("i_sa", "i_sb", "i_f", "omega", "theta", "P_i_sa", "P_i_sb", "P_i_f", "P_omega", "P_theta")
+    assert est.unit("theta") == "rad" and est.unit("P_omega") == "(rad/s)^2"
+    assert len(est) == 80001
+    rec = Recording.load_parquet(out / "recording.parquet")
+    assert rec.names == ("i_sa", "i_sb", "i_f", "v_sa", "v_sb", "v_f", "theta", "omega")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["Ts"] == 1e-4 and summary["zoom"] == [5.0, 7.0]
+    assert summary["filters"]["ekf"]["Q"] == [1.0, 1.0, 1.0, 200.0, 5.0]
+    assert summary["paper"]["Q"] == [1e10, 1e10, 0.02, 2.0, 1e-8] and summary["paper"]["R"] == [1e8, 1e8, 1.0]
+    assert summary["recording"]["max_step_deviation"] > 0.01  # the jittered time stamps ...
+    assert any("regular grid" in n for n in summary["notes"])  # ... and the filters' regular grid
+    stages = [st["stage"] for st in summary["stages"]]
+    assert stages == ["read", "ekf:ekf", "indicators", "write"]
+    assert (out / "indicators.parquet").is_file() and (out / "ekf" / "indicators.parquet").is_file()
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_wrsm_paper_tuning_runs_and_is_reported(tmp_path: Path) -> None:
+    """The section-6.1 matrices, verbatim, in SI units: the filter runs but hardly corrects the speed (the
+    finding that wrsm-6.1.toml documents)."""
+    s = estimate(REC / "wrsm_bench.parquet", mapping=REC / "wrsm_bench.toml", model=get_machine("wrsm"),
+                 config=EstimateConfig.load(CFG / "wrsm-6.1-paper.toml"), out=tmp_path, figures=False)  # fmt: skip
+    assert s["filters"]["ekf"]["Q"] == [1e10, 1e10, 0.02, 2.0, 1e-8]
+    assert s["metrics"]["filters"]["ekf"]["observable"]["omega_error_rms"] > 30.0
+
+
+# ---------------------------------------------------------------------------------------------- IM
+def test_im_without_speed_departs_only_at_zero_stator_frequency(im_run: tuple[dict[str, Any], Path]) -> None:
+    s, _ = im_run
+    m = s["metrics"]
+    assert m["reference"] == "with-speed"
+    cores = m["zero_frequency_cores"]
+    assert len(cores) == 1 and 6.4 < cores[0][0] < 6.7 and 7.9 < cores[0][1] < 8.1  # the DC window [6.5, 8] s
+    diff = m["difference_to_reference"]["without-speed"]
+    core = diff["zero_frequency_cores"][0]
+    obs = diff["observable"]
+    # at zero stator frequency the flux, the speed and the torque without the speed measurement part from the
+    # reference; where the machine is observable they stay with it
+    assert core["psi_r_vector"] > 3 * obs["psi_r_vector"]
+    assert core["T_r"] > 3 * obs["T_r"]
+    assert core["omega_e"] > 2.5 * obs["omega_e"]
+    assert core["T_r"] > 2.0 and obs["T_r"] < 1.0
+    # the reference follows the measured speed everywhere
+    assert m["difference_to_reference"]["with-speed"]["omega_e_error_vs_measured"]["window"] < 0.15
+
+
+def test_im_outputs_and_window(im_run: tuple[dict[str, Any], Path]) -> None:
+    s, out = im_run
+    assert s["window"] == [5.0, pytest.approx(12.0)]
+    assert any("clipped to the recording" in n for n in s["notes"])
+    figures = {p.stem for p in (out / "figures").glob("*.png")}
+    assert figures == {"voltages", "psi_ra", "psi_rb", "load_torque", "speed", "omega_s"}
+    for label, outputs in (("with-speed", ["i_sa", "i_sb", "omega_e"]), ("without-speed", ["i_sa", "i_sb"])):
+        est = Recording.load_parquet(out / label / "estimates.parquet")
+        assert est.names[:6] == ("i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e", "T_r")
+        assert s["filters"][label]["outputs"] == outputs
+    assert s["filters"]["with-speed"]["R"] == [1e10, 1e10, 1e5] and s["filters"]["without-speed"]["R"] == [1e10, 1e10]
+    assert s["filters"]["with-speed"]["Q"] == [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4] and s["Ts"] == 5e-5
+
+
+def test_default_configs_are_the_example_files() -> None:
+    for machine, name in (("wrsm", "wrsm-6.1.toml"), ("im", "im-6.2.toml")):
+        a, b = default_config(machine), EstimateConfig.load(CFG / name)
+        assert [f.describe() | {"note": ""} for f in a.filters] == [f.describe() | {"note": ""} for f in b.filters]
+        assert a.analysis == b.analysis
+    with pytest.raises(EstimateError, match="no built-in configuration for the machine 'spmsm'"):
+        default_config("spmsm")
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def _cli(args: list[Any], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(["estimate", *[str(a) for a in args]])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_cli_runs_with_the_built_in_configuration(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = _cli([REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--machine", "wrsm",
+                           "--out", tmp_path / "o", "--no-figures", "--zoom", "5.5", "6.5"], capsys)  # fmt: skip
+    assert code == 0, err
+    assert "80001 samples, 1 EKF(s), 0 figures" in out
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["zoom"] == [5.5, 6.5]
+
+
+def test_cli_model_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    model = tmp_path / "wrsm.toml"
+    assert main(["export", "wrsm", "--out", str(model)]) == 0
+    common = [REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--model-file", model]
+    code, _, err = _cli([*common, "--config", CFG / "wrsm-6.1.toml", "--out", tmp_path / "o", "--no-figures"], capsys)
+    assert code == 0, err
+    code, _, err = _cli([REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--model-file", model,
+                         "--out", tmp_path / "p"], capsys)  # fmt: skip
+    assert code == 2 and "--model-file needs --config" in err
+
+
+def _write_config(tmp_path: Path, base: str, old: str, new: str) -> Path:
+    text = (CFG / base).read_text()
+    assert old in text
+    path = tmp_path / f"cfg_{abs(hash(new))}.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def _mapping(tmp_path: Path, base: str, old: str, new: str) -> Path:
+    text = (REC / base).read_text()
+    assert old in text
+    path = tmp_path / f"map_{abs(hash(new))}.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_cli_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    wrsm = [REC / "wrsm_bench.parquet", "--machine", "wrsm"]
+    wmap = ["--mapping", REC / "wrsm_bench.toml"]
+    cases: list[tuple[list[Any], str]] = [
+        # a recording whose sample time is not the configuration's
+        ([*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "Ts = 1e-4", "Ts = 5e-5")],
+         "wrsm_bench.parquet: the sample time is 0.0001 s, but the filter 'ekf' of"),
+        # a file with a wrong mapping (the IM's)
+        ([*wrsm, "--mapping", REC / "im_bench.toml"],
+         "wrsm_bench.parquet: no column 'ia_adc' (mapping"),
+        # a mapping with a wrong unit for a model variable
+        ([*wrsm, "--mapping", _mapping(tmp_path, "wrsm_bench.toml", 'column = "if_mA"\nunit = "mA"',
+                                       'column = "if_mA"\nunit = "mV"')],
+         "channel 'i_f' is in 'V', but the output 'i_f' of model"),
+        # a mapping that leaves out an input of the model
+        ([*wrsm, "--mapping", _mapping(tmp_path, "wrsm_bench.toml", '[signals.v_f]\ncolumn = "vf_mV"\nunit = "mV"\n',
+                                       "")],
+         "no channel 'v_f' (input of the model 'wrsm' used by filter 'ekf')"),
+        # configurations
+        ([*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "settle = 0.5", "setle = 0.5")],
+         "[analysis] setle: unknown key"),
+        ([*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "R = [1.0, 1.0, 1.0]", "R = [1.0, 1.0]")],
+         "Q and P0 must be 5 x 5 and x0 5 long"),
+        ([*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "theta = 0.0 }",
+                                                  "theta = 0.0, psi = 1.0 }")],
+         "x0: 'psi' is not a state of"),
+        ([REC / "im_bench.csv.gz", "--machine", "wrsm", "--mapping", REC / "im_bench.toml"],
+         "no channel 'v_f' (input of the model 'wrsm' used by filter 'ekf')"),
+        ([*wrsm, *wmap, "--config", CFG / "im-6.2.toml"],
+         "im-6.2.toml is written for the machine 'im', not 'wrsm'"),
+        ([*wrsm, *wmap, "--window", "20", "30"], "the window [20, 30] s does not meet the recording"),
+        ([*wrsm, *wmap, "--window", "3", "2"], "--window 3 2: expected T0 < T1"),
+        ([REC / "wrsm_bench.parquet", *wmap], "give the filters' model: --machine NAME"),
+        ([*wrsm, *wmap, "--model-file", CFG / "wrsm-6.1.toml"], "give the filters' model"),
+        ([REC / "missing.parquet", "--machine", "wrsm", *wmap], "missing.parquet: no such file"),
+        ([*wrsm, *wmap, "--config", tmp_path / "nope.toml"], "nope.toml: no such configuration file"),
+        ([*wrsm, *wmap, "--machine", "nope"], "unknown machine 'nope'"),
+    ]
+    for k, (args, message) in enumerate(cases):
+        out = tmp_path / f"out{k}"
+        code, _, err = _cli([*args, "--out", out], capsys)
+        assert code == 2, (message, err)
+        assert err.startswith("driveobs: error: ") and err.count("\n") == 1, err
+        assert message in err, (message, err)
+        assert "Traceback" not in err
+        assert not out.exists() or not any(out.iterdir()), "nothing is written when a run is refused"
+
+
+def test_divergence_is_one_line_and_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    n = 2000
+    t = np.arange(n, dtype=np.float64) * 1e-4
+    huge = np.full(n, 1e200)
+    channels = {"i_sa": np.zeros(n), "i_sb": np.zeros(n), "i_f": np.full(n, 4.0), "omega": np.zeros(n),
+                "v_sa": huge, "v_sb": huge, "v_f": huge}
+    units = {"i_sa": "A", "i_sb": "A", "i_f": "A", "omega": "rad/s", "v_sa": "V", "v_sb": "V", "v_f": "V"}
+    rec = Recording(t, channels, units)
+    path = write_recording(rec, tmp_path / "bad.parquet")
+    code, _, err = _cli([path, "--machine", "wrsm", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "EKF 'ekf' diverged at step" in err and "(t = " in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_estimate_api_accepts_a_recording_and_reports_errors(tmp_path: Path) -> None:
+    n = 200
+    t = np.arange(n, dtype=np.float64) * 1e-4
+    rec = Recording(t, {"i_sa": np.zeros(n), "i_sb": np.zeros(n)}, {"i_sa": "A", "i_sb": "A"})
+    with pytest.raises(DriveObsError, match="the recording: no channel 'v_sa' \\(input of the model 'wrsm'"):
+        estimate(rec, model=get_machine("wrsm"), config=default_config("wrsm"), out=tmp_path / "o")
+    with pytest.raises(EstimateError, match=r"no \[\[filter\]\] table"):
+        EstimateConfig.from_toml("[analysis]\n", source="c.toml")
+    with pytest.raises(EstimateError, match=r"c\.toml: not valid TOML"):
+        EstimateConfig.from_toml("[analysis\n", source="c.toml")

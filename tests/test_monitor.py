@@ -1,0 +1,283 @@
+"""The online observability monitor: its causal derivative filter, sample-by-sample and batch agreement,
+the flag's threshold and hysteresis, and the paper's situations (section 5)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from driveobs.machines import get_machine
+from driveobs.monitor import (
+    DerivativeFilter,
+    MonitorConfig,
+    MonitorError,
+    ObservabilityMonitor,
+    flag_spans,
+    monitor_recording,
+)
+from driveobs.recording import Recording
+from driveobs.simulation import (
+    CurrentPI,
+    FieldPI,
+    ImposedSpeed,
+    Injection,
+    PiecewiseLinear,
+    simulate,
+    v_over_f,
+)
+
+TS_SM = 1e-4
+TS_IM = 5e-5
+
+
+# ---------------------------------------------------------------------------------------------- filter
+def test_filter_is_causal() -> None:
+    """Changing the signal after sample k0 changes nothing up to k0 (bit for bit)."""
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal(2000)
+    filt = DerivativeFilter(1e-4, 2 * math.pi * 500)
+    v1, d1 = filt.run(u)
+    for k0 in (0, 1, 700, 1999):
+        w = u.copy()
+        w[k0 + 1 :] += rng.standard_normal(w.size - k0 - 1) * 10
+        v2, d2 = filt.run(w)
+        assert np.array_equal(v1[: k0 + 1], v2[: k0 + 1]) and np.array_equal(d1[: k0 + 1], d2[: k0 + 1])
+        if k0 < 1999:
+            assert d1[k0 + 1] != d2[k0 + 1]
+
+
+def test_filter_slope_of_a_ramp_is_exact() -> None:
+    Ts, wc = 1e-4, 2 * math.pi * 300
+    filt = DerivativeFilter(Ts, wc)
+    t = np.arange(3000) * Ts
+    v, d = filt.run(3.0 + 7.0 * t)
+    settled = t > 40 / wc  # the start-up transient decays as exp(-zeta omega_c t)
+    np.testing.assert_allclose(d[settled], 7.0, rtol=1e-9)
+    # the value lags the ramp by the documented delay 2 zeta / omega_c
+    np.testing.assert_allclose(v[settled], 3.0 + 7.0 * (t[settled] - filt.delay), rtol=1e-9)
+    assert filt.delay == pytest.approx(2 / math.sqrt(2) / wc)
+    # a constant signal starts without transient
+    v, d = filt.run(np.full(100, 2.5))
+    assert np.all(v == 2.5) and np.all(d == 0.0)
+
+
+def test_filter_has_the_documented_delay_and_bandwidth() -> None:
+    """|H_v(j omega_c)| = 1/sqrt(2) (zeta = 1/sqrt(2)); at low frequency the derivative of a sine comes out
+    delayed by 2 zeta / omega_c."""
+    Ts, wc = 1e-5, 2 * math.pi * 200
+    filt = DerivativeFilter(Ts, wc)
+    t = np.arange(200_000) * Ts
+    for w in (wc, 0.05 * wc):
+        v, d = filt.run(np.sin(w * t))
+        tail = t > 0.5
+        s, c = np.sin(w * t[tail]), np.cos(w * t[tail])
+        # projections on sin and cos give the amplitude and phase of each output
+        av = 2 * np.mean(v[tail] * s) + 2j * np.mean(v[tail] * c)
+        ad = 2 * np.mean(d[tail] * s) + 2j * np.mean(d[tail] * c)
+        hv, hd = filt.response(w)
+        assert abs(av) == pytest.approx(abs(hv), rel=2e-3)
+        assert abs(ad) == pytest.approx(abs(hd), rel=2e-3)
+        if w == wc:
+            assert abs(av) == pytest.approx(1 / math.sqrt(2), rel=2e-3)
+        else:  # the derivative is w cos(w (t - delay)): phase lag w * delay to first order
+            lag = np.angle(ad / (1j * w))
+            assert -lag == pytest.approx(w * filt.delay, rel=2e-3)
+    assert filt.bandwidth == wc
+
+
+def test_filter_settings_are_checked() -> None:
+    with pytest.raises(MonitorError, match="omega_c"):
+        DerivativeFilter(1e-4, -1.0)
+    with pytest.raises(MonitorError, match="Nyquist"):
+        DerivativeFilter(1e-4, 2 * math.pi * 6000)
+    with pytest.raises(MonitorError, match="release"):
+        MonitorConfig(Ts=1e-4, threshold=5.0, release=2.0)
+    with pytest.raises(MonitorError, match="derivatives"):
+        MonitorConfig(Ts=1e-4, derivatives="smooth")  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------------------------------- simulations
+def _wrsm_recording(t_end: float = 0.35) -> Recording:
+    """Appendix WRSM at standstill (i_d = 2 A, i_q = 15 A, i_f = 4 A), 1 kHz field injection on [0.1, 0.2] s,
+    then a speed ramp to 50 rad/s from 0.25 s (as the paper's scenario, section 5.1, shortened)."""
+    model = get_machine("wrsm")
+    cur = CurrentPI(2.0, 15.0, 1.0053, 315.8, 0.8796, 276.3, v_max=100.0, decoupling=True, L_d=0.8e-3, L_q=0.7e-3,
+                    M_f=5.7e-3, v_init=(0.02, 0.15))  # fmt: skip
+    fld = FieldPI(4.0, 4250.0, 32500.0, v_init=26.0)
+    speed = PiecewiseLinear((0.0, 0.25, 0.3, t_end), (0.0, 0.0, 50.0, 50.0))
+    return simulate(model, t_end=t_end, Ts=TS_SM, substeps=2, x0={"i_sa": 2.0, "i_sb": 15.0, "i_f": 4.0},
+                    drivers=[ImposedSpeed(speed)], controllers=[cur, fld],
+                    injections=[Injection.sine("i_f_ref", 0.5, 1000.0, windows=((0.1, 0.2),))])  # fmt: skip
+
+
+def _im_recording() -> Recording:
+    """Appendix IM with V/f voltages, 5 Hz then a ramp to 0 Hz (DC) on [0.3, 0.5] s, back to 5 Hz from 0.8 s."""
+    f = PiecewiseLinear((0.0, 0.3, 0.5, 0.8, 1.0, 1.2), (5.0, 5.0, 0.0, 0.0, 5.0, 5.0))
+    return simulate(get_machine("im"), t_end=1.2, Ts=TS_IM, x0={"T_r": 2.0, "psi_ra": 0.03},
+                    drivers=[v_over_f(f, v_per_hz=0.2, v_boost=0.9)])  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def wrsm_rec() -> Recording:
+    return _wrsm_recording()
+
+
+@pytest.fixture(scope="module")
+def im_rec() -> Recording:
+    return _im_recording()
+
+
+def _online(model_name: str, rec: Recording, cfg: MonitorConfig) -> tuple[dict[str, np.ndarray], ObservabilityMonitor]:
+    model = get_machine(model_name)
+    mon = ObservabilityMonitor(model, cfg)
+    rows = []
+    for k in range(len(rec)):
+        x = {s: float(rec[s][k]) for s in model.state_names}
+        u = {s: float(rec[s][k]) for s in model.input_names}
+        rows.append(mon.update(float(rec.t[k]), x, u))
+    return {key: np.array([r[key] for r in rows]) for key in rows[0]}, mon
+
+
+@pytest.mark.parametrize("derivatives", ["filter", "model"])
+def test_batch_and_sample_by_sample_agree_wrsm(wrsm_rec: Recording, derivatives: str) -> None:
+    cfg = MonitorConfig(Ts=TS_SM, derivatives=derivatives)  # type: ignore[arg-type]
+    batch = monitor_recording(wrsm_rec, get_machine("wrsm"), cfg)
+    online, mon = _online("wrsm", wrsm_rec, cfg)
+    for key in ("i_sd", "di_sd", "di_f", "psi_Od", "psi_Oq", "theta_O", "omega_O", "omega_minus_omega_O", "delta",
+                "indicator", "flag"):  # fmt: skip
+        b = batch.indicators[key]
+        np.testing.assert_allclose(online[key], b, rtol=1e-9, atol=1e-9 * max(1.0, float(np.max(np.abs(b)))))
+    assert mon.spans == batch.spans
+    assert mon.summary()["spans"] == batch.summary["spans"]
+
+
+@pytest.mark.parametrize("derivatives", ["filter", "model"])
+def test_batch_and_sample_by_sample_agree_im(im_rec: Recording, derivatives: str) -> None:
+    cfg = MonitorConfig(Ts=TS_IM, derivatives=derivatives)  # type: ignore[arg-type]
+    batch = monitor_recording(im_rec, get_machine("im"), cfg)
+    short = Recording(im_rec.t[:6000], {s: im_rec[s][:6000] for s in im_rec.names})
+    online, _ = _online("im", short, cfg)
+    ref = monitor_recording(short, get_machine("im"), cfg)
+    for key in ("omega_s", "omega_s_v", "darctan", "condition", "delta_y2", "indicator", "flag"):
+        b = ref.indicators[key]
+        np.testing.assert_allclose(online[key], b, rtol=1e-9, atol=1e-9 * max(1.0, float(np.nanmax(np.abs(b)))))
+        # the batch over the whole recording begins with the same numbers: the monitor is causal
+        np.testing.assert_allclose(batch.indicators[key][:6000], b, rtol=1e-12, atol=1e-300)
+
+
+def test_monitor_is_causal(wrsm_rec: Recording) -> None:
+    """A change of the currents after t = 0.15 s changes none of the indicators before it."""
+    model = get_machine("wrsm")
+    k0 = 1500
+    changed = wrsm_rec.with_channels({"i_sa": np.where(np.arange(len(wrsm_rec)) > k0, wrsm_rec["i_sa"] + 3.0,
+                                                       wrsm_rec["i_sa"])})  # fmt: skip
+    a = monitor_recording(wrsm_rec, model)
+    b = monitor_recording(changed, model)
+    for key, v in a.indicators.items():
+        assert np.array_equal(v[: k0 + 1], b.indicators[key][: k0 + 1]), key
+    assert not np.array_equal(a.indicators["omega_O"][k0 + 1 :], b.indicators["omega_O"][k0 + 1 :])
+
+
+# ---------------------------------------------------------------------------------------------- the flag
+def _spmsm_samples(omega: np.ndarray, Ts: float) -> tuple[np.ndarray, list[dict[str, float]], list[dict[str, float]]]:
+    """Constant rotor-frame currents (i_d = 0, i_q = 5 A) on a given speed profile: omega_O = 0 exactly, so
+    the indicator is omega itself."""
+    t = np.arange(omega.size) * Ts
+    theta = np.concatenate([[0.0], np.cumsum(0.5 * (omega[1:] + omega[:-1]) * Ts)])
+    ia, ib = -np.sin(theta) * 5.0, np.cos(theta) * 5.0
+    xs = [{"i_sa": a, "i_sb": b, "omega": w, "theta": th} for a, b, w, th in zip(ia, ib, omega, theta)]
+    us = [{"v_sa": 0.0, "v_sb": 0.0} for _ in xs]
+    return t, xs, us
+
+
+def test_flag_threshold_and_hysteresis() -> None:
+    """Raised below the threshold, lowered only above the release level, and no chatter in between."""
+    Ts = 1e-4
+    t = np.arange(40_000) * Ts
+    # standstill, up to 20 rad/s, down to 7.5 rad/s (between threshold 5 and release 10), up, down to 0
+    omega = np.interp(t, [0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0],
+                      [0, 0, 20, 20, 7.5, 7.5, 20, 20, 0])  # fmt: skip
+    cfg = MonitorConfig(Ts=Ts, threshold=5.0, release=10.0, tau=1e-3)
+    mon = ObservabilityMonitor(get_machine("spmsm"), cfg)
+    tt, xs, us = _spmsm_samples(omega, Ts)
+    out = [mon.update(float(ti), x, u) for ti, x, u in zip(tt, xs, us)]
+    flag = np.array([o["flag"] for o in out])
+    level = np.array([o["indicator"] for o in out])
+    np.testing.assert_allclose(level[t > 0.01], np.abs(omega[t > 0.01]), atol=0.1)  # RMS of omega - 0
+    spans = mon.spans
+    assert len(spans) == 2
+    (a0, a1), (b0, b1) = spans
+    assert a0 == 0.0
+    # lowered when the level passes 10 rad/s on the way up (omega = 10 at t = 0.75 s), not at 5 rad/s
+    assert a1 == pytest.approx(0.75, abs=0.01)
+    # through 7.5 rad/s (between the levels) it stays lowered; raised when the level falls below 5 rad/s
+    assert not flag[(t > 2.0) & (t < 2.5)].any()
+    assert b0 == pytest.approx(3.5 + 0.5 * 15 / 20, abs=0.01)
+    assert b1 == pytest.approx(t[-1])
+    assert flag_spans(t, flag) == spans
+    # without hysteresis the same levels would chatter on a noisy signal at the threshold
+    rng = np.random.default_rng(0)
+    noisy = 5.0 + 0.5 * rng.standard_normal(t.size)
+    mon2 = ObservabilityMonitor(get_machine("spmsm"), MonitorConfig(Ts=Ts, threshold=5.0, release=8.0, tau=1e-3))
+    _, xs2, us2 = _spmsm_samples(noisy, Ts)
+    f2 = np.array([mon2.update(float(ti), x, u)["flag"] for ti, x, u in zip(t, xs2, us2)])
+    assert np.count_nonzero(np.diff(f2)) <= 1
+
+
+def test_paper_situations_are_flagged(wrsm_rec: Recording, im_rec: Recording) -> None:
+    """WRSM: flagged at standstill without injection, not during the 1 kHz field injection nor at speed.
+    IM: flagged at zero stator frequency only."""
+    t = wrsm_rec.t
+    res = monitor_recording(wrsm_rec, get_machine("wrsm"))
+    flag = res.indicators["flag"]
+    assert flag[(t > 0.02) & (t < 0.1)].all()
+    assert not flag[(t > 0.13) & (t < 0.2)].any()
+    assert flag[(t > 0.24) & (t < 0.25)].all()  # raised again once the RMS (tau = 20 ms) has decayed
+    assert not flag[t > 0.31].any()
+    # the observability vector turns during the injection: omega_O clearly non-zero
+    inj = (t > 0.12) & (t < 0.2)
+    assert np.sqrt(np.mean(res.indicators["omega_O"][inj] ** 2)) > 5.0
+    assert np.max(np.abs(res.indicators["omega_O"][(t > 0.02) & (t < 0.1)])) < 1e-6
+    # the determinant Delta and omega - omega_O vanish together
+    assert np.max(np.abs(res.indicators["delta"][(t > 0.02) & (t < 0.1)])) < 1e-6
+    ti = im_rec.t
+    r = monitor_recording(im_rec, get_machine("im"))
+    f = r.indicators["flag"]
+    assert not f[(ti > 0.1) & (ti < 0.3)].any() and not f[ti > 1.05].any()
+    assert f[(ti > 0.55) & (ti < 0.8)].all()
+    # omega_s from the flux and from the voltage agree in steady state (5 Hz)
+    ss = (ti > 0.2) & (ti < 0.3)
+    np.testing.assert_allclose(r.indicators["omega_s_v"][ss], 2 * math.pi * 5, rtol=1e-6)
+    assert np.mean(r.indicators["omega_s"][ss]) == pytest.approx(2 * math.pi * 5, rel=2e-2)
+
+
+def test_flag_goes_into_the_recording_and_the_summary(wrsm_rec: Recording, tmp_path: Path) -> None:
+    res = monitor_recording(wrsm_rec, get_machine("wrsm"))
+    out = res.apply(wrsm_rec)
+    for key in ("obs_omega_O", "obs_omega_minus_omega_O", "obs_psi_Od", "obs_delta", "obs_indicator", "obs_flag"):
+        assert key in out
+    assert out.unit("obs_omega_O") == "rad/s" and out.unit("obs_psi_Od") == "Wb"
+    summary = out.metadata["observability_flag"]
+    text = json.dumps(summary)
+    assert json.loads(text)["spans"] == [[a, b] for a, b in res.spans]
+    assert summary["threshold"] == 2 * math.pi and summary["release"] == pytest.approx(1.5 * 2 * math.pi)
+    assert summary["filter"]["delay"] == pytest.approx(math.sqrt(2) / (2 * math.pi / (5 * TS_SM)))
+    assert 0 < summary["raised_fraction"] < 1
+    path = out.save_parquet(tmp_path / "monitored.parquet")
+    back = Recording.load_parquet(path)
+    assert np.array_equal(back["obs_flag"], out["obs_flag"])
+
+
+def test_monitor_input_errors(wrsm_rec: Recording) -> None:
+    model = get_machine("wrsm")
+    mon = ObservabilityMonitor(model, MonitorConfig(Ts=TS_SM))
+    with pytest.raises(MonitorError, match="theta"):
+        mon.update(0.0, {"i_sa": 1.0, "i_sb": 0.0, "i_f": 4.0, "omega": 0.0}, {"v_sa": 0, "v_sb": 0, "v_f": 0})
+    with pytest.raises(MonitorError, match="sampled every"):
+        monitor_recording(wrsm_rec, model, MonitorConfig(Ts=2e-4))
+    with pytest.raises(MonitorError, match="neither a synchronous"):
+        ObservabilityMonitor(get_machine("series_dc"), MonitorConfig(Ts=1e-4))
