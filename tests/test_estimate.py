@@ -162,6 +162,7 @@ def test_cli_runs_with_the_built_in_configuration(tmp_path: Path, capsys: pytest
     code, out, err = _cli([REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--machine", "wrsm",
                            "--out", tmp_path / "o", "--no-figures", "--zoom", "5.5", "6.5"], capsys)  # fmt: skip
     assert code == 0, err
+    assert err == ""  # no warning either
     assert "80001 samples, 1 EKF(s), 0 figures" in out
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["zoom"] == [5.5, 6.5]
 

@@ -46,7 +46,11 @@ def _toy() -> Model:
         "toy",
         states=["x1", "x2", "x3"],
         inputs=["u"],
-        dynamics={"x1": "a*sin(x2) + u/(1 + x1**2)", "x2": "exp(-x3)*x1 - log(2 + x2**2)", "x3": "sqrt(1 + x1**2) - u*x3"},
+        dynamics={
+            "x1": "a*sin(x2) + u/(1 + x1**2)",
+            "x2": "exp(-x3)*x1 - log(2 + x2**2)",
+            "x3": "sqrt(1 + x1**2) - u*x3",
+        },
         outputs={"y": "x1 + x3**2"},
         parameters=[Parameter("a", 0.7)],
     )

@@ -281,3 +281,28 @@ def test_monitor_input_errors(wrsm_rec: Recording) -> None:
         monitor_recording(wrsm_rec, model, MonitorConfig(Ts=2e-4))
     with pytest.raises(MonitorError, match="neither a synchronous"):
         ObservabilityMonitor(get_machine("series_dc"), MonitorConfig(Ts=1e-4))
+
+
+@pytest.mark.parametrize("name", ["ipmsm", "spmsm", "syrm", "hesm"])
+def test_determinant_is_the_observability_vector_condition(name: str) -> None:
+    """For the brushless machines Delta = |Psi_O|^2 / (L_d L_q) (omega - omega_O) exactly (eqs. delta_ipmsm,
+    delta_spmsm, delta_syrm); for the HESM Delta vanishes with omega - omega_O up to the factor of
+    eq. approx_wrsm. Checked at random states and voltages, with the model's own derivatives."""
+    model = get_machine(name)
+    rng = np.random.default_rng(4)
+    N = 400
+    nominal = {v.name: v.nominal for v in (*model.states, *model.inputs)}
+    ch = {s: rng.uniform(-3, 3, N) * nominal[s] for s in (*model.state_names, *model.input_names)}
+    rec = Recording(np.arange(N) * 1e-4, ch)
+    res = monitor_recording(rec, model, MonitorConfig(Ts=1e-4, derivatives="model"))
+    ind = res.indicators
+    q = ind["omega_minus_omega_O"]
+    if name == "hesm":
+        assert np.all(np.sign(ind["delta"]) == np.sign(q))
+        return
+    p = model.parameter_values
+    L_d, L_q = (p["L_d"], p["L_q"]) if "L_d" in p else (p["L_0"], p["L_0"])
+    expected = (ind["psi_Od"] ** 2 + ind["psi_Oq"] ** 2) / (L_d * L_q) * q
+    np.testing.assert_allclose(ind["delta"], expected, rtol=1e-8, atol=1e-10 * np.max(np.abs(expected)))
+    online, _ = _online(name, rec, MonitorConfig(Ts=1e-4, derivatives="model"))
+    np.testing.assert_allclose(online["delta"], ind["delta"], rtol=1e-10, atol=1e-12 * np.max(np.abs(expected)))

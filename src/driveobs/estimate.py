@@ -38,8 +38,11 @@ The configuration (``--config EKF.toml``; without it the built-in section-6 conf
     zoom = [5.0, 7.0]         # synchronous machines: the zoomed figures
     reference = "with-speed"  # induction machine: the filter whose flux and torque are the reference
     settle = 0.5              # s after the start and after each unobservable span before "observable"
+    core_level = 1.0          # rad/s: the cores of the unobservable spans (see AnalysisSpec)
+    core_smoothing = 0.01     # s
+    core_min_duration = 0.1   # s
 
-    [monitor]                 # driveobs.monitor.MonitorConfig (threshold, release, tau: the flag)
+    [monitor]                 # driveobs.monitor.MonitorConfig (derivatives, threshold, release, tau)
     threshold = 6.283185307179586
     tau = 0.02
 
@@ -627,9 +630,10 @@ def _max_abs(v: FloatArray) -> float | None:
 def _observable_mask(t: FloatArray, spans: Sequence[tuple[float, float]], settle: float, window: tuple[float, float]
                      ) -> NDArray[np.bool_]:  # fmt: skip
     """Samples in ``window``, out of every span, at least ``settle`` after the start and after every span."""
-    mask = (t >= window[0]) & (t <= window[1]) & (t >= t[0] + settle)
+    mask = np.zeros(t.shape, dtype=bool)
+    mask[_span_slice(t, max(window[0], float(t[0]) + settle), window[1])] = True
     for a, b in spans:
-        mask &= ~((t >= a) & (t <= b + settle))
+        mask[_span_slice(t, a, b + settle)] = False
     return mask
 
 
@@ -651,8 +655,9 @@ def _cores(t: FloatArray, q: FloatArray, spec: AnalysisSpec, window: tuple[float
             if t[b] - t[a] >= spec.core_min_duration]  # fmt: skip
 
 
-def _span_mask(t: FloatArray, a: float, b: float) -> NDArray[np.bool_]:
-    return (t >= a) & (t <= b)
+def _span_slice(t: FloatArray, a: float, b: float) -> slice:
+    """The samples with ``a <= t <= b`` (``t`` increasing) as a slice."""
+    return slice(int(np.searchsorted(t, a, side="left")), int(np.searchsorted(t, b, side="right")))
 
 
 def _value_at(t: FloatArray, v: FloatArray, at: float) -> float:
@@ -763,12 +768,15 @@ def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]
     from .io.base import atomic_target
 
     n = len(panels)
-    fig = Figure(figsize=(12.5, 1.2 + 2.6 * n), dpi=100, layout="constrained")
+    height = 1.2 + 2.6 * n
+    fig = Figure(figsize=(12.5, height), dpi=100)
     FigureCanvasAgg(fig)
+    # fixed margins (the constrained layout costs a second per figure): legends outside, on the right
+    fig.subplots_adjust(left=0.075, right=0.745, top=1 - 0.55 / height, bottom=0.5 / height, hspace=0.42)
     axes = fig.subplots(n, 1, squeeze=False)[:, 0]
     for ax, (ylabel, lines) in zip(axes, panels, strict=True):
         for ln in lines:
-            sel = (ln.t >= span[0]) & (ln.t <= span[1])
+            sel = _span_slice(ln.t, span[0], span[1])
             if ln.wrapped or ln.breaks:
                 x, y = _wrapped_line(ln.t[sel], ln.y[sel], wrap=ln.wrapped)
             else:
@@ -786,7 +794,7 @@ def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]
         ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, framealpha=0.9, borderaxespad=0.0)
     fig.suptitle(title, fontsize=11)
     with atomic_target(path) as tmp:
-        fig.savefig(str(tmp), format="png")
+        fig.savefig(str(tmp), format="png", pil_kwargs={"compress_level": 3})
     return path
 
 
@@ -878,7 +886,7 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
         }  # fmt: skip
         span_rows = []
         for a, b in cores:
-            sm = _span_mask(t, a, b)
+            sm = _span_slice(t, a, b)
             th0, th1 = _value_at(t, e_th, a), _value_at(t, e_th, b)
             span_rows.append({
                 "t": [a, b], "duration": b - a,
@@ -955,7 +963,7 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
                              zorder=3.0))  # fmt: skip
         return out
 
-    shade_label = "observability not guaranteed (monitor flag)"
+    shade_label = "observability not guaranteed (flag)"
     ylab_w, ylab_th = r"speed $\omega$ (rad/s, electrical)", r"position $\theta$ (rad, electrical, mod $2\pi$)"
     ylab_eth, ylab_ew = r"position error $\hat\theta - \theta$ (rad)", r"speed error $\hat\omega - \omega$ (rad/s)"
     ylab_q = r"$\omega - \omega_\mathcal{O}$ (rad/s)"
@@ -1037,7 +1045,7 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
         d["psi_r_vector"] = np.hypot(d["psi_ra"], d["psi_rb"])
         out: dict[str, Any] = {"window": {n: _rms(v[inw]) for n, v in d.items()},
                                "observable": {n: _rms(v[obs]) for n, v in d.items()}}  # fmt: skip
-        out["zero_frequency_cores"] = [{"t": [a, b], **{n: _rms(v[_span_mask(t, a, b)]) for n, v in d.items()}}
+        out["zero_frequency_cores"] = [{"t": [a, b], **{n: _rms(v[_span_slice(t, a, b)]) for n, v in d.items()}}
                                        for a, b in cores]  # fmt: skip
         if "omega_e" in rec:
             ew = e.state("omega_e") - rec["omega_e"]
@@ -1059,7 +1067,7 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
                       colours[f.spec.label], styles[f.spec.label]) for f in run.filters]  # fmt: skip
         return out
 
-    shade_label = "observability not guaranteed (monitor flag, reference estimates)"
+    shade_label = "observability not guaranteed (flag)"
     figs: list[tuple[str, Callable[[Path], Path]]] = []
 
     def add(name: str, title: str, panels: list[tuple[str, list[_Line]]]) -> None:

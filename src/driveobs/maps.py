@@ -22,7 +22,8 @@ the Gramian from :mod:`driveobs.observability.gramian`):
 ``sm_injection_map`` (synchronous machines at standstill and low speed)
     A high-frequency current ``I_HF sin(2 pi f_HF t)`` added on the d axis, the q axis or the field winding
     (WRSM, HESM) of an ideal current control around ``(i_sd, i_sq, i_f)``; the voltages are those the model
-    needs (its inverse dynamics). Measures over a window of whole injection periods: the smallest
+    needs (its inverse dynamics). Measures over one window length for every frequency (whole injection
+    periods, about ``periods`` periods of the lowest frequency): the smallest
     eigenvalue of the empirical observability Gramian (per second of window, scaled units), the least
     observable direction, and the RMS of ``omega - omega_O`` (the observability-vector condition of
     section 3.4). The map tells how much injection amplitude and frequency recover observability.
@@ -708,6 +709,7 @@ def sm_injection_map(
     i_sq: float | None = None,
     i_f: float | None = None,
     periods: int = 4,
+    window: float | None = None,
     samples_per_period: int = 32,
     epsilon: float = 1e-3,
 ) -> ObservabilityMap:
@@ -729,8 +731,11 @@ def sm_injection_map(
     i_sd, i_sq, i_f
         The operating point the injection is added to, A (default: ``i_sd`` a fifth and ``i_sq`` all of the
         nominal stator current, the nominal field current).
-    periods, samples_per_period
-        The Gramian window (whole injection periods) and its sampling.
+    periods, window
+        The Gramian window, s (default: ``periods`` periods of the lowest frequency); for each frequency it
+        is rounded to whole injection periods, so that the maps compare injections over the same time.
+    samples_per_period
+        Samples per injection period (the sample time of the Gramian's simulation).
     epsilon
         Perturbation of the empirical Gramian, scaled units.
     """
@@ -751,6 +756,9 @@ def sm_injection_map(
     if not (isinstance(periods, int) and periods >= 1 and isinstance(samples_per_period, int)
             and samples_per_period >= 8):  # fmt: skip
         raise MapError("periods must be >= 1 and samples_per_period >= 8")
+    T_target = periods / float(np.min(freq.values())) if window is None else float(window)
+    if not (math.isfinite(T_target) and T_target > 0):
+        raise MapError(f"window: expected a positive number of seconds, got {window!r}")
     d0 = 0.2 * i_nom if i_sd is None else float(i_sd)
     q0 = i_nom if i_sq is None else float(i_sq)
     f0 = (_nominal(model, "i_f", 1.0) if i_f is None else float(i_f)) if wound else 0.0
@@ -771,10 +779,10 @@ def sm_injection_map(
     direction = np.empty(shape, dtype=object)
     share = np.zeros(shape)
     S = samples_per_period
-    L = periods * S
     col = {s: j for j, s in enumerate(model.state_names)}
     for fi, fh in enumerate(F_v):
         Ts = 1.0 / (fh * S)
+        L = max(1, round(T_target * fh)) * S
         tk = (np.arange(L + 1) + 0.5) * Ts  # inputs at the middle of each sample (held over it)
         tk[-1] = L * Ts
         wh = 2.0 * math.pi * fh
@@ -853,7 +861,8 @@ def sm_injection_map(
                      "from the model's inverse dynamics",
         "lambda_min": "smallest eigenvalue of the empirical observability Gramian (scaled states and outputs) "
                       "divided by the window length",
-        "window": f"{periods} injection periods, {samples_per_period} samples per period",
+        "window": f"{T_target * 1e3:.4g} ms (whole injection periods), {samples_per_period} samples per period",
+        "window_s": T_target,
         "epsilon": epsilon,
         "indicator": "RMS of omega - omega_O over the window (section 3.4)",
         "seconds": time.perf_counter() - t0,
@@ -990,6 +999,19 @@ def _dq_figure(mp: ObservabilityMap, path: Path) -> Path:
     return _save(fig, path)
 
 
+def _positive_norm(v: np.ndarray, decades: float) -> tuple[Any, float]:
+    """A colour scale for non-negative data: logarithmic over at most ``decades`` when the data span more than
+    one decade, else linear from 0; and the floor that zeros are drawn at."""
+    pos = v[np.isfinite(v) & (v > 0)]
+    if not pos.size:
+        return Normalize(0.0, 1.0), 0.0
+    hi = float(np.max(pos))
+    lo = max(float(np.min(pos)), hi * 10.0**-decades)
+    if hi / lo < 10.0:
+        return Normalize(0.0, hi * 1.05), 0.0
+    return LogNorm(lo, hi), lo
+
+
 def _injection_figures(mp: ObservabilityMap, out: Path) -> list[Path]:
     axes = list(mp.info["axes"])
     speeds = list(mp.info["speeds"])
@@ -998,41 +1020,42 @@ def _injection_figures(mp: ObservabilityMap, out: Path) -> list[Path]:
     lam = np.asarray(mp.columns["lambda_min"], dtype=float).reshape(shape)
     ind = np.asarray(mp.columns["indicator"], dtype=float).reshape(shape)
     F, A = np.meshgrid(freq.values(), amp.values())
-    pos = lam[lam > 0]
-    lo = max(float(np.min(pos)) if pos.size else 1e-12, float(np.max(lam)) * 1e-10 if lam.size else 1e-12, 1e-16)
-    hi = max(float(np.max(lam)), lo * 10)
-    ipos = ind[np.isfinite(ind) & (ind > 0)]
-    ihi = max(float(np.max(ipos)) if ipos.size else 1.0, 1e-6)
-    ilo = max(float(np.min(ipos)) if ipos.size else ihi * 1e-6, ihi * 1e-6)
-    ihi = max(ihi, ilo * 10)
+    # one colour scale per measure for all speeds and axes, so that the panels compare
+    lnorm, lfloor = _positive_norm(lam, 10.0)
+    inorm, ifloor = _positive_norm(ind, 6.0)
     names = {"d": "d axis", "q": "q axis", "f": "field winding"}
+    box = {"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.5", "alpha": 0.9}
     paths = []
     for wi, w in enumerate(speeds):
-        fig = Figure(figsize=(4.8 * len(axes) + 1.2, 8.4), layout="constrained")
+        fig = Figure(figsize=(4.8 * len(axes) + 1.4, 8.4), layout="constrained")
         grid = fig.subplots(2, len(axes), squeeze=False)
         for ai, ax_name in enumerate(axes):
-            ax = grid[0, ai]
-            pc = ax.pcolormesh(F, A, np.maximum(lam[ai, wi], lo), cmap="viridis", norm=LogNorm(lo, hi), shading="auto")
-            ax.set_xscale("log" if freq.log else "linear")
-            ax.set_title(f"injection on the {names[ax_name]}", fontsize=10)
-            ax.set_xlabel(_axis_label(freq))
-            ax.set_ylabel(_axis_label(amp))
-            if ai == len(axes) - 1:
-                fig.colorbar(pc, ax=grid[0, :].tolist()).set_label(
-                    r"$\lambda_{min}(W_o)/T_w$: least observable direction (1)")
-            ax = grid[1, ai]
-            pc = ax.pcolormesh(F, A, np.maximum(ind[ai, wi], ilo), cmap="magma", norm=LogNorm(ilo, ihi),
-                               shading="auto")
-            ax.set_xscale("log" if freq.log else "linear")
-            ax.set_xlabel(_axis_label(freq))
-            ax.set_ylabel(_axis_label(amp))
-            if ai == len(axes) - 1:
-                fig.colorbar(pc, ax=grid[1, :].tolist()).set_label(r"RMS of $\omega - \omega_\mathcal{O}$ (rad/s)")
-            ax.set_title(r"$\omega - \omega_\mathcal{O}$ (section 3.4)", fontsize=10)
+            for row, (values, norm, floor, cmap) in enumerate(((lam[ai, wi], lnorm, lfloor, "viridis"),
+                                                                 (ind[ai, wi], inorm, ifloor, "magma"))):  # fmt: skip
+                ax = grid[row, ai]
+                pc = ax.pcolormesh(F, A, np.maximum(values, floor), cmap=cmap, norm=norm, shading="auto")
+                ax.set_xscale("log" if freq.log else "linear")
+                ax.set_xlabel(_axis_label(freq))
+                ax.set_ylabel(_axis_label(amp))
+                if row == 0:
+                    ax.set_title(f"injection on the {names[ax_name]}: Gramian", fontsize=10)
+                    if not np.any(values > 1e-12 * max(float(np.max(lam)), 1e-300)):
+                        ax.text(0.5, 0.5, "no injection recovers\nobservability here " + r"($\lambda_{min} = 0$)",
+                                transform=ax.transAxes, ha="center", va="center", fontsize=10, bbox=box)
+                else:
+                    ax.set_title(r"injection on the " + names[ax_name] + r": RMS of $\omega - \omega_\mathcal{O}$",
+                                 fontsize=10)  # fmt: skip
+                    if not np.any(values > 0):
+                        ax.text(0.5, 0.5, r"$\omega_\mathcal{O} = \omega$ throughout", transform=ax.transAxes,
+                                ha="center", va="center", fontsize=10, bbox=box)
+                if ai == len(axes) - 1:
+                    label = (r"$\lambda_{min}(W_o)/T_w$ of the least observable direction (1)" if row == 0
+                             else r"RMS of $\omega - \omega_\mathcal{O}$ (rad/s)")  # fmt: skip
+                    fig.colorbar(pc, ax=grid[row, :].tolist()).set_label(label)
         op = mp.info["operating_point"]
         opt = ", ".join(f"{k} = {v:g} A" for k, v in op.items())
         fig.suptitle(f"{mp.model}: HF injection at " + r"$\omega$" + f" = {w:g} rad/s ({opt}); "
-                     f"Gramian over {mp.info['window']}", fontsize=11)  # fmt: skip
+                     f"Gramian over {mp.info['window_s'] * 1e3:.3g} ms", fontsize=11)  # fmt: skip
         name = "map.png" if wi == 0 else f"map_omega_{w:g}.png"
         paths.append(_save(fig, out / name))
     return paths

@@ -540,9 +540,8 @@ class ObservabilityMonitor:
     def _update_sm(self, xs: dict[str, float], us: dict[str, float], ys: dict[str, float]) -> dict[str, float]:
         wound = self._sm.wound
         theta, omega = xs["theta"], xs["omega"]
-        c, s = math.cos(theta), math.sin(theta)
-        ia, ib = ys["i_sa"], ys["i_sb"]
-        i_d, i_q = c * ia + s * ib, -s * ia + c * ib
+        pd_, pq_ = park(ys["i_sa"], ys["i_sb"], theta)
+        i_d, i_q = float(pd_), float(pq_)
         i_f = ys["i_f"] if wound else 0.0
         if self.config.derivatives == "filter":
             vals = [i_d, i_q] + ([i_f] if wound else []) + [omega]
@@ -556,8 +555,9 @@ class ObservabilityMonitor:
             U = np.array([us[n] for n in self.model.input_names])
             F = k.f(X, U, k.params)
             col = {n: j for j, n in enumerate(self.model.state_names)}
-            a_d = c * F[col["i_sa"]] + s * F[col["i_sb"]]
-            a_q = -s * F[col["i_sa"]] + c * F[col["i_sb"]]
+            ad_, aq_ = park(F[col["i_sa"]], F[col["i_sb"]], theta)
+            a_d, a_q = float(ad_), float(aq_)
+            # d/dt of R(theta)^T i_ab: R^T di_ab/dt - omega J_2 i_dq
             sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d, "omega": omega}
             if wound:
                 sig.update(i_f=i_f, di_f=float(F[col["i_f"]]))
@@ -729,9 +729,8 @@ def monitor_recording(
             else:
                 F = _model_derivatives(model, x, u)
                 col = {n: j for j, n in enumerate(model.state_names)}
-                c, s = np.cos(theta), np.sin(theta)
-                a_d = c * F[:, col["i_sa"]] + s * F[:, col["i_sb"]]
-                a_q = -s * F[:, col["i_sa"]] + c * F[:, col["i_sb"]]
+                a_d, a_q = park(F[:, col["i_sa"]], F[:, col["i_sb"]], theta)
+                # d/dt of R(theta)^T i_ab: R^T di_ab/dt - omega J_2 i_dq
                 sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d, "omega": omega}
                 if sm.wound:
                     sig.update(i_f=y["i_f"], di_f=F[:, col["i_f"]])

@@ -22,9 +22,14 @@ number ``sigma_max / sigma_min`` and the least observable direction, the right s
 Input derivatives come from the signals (:func:`input_derivatives`: a local polynomial fit, Savitzky-Golay,
 centred for an offline analysis) or are given exactly (e.g. the rotating phasor of a steady state).
 
-Interpreter notes: every node is classified once as a parameter constant (evaluated once per call), a
-function of time only (inputs: its gradient is zero) or state-dependent (value and gradient); products and
-quotients by constants are scalings; the last order is evaluated only where the outputs need it.
+Interpreter notes: the program is first rewritten so that products and quotients by parameter constants
+become coefficients of linear combinations (for the induction machine only its six bilinear products
+remain); every node is classified once as a parameter constant (evaluated once per call), a function of
+time only (inputs: its gradient is zero) or state-dependent (value and gradient); the last order is
+evaluated only where the outputs need it. Samples are evaluated in blocks of :data:`BLOCK` lanes, the
+arithmetic running across the lanes; each lane walks its own strand of consecutive samples, so that the
+Jacobi iteration of a lane starts from the singular vectors of its previous sample (one or two sweeps
+along a trajectory or across a map). The chunks of samples run in parallel threads.
 """
 
 from __future__ import annotations
@@ -1193,20 +1198,19 @@ def rotating_derivatives(v_a: Any, v_b: Any, omega: Any, order: int) -> tuple[Fl
     The input derivatives of a sinusoidal steady state (``J_2`` the rotation by pi/2 of the paper); returns
     two arrays ``(..., order+1)``.
     """
-    va = np.asarray(v_a, dtype=float)
-    vb = np.asarray(v_b, dtype=float)
-    w = np.asarray(omega, dtype=float)
-    shape = np.broadcast(va, vb, w).shape
-    da = np.empty((*shape, order + 1))
-    db = np.empty((*shape, order + 1))
-    a, b = np.broadcast_to(va, shape).astype(float), np.broadcast_to(vb, shape).astype(float)
-    wk = np.ones(shape)
+    va, vb, w = np.broadcast_arrays(np.asarray(v_a, dtype=float), np.asarray(v_b, dtype=float),
+                                    np.asarray(omega, dtype=float))  # fmt: skip
+    da = np.empty((order + 1, *va.shape))
+    db = np.empty((order + 1, *va.shape))
+    a, b = va, vb
+    wk = np.ones(va.shape)
     for k in range(order + 1):
-        da[..., k] = wk * a
-        db[..., k] = wk * b
+        np.multiply(wk, a, out=da[k, ...])
+        np.multiply(wk, b, out=db[k, ...])
         a, b = -b, a  # J_2 [a, b] = [-b, a]
-        wk = wk * w
-    return da, db
+        if k < order:
+            wk = wk * w
+    return np.moveaxis(da, 0, -1), np.moveaxis(db, 0, -1)
 
 
 def measures_along(
