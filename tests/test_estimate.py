@@ -267,3 +267,24 @@ def test_estimate_api_accepts_a_recording_and_reports_errors(tmp_path: Path) -> 
         EstimateConfig.from_toml("[analysis]\n", source="c.toml")
     with pytest.raises(EstimateError, match=r"c\.toml: not valid TOML"):
         EstimateConfig.from_toml("[analysis\n", source="c.toml")
+
+
+def test_im_indicators_are_the_monitors(im_run: tuple[dict[str, Any], Path]) -> None:
+    """driveobs.estimate evaluates the IM indicators itself (five times faster than the monitor, which also
+    evaluates Delta_y2): the same numbers and the same flag as driveobs.monitor.monitor_recording."""
+    from driveobs.estimation import Estimate
+    from driveobs.monitor import MonitorConfig, monitor_recording
+
+    _, out = im_run
+    rec = Recording.load_parquet(out / "recording.parquet")
+    est = Recording.load_parquet(out / "with-speed" / "estimates.parquet")
+    model = get_machine("im")
+    x = np.column_stack([est[s] for s in model.state_names])
+    e = Estimate(est.t, x, np.ones_like(x), model.state_names)
+    ref = monitor_recording(rec, model, MonitorConfig(Ts=5e-5, derivatives="model"), estimate=e, determinant=False)
+    ours = Recording.load_parquet(out / "with-speed" / "indicators.parquet")
+    for name in ("omega_s", "darctan", "condition", "omega_s_v", "indicator"):
+        assert np.allclose(ours[name], ref.indicators[name], rtol=1e-9, atol=1e-9), name
+    assert np.array_equal(ours["flag"], ref.indicators["flag"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["observability_flag"]["with-speed"]["spans"] == [list(s) for s in ref.spans]

@@ -306,3 +306,24 @@ def test_determinant_is_the_observability_vector_condition(name: str) -> None:
     np.testing.assert_allclose(ind["delta"], expected, rtol=1e-8, atol=1e-10 * np.max(np.abs(expected)))
     online, _ = _online(name, rec, MonitorConfig(Ts=1e-4, derivatives="model"))
     np.testing.assert_allclose(online["delta"], ind["delta"], rtol=1e-10, atol=1e-12 * np.max(np.abs(expected)))
+
+
+def test_monitor_from_the_ekf_estimate(wrsm_rec: Recording) -> None:
+    """The indicators from the EKF's estimates (position estimated from 1 rad off, paper's tuning of section
+    5.1): standstill without injection flagged, the injection not; the estimate's flag agrees with the
+    true one once the filter has converged."""
+    from driveobs.estimation import EKFConfig, run_ekf
+
+    model = get_machine("wrsm")
+    x0 = np.array([wrsm_rec["i_sa"][0], wrsm_rec["i_sb"][0], wrsm_rec["i_f"][0], 0.0, 1.0])
+    cfg = EKFConfig(Q=[1, 1, 1, 200, 5], R=[1, 1, 1], P0=np.eye(5), x0=x0, Ts=TS_SM, method="rk4")
+    u = np.stack([wrsm_rec[s] for s in model.input_names], axis=1)
+    y = np.stack([wrsm_rec[s] for s in model.output_names], axis=1)
+    est = run_ekf(model, wrsm_rec.t, u, y, cfg)
+    res = monitor_recording(wrsm_rec, model, estimate=est)
+    assert res.summary["source"] == "estimate"
+    t, flag = wrsm_rec.t, res.indicators["flag"]
+    assert flag[(t > 0.02) & (t < 0.1)].all()
+    assert not flag[(t > 0.13) & (t < 0.2)].any()
+    true = monitor_recording(wrsm_rec, model).indicators["flag"]
+    assert np.mean(flag[t > 0.12] == true[t > 0.12]) > 0.97

@@ -617,9 +617,16 @@ def _clip_window(span: tuple[float, float] | None, t: FloatArray, what: str, not
     return max(a, lo), min(b, hi)
 
 
-def _rms(v: FloatArray) -> float | None:
-    v = v[np.isfinite(v)]
-    return float(np.sqrt(np.mean(v * v))) if v.size else None
+def _rms(v: FloatArray, mask: NDArray[np.bool_] | None = None) -> float | None:
+    """RMS of the finite values of ``v`` (where ``mask``); ``None`` if there is none."""
+    x = np.ascontiguousarray(v if mask is None else v[mask])
+    if not x.size:
+        return None
+    total = float(np.dot(x, x))
+    if math.isfinite(total):
+        return math.sqrt(total / x.size)
+    x = x[np.isfinite(x)]
+    return math.sqrt(float(np.dot(x, x)) / x.size) if x.size else None
 
 
 def _max_abs(v: FloatArray) -> float | None:
@@ -683,7 +690,7 @@ def _write_parquet(path: Path, t: FloatArray, columns: Mapping[str, FloatArray],
     })  # fmt: skip
     arrays = [t, *columns.values()]
     with atomic_target(path) as tmp:
-        writer = pq.ParquetWriter(str(tmp), schema, compression="snappy", use_dictionary=False)
+        writer = pq.ParquetWriter(str(tmp), schema, compression="lz4", use_dictionary=False)
         try:
             for r0 in range(0, t.shape[0], chunk):
                 batch = [pa.array(np.ascontiguousarray(a[r0 : r0 + chunk])) for a in arrays]
@@ -719,11 +726,12 @@ def _write_json(path: Path, data: Any) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------- figures
-_MAX_POINTS = 6000
+_MAX_POINTS = 4000
 
 
 def _decimate(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Min/max envelope in ``_MAX_POINTS / 2`` bins (the same picture at the figure's resolution)."""
+    """The min/max envelope in ``_MAX_POINTS / 2`` blocks, drawn at each block's start and middle: the same
+    picture at the figure's resolution, oscillation bands included. Lines with NaN (breaks) are strided."""
     n = y.size
     if n <= _MAX_POINTS or not np.isfinite(y).all():
         step = max(1, n // (4 * _MAX_POINTS))
@@ -731,11 +739,13 @@ def _decimate(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
     bins = _MAX_POINTS // 2
     width = n // bins
     used = bins * width
-    blocks = y[:used].reshape(bins, width)
-    base = np.arange(bins) * width
-    keep = np.unique(np.concatenate([[0], base + np.argmin(blocks, axis=1), base + np.argmax(blocks, axis=1),
-                                     np.arange(used, n), [n - 1]]))  # fmt: skip
-    return t[keep], y[keep]
+    blocks = np.ascontiguousarray(y[:used]).reshape(bins, width)
+    lo, hi = blocks.min(axis=1), blocks.max(axis=1)
+    tt = t[:used:width]
+    tm = t[width // 2 : used : width]
+    x = np.concatenate([np.column_stack([tt, tm]).ravel(), t[used:]])
+    v = np.concatenate([np.column_stack([lo, hi]).ravel(), y[used:]])
+    return x, v
 
 
 def _wrapped_line(t: FloatArray, y: FloatArray, wrap: bool = True) -> tuple[FloatArray, FloatArray]:
@@ -763,6 +773,7 @@ class _Line:
 def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]], span: tuple[float, float],
             shade: Sequence[tuple[float, float]] = (), shade_label: str = "") -> Path:  # fmt: skip
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import PolyCollection
     from matplotlib.figure import Figure
 
     from .io.base import atomic_target
@@ -782,10 +793,10 @@ def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]
             else:
                 x, y = _decimate(ln.t[sel], ln.y[sel])
             ax.plot(x, y, color=ln.colour, linestyle=ln.style, linewidth=ln.width, label=ln.label, zorder=ln.zorder)
-        for k, (a, b) in enumerate(shade):
-            if b >= span[0] and a <= span[1]:
-                ax.axvspan(a, b, color="gold", alpha=0.25, linewidth=0, zorder=0,
-                           label=shade_label if k == 0 and shade_label else None)  # fmt: skip
+        boxes = [[(a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)] for a, b in shade if b >= span[0] and a <= span[1]]
+        if boxes:  # one artist for every span (an axvspan each costs a draw call)
+            ax.add_collection(PolyCollection(boxes, transform=ax.get_xaxis_transform(), facecolor="gold",
+                                             alpha=0.25, linewidth=0, zorder=0, label=shade_label or None))  # fmt: skip
         ax.axhline(0.0, color="0.6", linewidth=0.5)
         ax.set_xlim(*span)
         ax.set_ylabel(ylabel)
@@ -1007,24 +1018,22 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
 
 
 def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], Ts: float) -> None:
-    from .monitor import monitor_recording
-
     rec, t = run.rec, run.rec.t
     est = run.estimates
     ref = config.analysis.reference or run.filters[0].spec.label
     if ref not in est:
         raise EstimateError(f"{config.source}: [analysis] reference {ref!r} is not a filter")
     mcfg = _monitor_config(config, Ts)
-    # the reference: every indicator of the monitor and its flag; the other filters: the condition of
-    # eq. cond_obsv_im and its parts (the monitor costs about 1 us per sample, the parts a fifth of it)
-    ref_filter = next(f for f in run.filters if f.spec.label == ref)
-    res = monitor_recording(rec, ref_filter.model, mcfg, estimate=est[ref], determinant=False)
-    run.indicators[ref] = res.indicators
-    run.indicator_units.update(res.units)
-    run.flags[ref] = res.summary
-    for f in run.filters:
-        if f.spec.label != ref:
-            run.indicators[f.spec.label] = _im_condition(f.model, est[f.spec.label], rec)
+    if mcfg.derivatives != "model":
+        raise EstimateError(f"{config.source}: [monitor] derivatives: the induction machine's indicators are taken "
+                            "from the model along the estimates (derivatives = \"model\")")  # fmt: skip
+    for f in run.filters:  # the flag (and the voltage frequency) of the reference only: its spans are used
+        is_ref = f.spec.label == ref
+        ind, flag = _im_indicators(f.model, est[f.spec.label], rec, mcfg, voltage=is_ref, flag=is_ref)
+        run.indicators[f.spec.label] = ind
+        if flag is not None:
+            run.flags[f.spec.label] = flag
+    run.indicator_units.update({k: ("1" if k == "flag" else "rad/s") for k in run.indicators[ref]})
     spans = _spans_in(run.flags[ref]["spans"], window)
     cores = _cores(t, run.indicators[ref]["condition"], config.analysis, window)
     r = est[ref]
@@ -1037,19 +1046,32 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
                                "zero_frequency_cores": [list(c) for c in cores],
                                "observable_samples": int(obs.sum())}  # fmt: skip
     per: dict[str, Any] = {}
+    core_slices = [(a, b, _span_slice(t, a, b)) for a, b in cores]
     for f in run.filters:
         lab = f.spec.label
         e = est[lab]
-        d = {n: e.state(n) - r.state(n) for n in names}
-        d["psi_r"] = np.hypot(e.state("psi_ra"), e.state("psi_rb")) - psi_ref
-        d["psi_r_vector"] = np.hypot(d["psi_ra"], d["psi_rb"])
-        out: dict[str, Any] = {"window": {n: _rms(v[inw]) for n, v in d.items()},
-                               "observable": {n: _rms(v[obs]) for n, v in d.items()}}  # fmt: skip
-        out["zero_frequency_cores"] = [{"t": [a, b], **{n: _rms(v[_span_slice(t, a, b)]) for n, v in d.items()}}
-                                       for a, b in cores]  # fmt: skip
+        out: dict[str, Any] = {"window": {}, "observable": {}}
+        rows: list[dict[str, Any]] = [{"t": [a, b]} for a, b, _ in core_slices]
+
+        def put(name: str, v: FloatArray, out: dict[str, Any] = out, rows: list[dict[str, Any]] = rows) -> None:
+            out["window"][name] = _rms(v, inw)
+            out["observable"][name] = _rms(v, obs)
+            for row, (_, _, sl) in zip(rows, core_slices, strict=True):
+                row[name] = _rms(v[sl])
+
+        if lab == ref:  # the reference against itself: zeros
+            zero = {"window": 0.0, "observable": 0.0}
+            out = {k: dict.fromkeys([*names, "psi_r", "psi_r_vector"], zero[k]) for k in zero}
+            rows = [{"t": [a, b], **dict.fromkeys([*names, "psi_r", "psi_r_vector"], 0.0)} for a, b, _ in core_slices]
+        else:
+            for n in names:
+                put(n, e.state(n) - r.state(n))
+            put("psi_r", np.hypot(e.state("psi_ra"), e.state("psi_rb")) - psi_ref)
+            put("psi_r_vector", np.hypot(e.state("psi_ra") - r.state("psi_ra"), e.state("psi_rb") - r.state("psi_rb")))
+        out["zero_frequency_cores"] = rows
         if "omega_e" in rec:
             ew = e.state("omega_e") - rec["omega_e"]
-            out["omega_e_error_vs_measured"] = {"window": _rms(ew[inw]), "observable": _rms(ew[obs])}
+            out["omega_e_error_vs_measured"] = {"window": _rms(ew, inw), "observable": _rms(ew, obs)}
         per[lab] = out
     metrics["difference_to_reference"] = per
     metrics["units"] = {"psi_ra": "Wb", "psi_rb": "Wb", "psi_r": "Wb", "psi_r_vector": "Wb", "omega_e": "rad/s",
@@ -1117,8 +1139,38 @@ def _im_condition_functions(model: Model) -> dict[str, Callable[..., Any]]:
     return {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
 
 
-def _im_condition(model: Model, e: Estimate, rec: Recording, chunk: int = 1 << 18) -> dict[str, FloatArray]:
-    """The IM condition along an estimate, in blocks of ``chunk`` samples (bounded temporaries)."""
+def _flag(q: FloatArray, mcfg: Any) -> tuple[FloatArray, FloatArray]:
+    """The monitor's level and flag (:mod:`driveobs.monitor`), vectorised: ``m_0 = q_0^2``,
+    ``m_k = a m_{k-1} + (1 - a) q_k^2`` (first-order RMS, ``a = exp(-Ts/tau)``), level ``r = sqrt(m)``; the
+    flag is raised where ``r < threshold`` and lowered where ``r > release``, and keeps its state between.
+    The same numbers as :func:`driveobs.monitor.monitor_recording` (tested)."""
+    from scipy.signal import lfilter
+
+    a = mcfg.rms_pole
+    q2 = np.square(np.nan_to_num(q, nan=0.0))
+    m, _ = lfilter([1.0 - a], [1.0, -a], q2, zi=[a * q2[0]])
+    r = np.sqrt(m)
+    event = np.where(r < mcfg.threshold, 1, np.where(r > mcfg.release_level, -1, 0)).astype(np.int8)
+    last = np.where(event != 0, np.arange(r.size), -1)
+    np.maximum.accumulate(last, out=last)
+    flag = ((last >= 0) & (event[np.maximum(last, 0)] == 1)).astype(np.float64)
+    return r, flag
+
+
+def _spans_of(t: FloatArray, flag: FloatArray) -> list[tuple[float, float]]:
+    """``(t_raise, t_lower)`` where a 0/1 flag is 1 (as :func:`driveobs.monitor.flag_spans`, vectorised)."""
+    f = np.concatenate([[0], (flag > 0.5).astype(np.int8), [0]])
+    edges = np.diff(f)
+    up, down = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(float(t[a]), float(t[b]) if b < t.size else float(t[-1])) for a, b in zip(up, down, strict=True)]
+
+
+def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, voltage: bool, flag: bool = True,
+                   chunk: int = 1 << 18) -> tuple[dict[str, FloatArray], dict[str, Any] | None]:  # fmt: skip
+    """The IM indicators of :mod:`driveobs.monitor` along an estimate (``derivatives = "model"``): the
+    condition and its parts, ``omega_s_v`` from the voltage frequency (``voltage``), the level and the flag,
+    and the flag's summary. Evaluated in blocks of ``chunk`` samples (bounded temporaries); about a fifth of
+    the monitor's time, which also evaluates ``Delta_y2`` and loops in Python over the flag."""
     fns = _im_condition_functions(model)
     n = e.t.size
     out = {k: np.empty(n, dtype=np.float64) for k in fns}
@@ -1129,7 +1181,23 @@ def _im_condition(model: Model, e: Estimate, rec: Recording, chunk: int = 1 << 1
             args = [e.x_hat[a:b, j] for j in range(e.x_hat.shape[1])] + [rec[u][a:b] for u in model.input_names]
             for k, fn in fns.items():
                 out[k][a:b] = np.broadcast_to(np.asarray(fn(*args, *params), dtype=np.float64), (b - a,))
-    return out
+        if voltage and {"v_sa", "v_sb"} <= set(rec.names):
+            v, d = mcfg.filter.run(np.stack([rec["v_sa"], rec["v_sb"]], axis=1))
+            out["omega_s_v"] = (v[:, 0] * d[:, 1] - v[:, 1] * d[:, 0]) / (v[:, 0] ** 2 + v[:, 1] ** 2)
+            del v, d
+    if not flag:
+        return out, None
+    out["indicator"], out["flag"] = _flag(out["condition"], mcfg)
+    spans = _spans_of(e.t, out["flag"])
+    raised = sum(b - a for a, b in spans)
+    duration = float(e.t[-1] - e.t[0])
+    summary = {"flag": "observability not guaranteed", "indicator": "condition",
+               "level": "RMS of condition over tau", "threshold": mcfg.threshold, "release": mcfg.release_level,
+               "tau": mcfg.tau, "unit": "rad/s", "derivatives": "model", "filter": None,
+               "spans": [[a, b] for a, b in spans], "n_spans": len(spans), "raised_time": raised,
+               "raised_fraction": raised / duration if duration else None,
+               "source": "estimate", "computed_by": "driveobs.estimate (the monitor's definitions)"}  # fmt: skip
+    return out, summary
 
 
 def estimate(
@@ -1207,10 +1275,14 @@ def estimate(
             u = _stack(grid, f.model.input_names)
             y = _stack(grid, f.model.output_names)
             try:
-                estimates[f.spec.label] = run_ekf(f.model, grid.t, u, y, f.config)
+                e = run_ekf(f.model, grid.t, u, y, f.config)
             except DriveObsError as exc:
                 raise EstimateError(f"{config.source}: {exc}") from None
             del u, y
+            # column-major copies: every later use reads one state at a time (contiguous, and zero-copy to Arrow)
+            estimates[f.spec.label] = Estimate(e.t, np.asfortranarray(e.x_hat), np.asfortranarray(e.P_diag),
+                                               e.state_names, e.label, e.angle)  # fmt: skip
+            del e
     win = _clip_window(window or config.analysis.window, grid.t, "window", notes)
     zm = zoom or config.analysis.zoom
     zm = _clip_window(zm, grid.t, "zoom", notes) if zm is not None else None

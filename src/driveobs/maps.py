@@ -45,20 +45,20 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import sympy as sp
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.colors import LogNorm, Normalize, TwoSlopeNorm
-from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from .errors import DriveObsError
 from .model import Model
-from .observability.conditions import induction_conditions, observability_vector, unobservability_line
-from .observability.gramian import gramian_batch
-from .observability.measures import measures_at, name_direction, rotating_derivatives
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+# The command line builds its parser from this module: matplotlib, numba and the observability engine are
+# imported where they are used, so that ``driveobs --help`` and the other commands stay quick.
 
 FloatArray = NDArray[np.float64]
 MapKind = Literal["im_operating", "sm_dq", "sm_injection"]
@@ -264,6 +264,8 @@ class _ImSteady:
 @cache
 def _im_steady(model: Model) -> _ImSteady:
     """The rotating steady state of an induction machine model, solved by sympy (see the module docstring)."""
+    from .observability.conditions import induction_conditions
+
     cond = induction_conditions(model)
     f = dict(zip(model.state_names, model.f))
     ia, ib, pa, pb, we = model.syms("i_sa i_sb psi_ra psi_rb omega_e")
@@ -296,6 +298,8 @@ def _im_steady(model: Model) -> _ImSteady:
 @cache
 def _im_conditions(model: Model) -> tuple[Callable[[Mapping[str, Any]], dict[str, Any]], Any]:
     """The IM conditions as numpy functions and the unobservability line (derived once per model)."""
+    from .observability.conditions import induction_conditions, unobservability_line
+
     cond = induction_conditions(model)
     return cond.numeric(), unobservability_line(cond)
 
@@ -347,6 +351,7 @@ def im_operating_points(
         ``omega_e_line``, the speed of the unobservability line at that torque.
     """
     from .machines import get_machine
+    from .observability.measures import measures_at, rotating_derivatives
 
     m = model if model is not None else get_machine("im")
     _require(m, "induction")
@@ -531,6 +536,7 @@ def sm_steady_state(model: Model, i_sd: Any, i_sq: Any, omega: Any, i_f: Any = N
 
 @cache
 def _sm_delta(model: Model) -> tuple[Callable[..., Any] | None, tuple[str, ...]]:
+    from .observability.conditions import observability_vector
     from .observability.determinant import rotor_frame_determinant
     from .observability.matrix import observability_matrix
 
@@ -546,6 +552,8 @@ def _sm_delta(model: Model) -> tuple[Callable[..., Any] | None, tuple[str, ...]]
 
 def _psi_o_zero(model: Model, i_f: float | None) -> float | None:
     """The d-axis current where ``Psi_Od`` vanishes (``i_sq = 0`` makes ``Psi_O = 0`` there), if any."""
+    from .observability.conditions import observability_vector
+
     vec = observability_vector(model)
     d = vec.symbols
     expr = vec.psi_Od
@@ -572,6 +580,8 @@ def default_dq_envelope(model: Model, i_f: float | None = None, n: int = 121) ->
 
 
 def _input_derivatives_steady(model: Model, ss: Mapping[str, FloatArray], omega: FloatArray, K: int) -> FloatArray:
+    from .observability.measures import rotating_derivatives
+
     N = omega.shape[0]
     ud = np.zeros((N, len(model.inputs), K + 1))
     da, db = rotating_derivatives(ss["v_sa"], ss["v_sb"], omega, K)
@@ -608,6 +618,9 @@ def sm_dq_map(
     i_f
         Field current of a wound rotor, A (default: its nominal value).
     """
+    from .observability.conditions import observability_vector
+    from .observability.measures import measures_at
+
     _sm_checks(model)
     wound = "i_f" in model.state_names
     i_f0 = (_nominal(model, "i_f", 1.0) if i_f is None else float(i_f)) if wound else None
@@ -739,11 +752,15 @@ def sm_injection_map(
     epsilon
         Perturbation of the empirical Gramian, scaled units.
     """
+    from .observability.conditions import observability_vector
+    from .observability.gramian import gramian_batch
+    from .observability.measures import name_direction
+
     _sm_checks(model)
     f_dyn = dict(zip(model.state_names, model.f))
     if f_dyn["omega"] != 0:
         raise MapError(f"model {model.name!r} has speed dynamics; the injection map uses the constant-speed model "
-                       f"(e.g. {model.name.removesuffix('_mech')!r})")  # fmt: skip
+                       f"(e.g. {model.name.removesuffix('_mech')!r}); --kind dq maps this one at speed")  # fmt: skip
     wound = "i_f" in model.state_names
     chosen = _injection_axes(model, axes)
     i_nom = _nominal(model, "i_sa", 10.0)
@@ -886,6 +903,8 @@ def _axis_label(a: Axis) -> str:
 
 
 def _save(fig: Figure, path: Path) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     FigureCanvasAgg(fig)
     return _atomic(path, lambda p: fig.savefig(p, format="png", dpi=120))
 
@@ -902,6 +921,8 @@ def _log_field(v: np.ndarray, floor: float) -> tuple[np.ndarray, float, float]:
 
 def _signed_norm(v: np.ndarray) -> tuple[Any, str]:
     """A diverging colour scale centred on 0 for signed data, a sequential one otherwise."""
+    from matplotlib.colors import Normalize, TwoSlopeNorm
+
     lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
     if lo < 0 < hi:
         lim = max(-lo, hi)
@@ -920,6 +941,8 @@ def _figures(mp: ObservabilityMap, out: Path) -> list[Path]:
 
 
 def _im_figure(mp: ObservabilityMap, path: Path) -> Path:
+    from matplotlib.colors import LogNorm, TwoSlopeNorm
+    from matplotlib.figure import Figure
     aw, aT = mp.axes
     W, T = mp.grid("omega_e"), mp.grid("T_m")
     numeric = "sigma_min" in mp.columns
@@ -958,14 +981,17 @@ def _im_figure(mp: ObservabilityMap, path: Path) -> Path:
         s, lo, hi = _log_field(mp.grid("sigma_min"), 1e-12)
         pc = ax.pcolormesh(W, T, s, cmap="viridis", norm=LogNorm(lo, hi), shading="auto")
         cb = fig.colorbar(pc, ax=ax)
-        cb.set_label(r"$\sigma_{min}$ of the scaled observability matrix (1)")
-        ax.set_title(r"numeric measure: $\sigma_{min}$, orders 0..5 (floor $10^{-12}$)")
+        cb.set_label(r"$\sigma_{min}$ of the scaled matrix (1)")
+        order = len(mp.info["numeric"]["scaling"]["columns"]) - 1
+        ax.set_title(r"numeric measure: $\sigma_{min}$ of the full matrix, orders 0.." + f"{order}")
         line(ax)
     fig.suptitle(f"{mp.model}: where observability is not guaranteed", fontsize=12)
     return _save(fig, path)
 
 
 def _dq_figure(mp: ObservabilityMap, path: Path) -> Path:
+    from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.figure import Figure
     ad, aq = mp.axes
     D, Q = mp.grid("i_sd"), mp.grid("i_sq")
     panels = [p for p in ("psi_O", "delta", "sigma_min") if p in mp.columns]
@@ -1002,6 +1028,8 @@ def _dq_figure(mp: ObservabilityMap, path: Path) -> Path:
 def _positive_norm(v: np.ndarray, decades: float) -> tuple[Any, float]:
     """A colour scale for non-negative data: logarithmic over at most ``decades`` when the data span more than
     one decade, else linear from 0; and the floor that zeros are drawn at."""
+    from matplotlib.colors import LogNorm, Normalize
+
     pos = v[np.isfinite(v) & (v > 0)]
     if not pos.size:
         return Normalize(0.0, 1.0), 0.0
@@ -1013,6 +1041,7 @@ def _positive_norm(v: np.ndarray, decades: float) -> tuple[Any, float]:
 
 
 def _injection_figures(mp: ObservabilityMap, out: Path) -> list[Path]:
+    from matplotlib.figure import Figure
     axes = list(mp.info["axes"])
     speeds = list(mp.info["speeds"])
     amp, freq = mp.axes[2], mp.axes[3]

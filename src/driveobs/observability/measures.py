@@ -292,7 +292,7 @@ def _arrays_for(model: Model) -> ProgramArrays:
 # ---------------------------------------------------------------------------------------------- interpreter
 #: samples evaluated together: the interpreter dispatches once per node and order for a whole block, and
 #: the arithmetic runs over the block's lanes (contiguous, vectorised)
-BLOCK = 32
+BLOCK = 64
 
 
 @njit(cache=True, error_model="numpy")
