@@ -94,7 +94,7 @@ def test_wrsm_outputs(wrsm_run: tuple[dict[str, Any], Path]) -> None:
     assert summary["recording"]["max_step_deviation"] > 0.01  # the jittered time stamps ...
     assert any("regular grid" in n for n in summary["notes"])  # ... and the filters' regular grid
     stages = [st["stage"] for st in summary["stages"]]
-    assert stages == ["read", "ekf:ekf", "indicators", "write"]
+    assert stages == ["read", "setup", "ekf:ekf", "indicators", "write"]
     assert (out / "indicators.parquet").is_file() and (out / "ekf" / "indicators.parquet").is_file()
     assert not list(out.rglob("*.tmp"))
 

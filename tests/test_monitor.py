@@ -293,7 +293,7 @@ def test_determinant_is_the_observability_vector_condition(name: str) -> None:
     N = 400
     nominal = {v.name: v.nominal for v in (*model.states, *model.inputs)}
     ch = {s: rng.uniform(-3, 3, N) * nominal[s] for s in (*model.state_names, *model.input_names)}
-    rec = Recording(np.arange(N) * 1e-4, ch)
+    rec = Recording(np.linspace(0.0, (N - 1) * 1e-4, N), ch)
     res = monitor_recording(rec, model, MonitorConfig(Ts=1e-4, derivatives="model"))
     ind = res.indicators
     q = ind["omega_minus_omega_O"]

@@ -64,6 +64,7 @@ The configuration (``--config EKF.toml``; without it the built-in section-6 conf
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import itertools
 import json
@@ -647,14 +648,11 @@ def _observable_mask(t: FloatArray, spans: Sequence[tuple[float, float]], settle
 def _cores(t: FloatArray, q: FloatArray, spec: AnalysisSpec, window: tuple[float, float]) -> list[tuple[float, float]]:
     """Spans where ``|q|`` averaged over ``spec.core_smoothing`` s is below ``spec.core_level``, at least
     ``spec.core_min_duration`` long, within ``window`` (see :class:`AnalysisSpec`)."""
-    n = t.size
+    from scipy.ndimage import uniform_filter1d
+
     Ts = float(t[1] - t[0])
-    h = max(0, round(spec.core_smoothing / Ts / 2))
-    qq = np.nan_to_num(np.asarray(q, dtype=np.float64), nan=0.0)
-    c = np.concatenate([[0.0], np.cumsum(qq)])
-    lo = np.clip(np.arange(n) - h, 0, n)
-    hi = np.clip(np.arange(n) + h + 1, 0, n)
-    mean = (c[hi] - c[lo]) / (hi - lo)
+    size = 2 * max(0, round(spec.core_smoothing / Ts / 2)) + 1
+    mean = uniform_filter1d(np.nan_to_num(np.asarray(q, dtype=np.float64), nan=0.0), size, mode="nearest")
     below = (np.abs(mean) < spec.core_level) & (t >= window[0]) & (t <= window[1])
     edges = np.diff(np.concatenate([[0], below.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
@@ -674,27 +672,32 @@ def _value_at(t: FloatArray, v: FloatArray, at: float) -> float:
 
 # ---------------------------------------------------------------------------------------------- writing
 def _write_parquet(path: Path, t: FloatArray, columns: Mapping[str, FloatArray], units: Mapping[str, str],
-                   metadata: Mapping[str, Any], chunk: int = 1 << 20) -> Path:  # fmt: skip
-    """A table ``t`` + columns as Parquet, in row groups of ``chunk`` rows (bounded memory), atomically; units
-    and metadata in the schema metadata (readable by :meth:`Recording.load_parquet` when finite)."""
+                   metadata: Mapping[str, Any], blocks: Sequence[tuple[Sequence[str], FloatArray]] = (),
+                   chunk: int = 1 << 20) -> Path:  # fmt: skip
+    """A table ``t`` + columns (+ the columns of each 2-D block, e.g. the ``(N, n)`` estimates) as Parquet, in
+    row groups of ``chunk`` rows (bounded memory), atomically; units and metadata in the schema metadata
+    (readable by :meth:`Recording.load_parquet` when finite)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from .io.base import atomic_target
 
-    names = ["t", *columns]
+    names = ["t", *columns, *(n for block_names, _ in blocks for n in block_names)]
     schema = pa.schema([(n, pa.float64()) for n in names]).with_metadata({
         b"driveobs.format": b"driveobs.recording/1",
-        b"driveobs.units": json.dumps({"t": "s", **{k: units.get(k, "") for k in columns}}).encode(),
+        b"driveobs.units": json.dumps({"t": "s", **{k: units.get(k, "") for k in names[1:]}}).encode(),
         b"driveobs.metadata": json.dumps(_clean(metadata), allow_nan=False).encode(),
     })  # fmt: skip
-    arrays = [t, *columns.values()]
     with atomic_target(path) as tmp:
         writer = pq.ParquetWriter(str(tmp), schema, compression="lz4", use_dictionary=False)
         try:
             for r0 in range(0, t.shape[0], chunk):
-                batch = [pa.array(np.ascontiguousarray(a[r0 : r0 + chunk])) for a in arrays]
-                writer.write_table(pa.Table.from_arrays(batch, schema=schema))
+                r1 = min(r0 + chunk, t.shape[0])
+                arrays = [pa.array(np.ascontiguousarray(a[r0:r1])) for a in (t, *columns.values())]
+                for _, block in blocks:  # one transposing copy per block and row group
+                    rows = np.ascontiguousarray(block[r0:r1].T)
+                    arrays.extend(pa.array(rows[j]) for j in range(rows.shape[0]))
+                writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
         finally:
             writer.close()
     return path
@@ -726,7 +729,7 @@ def _write_json(path: Path, data: Any) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------- figures
-_MAX_POINTS = 4000
+_MAX_POINTS = 2500
 
 
 def _decimate(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -805,7 +808,7 @@ def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]
         ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, framealpha=0.9, borderaxespad=0.0)
     fig.suptitle(title, fontsize=11)
     with atomic_target(path) as tmp:
-        fig.savefig(str(tmp), format="png", pil_kwargs={"compress_level": 3})
+        fig.savefig(str(tmp), format="png", pil_kwargs={"compress_level": 1})
     return path
 
 
@@ -854,13 +857,12 @@ def _spans_in(spans: Sequence[Sequence[float]], window: tuple[float, float]) -> 
 
 
 def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float], zoom: tuple[float, float] | None,
-                 Ts: float) -> None:  # fmt: skip
+                 Ts: float, mcfg: Any) -> None:  # fmt: skip
     from .monitor import monitor_recording
 
     rec, t = run.rec, run.rec.t
     est = run.estimates
     base_model = run.filters[0].model
-    mcfg = _monitor_config(config, Ts)
     measured = all(s in rec for s in base_model.state_names)
     units = {"theta": "rad", "omega": "rad/s"}
     if measured:
@@ -1017,16 +1019,12 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
     run.summary["units"] = units
 
 
-def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], Ts: float) -> None:
+def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], Ts: float, mcfg: Any) -> None:
     rec, t = run.rec, run.rec.t
     est = run.estimates
     ref = config.analysis.reference or run.filters[0].spec.label
     if ref not in est:
         raise EstimateError(f"{config.source}: [analysis] reference {ref!r} is not a filter")
-    mcfg = _monitor_config(config, Ts)
-    if mcfg.derivatives != "model":
-        raise EstimateError(f"{config.source}: [monitor] derivatives: the induction machine's indicators are taken "
-                            "from the model along the estimates (derivatives = \"model\")")  # fmt: skip
     for f in run.filters:  # the flag (and the voltage frequency) of the reference only: its spans are used
         is_ref = f.spec.label == ref
         ind, flag = _im_indicators(f.model, est[f.spec.label], rec, mcfg, voltage=is_ref, flag=is_ref)
@@ -1135,7 +1133,7 @@ def _im_condition_functions(model: Model) -> dict[str, Callable[..., Any]]:
 
     cond = induction_conditions(model)
     args = [*model.x, *model.u, *(p.symbol for p in model.parameters)]
-    exprs = {"omega_s": cond.omega_s, "darctan": cond.darctan, "condition": cond.condition}
+    exprs = {"omega_s": cond.omega_s, "darctan": cond.darctan}  # condition = darctan + omega_s (its definition)
     return {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
 
 
@@ -1173,7 +1171,7 @@ def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, volt
     the monitor's time, which also evaluates ``Delta_y2`` and loops in Python over the flag."""
     fns = _im_condition_functions(model)
     n = e.t.size
-    out = {k: np.empty(n, dtype=np.float64) for k in fns}
+    out = {k: np.empty(n, dtype=np.float64) for k in (*fns, "condition")}
     params = [p.value for p in model.parameters]
     with np.errstate(all="ignore"):  # NaN where the flux vanishes: reported as a note
         for a in range(0, n, chunk):
@@ -1181,6 +1179,7 @@ def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, volt
             args = [e.x_hat[a:b, j] for j in range(e.x_hat.shape[1])] + [rec[u][a:b] for u in model.input_names]
             for k, fn in fns.items():
                 out[k][a:b] = np.broadcast_to(np.asarray(fn(*args, *params), dtype=np.float64), (b - a,))
+            np.add(out["darctan"][a:b], out["omega_s"][a:b], out=out["condition"][a:b])
         if voltage and {"v_sa", "v_sb"} <= set(rec.names):
             v, d = mcfg.filter.run(np.stack([rec["v_sa"], rec["v_sb"]], axis=1))
             out["omega_s_v"] = (v[:, 0] * d[:, 1] - v[:, 1] * d[:, 0]) / (v[:, 0] ** 2 + v[:, 1] ** 2)
@@ -1269,23 +1268,34 @@ def estimate(
         notes.append(f"the filters run on the regular grid t0 + k Ts; the recording's time stamps deviate from it by "
                      f"up to {deviation:.3g} Ts between samples")  # fmt: skip
     del steps
+    # every check of the configuration before the filters run (nothing is written when one fails)
+    win = _clip_window(window or config.analysis.window, grid.t, "window", notes)
+    zm = zoom or config.analysis.zoom
+    if zm is not None and (zm[1] < grid.t[0] or zm[0] > grid.t[-1]):
+        notes.append(f"the zoom [{zm[0]:g}, {zm[1]:g}] s does not meet the recording: no zoomed figures")
+        zm = None
+    zm = _clip_window(zm, grid.t, "zoom", notes) if zm is not None else None
+    mcfg = _monitor_config(config, Ts)
+    if kind == "induction" and mcfg.derivatives != "model":
+        raise EstimateError(f"{config.source}: [monitor] derivatives: the induction machine's indicators are taken "
+                            "from the model along the estimates (derivatives = \"model\")")  # fmt: skip
+    with stages("setup"):  # the compiled filters loaded (or compiled) on two samples, so the EKF stages time the EKF
+        for f in filters:
+            names = (*f.model.input_names, *f.model.output_names)
+            head = Recording.adopt(grid.t[:2], {n: grid[n][:2] for n in names})
+            u0, y0 = _stack(head, f.model.input_names), _stack(head, f.model.output_names)
+            with contextlib.suppress(DriveObsError):  # a filter failing here fails again below, with its message
+                run_ekf(f.model, head.t, u0, y0, f.config)
     estimates: dict[str, Estimate] = {}
     for f in filters:
         with stages(f"ekf:{f.spec.label}"):
             u = _stack(grid, f.model.input_names)
             y = _stack(grid, f.model.output_names)
             try:
-                e = run_ekf(f.model, grid.t, u, y, f.config)
+                estimates[f.spec.label] = run_ekf(f.model, grid.t, u, y, f.config)
             except DriveObsError as exc:
                 raise EstimateError(f"{config.source}: {exc}") from None
             del u, y
-            # column-major copies: every later use reads one state at a time (contiguous, and zero-copy to Arrow)
-            estimates[f.spec.label] = Estimate(e.t, np.asfortranarray(e.x_hat), np.asfortranarray(e.P_diag),
-                                               e.state_names, e.label, e.angle)  # fmt: skip
-            del e
-    win = _clip_window(window or config.analysis.window, grid.t, "window", notes)
-    zm = zoom or config.analysis.zoom
-    zm = _clip_window(zm, grid.t, "zoom", notes) if zm is not None else None
     summary: dict[str, Any] = {
         "command": "estimate",
         "recording": report.to_json() if report else {"samples": len(rec)},
@@ -1304,41 +1314,42 @@ def estimate(
     run = _Run(grid, report, filters, estimates, kind, {}, {}, {}, summary, [])
     with stages("indicators"):
         if kind == "synchronous":
-            _synchronous(run, config, win, zm, Ts)
+            _synchronous(run, config, win, zm, Ts, mcfg)
         elif kind == "induction":
-            _induction(run, config, win, Ts)
+            _induction(run, config, win, Ts, mcfg)
     summary["observability_flag"] = run.flags
     for label, ind in run.indicators.items():  # say where an indicator is undefined (never a silent NaN)
         for name, values in ind.items():
             bad = int(np.count_nonzero(~np.isfinite(values)))
             if bad:
                 notes.append(f"indicator {name!r} from the {label} signals is undefined (NaN) at {bad} of "
-                             f"{values.size} samples (e.g. where the vector it is the angle of vanishes)")  # fmt: skip
-    # ------------------------------------------------------------------ writing (everything has run)
+                             f"{values.size} samples (where the vector it is the angle of vanishes)")  # fmt: skip
+    # ------------------------------------------------------------------ writing: everything has run
+    # The Parquet files are written by two threads (pyarrow releases the GIL) while the figures are drawn.
+    from concurrent.futures import ThreadPoolExecutor
+
     target = Path(out)
     target.mkdir(parents=True, exist_ok=True)
     written: list[str] = []
-    # the Parquet files are written by two threads (pyarrow releases the GIL) while the figures are drawn
-    jobs: list[tuple[Path, FloatArray, dict[str, FloatArray], dict[str, str], dict[str, Any]]] = []
+    jobs: list[dict[str, Any]] = []
     if write_recording:
-        jobs.append((target / "recording.parquet", rec.t, dict(rec.channels), dict(rec.units), dict(rec.metadata)))
+        jobs.append({"path": target / "recording.parquet", "t": rec.t, "columns": dict(rec.channels),
+                     "units": dict(rec.units), "metadata": dict(rec.metadata)})  # fmt: skip
     for f in filters:
         e = estimates[f.spec.label]
         units = {v.name: v.unit for v in f.model.states}
-        cols = {s: e.x_hat[:, j] for j, s in enumerate(e.state_names)}
-        cols.update({f"P_{s}": e.P_diag[:, j] for j, s in enumerate(e.state_names)})
         ch_units = {**units, **{f"P_{s}": f"({units[s]})^2" if units[s] else "" for s in e.state_names}}
         meta = {"filter": f.spec.describe(), "model": f.model.name, "Ts": Ts}
-        jobs.append((target / f.spec.label / "estimates.parquet", e.t, cols, ch_units, meta))
+        blocks = [(list(e.state_names), e.x_hat), ([f"P_{s}" for s in e.state_names], e.P_diag)]
+        jobs.append({"path": target / f.spec.label / "estimates.parquet", "t": e.t, "columns": {}, "units": ch_units,
+                     "metadata": meta, "blocks": blocks})  # fmt: skip
     for label, ind in run.indicators.items():
         path = target / "indicators.parquet" if label == "measured" else target / label / "indicators.parquet"
         meta = {"source": "measured signals" if label == "measured" else f"estimates of {label}",
                 "observability_flag": run.flags.get(label)}  # fmt: skip
-        jobs.append((path, grid.t, ind, run.indicator_units, meta))
-    from concurrent.futures import ThreadPoolExecutor
-
+        jobs.append({"path": path, "t": grid.t, "columns": ind, "units": run.indicator_units, "metadata": meta})
     with stages("write"), ThreadPoolExecutor(max_workers=2) as pool:
-        futures = [pool.submit(_write_parquet, *job) for job in jobs]
+        futures = [pool.submit(_write_parquet, **job) for job in jobs]
         if figures:
             t_fig = time.perf_counter()
             for name, draw in run.figures:

@@ -800,8 +800,7 @@ def sm_injection_map(
     for fi, fh in enumerate(F_v):
         Ts = 1.0 / (fh * S)
         L = max(1, round(T_target * fh)) * S
-        tk = (np.arange(L + 1) + 0.5) * Ts  # inputs at the middle of each sample (held over it)
-        tk[-1] = L * Ts
+        tk = (np.arange(L) + 0.5) * Ts  # the inputs at the middle of each sample, held over it
         wh = 2.0 * math.pi * fh
         X0s, Us = [], []
         idx = []
@@ -820,7 +819,7 @@ def sm_injection_map(
                     # d/dt R(theta) i_dq = R(theta) (di_dq + omega J_2 i_dq)
                     ga, gb = di_d - w * i_q, di_q + w * i_d
                     dia, dib = ct * ga - st * gb, st * ga + ct * gb
-                    X = np.zeros((L + 1, model.n))
+                    X = np.zeros((L, model.n))
                     X[:, col["i_sa"]], X[:, col["i_sb"]] = ia, ib
                     X[:, col["omega"]], X[:, col["theta"]] = w, th
                     target = [dia, dib]
@@ -837,13 +836,13 @@ def sm_injection_map(
                         x0[col["i_f"]] = f0
                     x0[col["theta"]] = 0.0
                     X0s.append(x0)
-                    Us.append(u[:L])
+                    Us.append(u)
                     idx.append((ai, wi, mi))
                     sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": di_d, "di_sq": di_q, "omega": np.full(tk.shape, w)}
                     if wound:
                         sig.update(i_f=i_ff, di_f=di_f)
                     with np.errstate(all="ignore"):
-                        q_ = np.asarray(vec(sig)["omega_minus_omega_O"], dtype=float)[:L]
+                        q_ = np.broadcast_to(np.asarray(vec(sig)["omega_minus_omega_O"], dtype=float), tk.shape)
                     rms[ai, wi, mi, fi] = float(np.sqrt(np.nanmean(q_ * q_)))
         U = np.concatenate(Us, axis=0)
         starts = np.arange(len(Us), dtype=np.int64) * L

@@ -355,8 +355,30 @@ class _Induction:
     gain_params: tuple[str, ...]
 
 
+def _im_functions(cond: Any, model: Model, determinant: bool) -> Callable[[Mapping[str, Any]], dict[str, Any]]:
+    """The conditions' expressions (``omega_s``, ``darctan``, ``condition``, ``omega_r``, ``T_m`` and, with
+    ``determinant``, ``delta_y2``), lambdified like :meth:`InductionConditions.numeric` (derived quantities
+    expanded, common subexpressions shared)."""
+    args = [*model.x, *model.u, *(p.symbol for p in model.parameters)]
+    exprs = {"omega_s": cond.omega_s, "darctan": cond.darctan, "condition": cond.condition, "omega_r": cond.omega_r,
+             "T_m": cond.T_m}  # fmt: skip
+    if determinant:
+        exprs["delta_y2"] = cond.delta_y2
+    fns = {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
+    names = [str(a) for a in args]
+    values = model.parameter_values
+
+    def evaluate(signals: Mapping[str, Any]) -> dict[str, Any]:
+        # numpy values (0-d arrays for one sample): a vanishing flux gives nan, as in the batch path
+        vals = [np.asarray(signals[nm], dtype=float) if nm in signals else values[nm] for nm in names]
+        with np.errstate(all="ignore"):
+            return {k: fn(*vals) for k, fn in fns.items()}
+
+    return evaluate
+
+
 @cache
-def _induction(model: Model) -> _Induction:
+def _induction(model: Model, determinant: bool = True) -> _Induction:
     cond = induction_conditions(model)
     w = model.sym("omega_e")
     f_omega = dict(zip(model.state_names, model.f))["omega_e"]
@@ -366,25 +388,17 @@ def _induction(model: Model) -> _Induction:
     gain = model.expand(gain)
     params = sorted((s for s in gain.free_symbols if s != w), key=str)
     fn = sp.lambdify([w, *params], gain, modules="numpy")
-    return _Induction(cond.numeric(), fn, tuple(str(p) for p in params))
+    return _Induction(_im_functions(cond, model, determinant), fn, tuple(str(p) for p in params))
 
 
 # ---------------------------------------------------------------------------------------------- flag
 def flag_spans(t: Any, flag: Any) -> list[tuple[float, float]]:
     """The spans ``(t_raise, t_lower)`` where a 0/1 flag is 1; a span still open at the end ends at ``t[-1]``."""
     tt = np.asarray(t, dtype=float)
-    f = np.asarray(flag, dtype=float) > 0.5
-    spans: list[tuple[float, float]] = []
-    start: float | None = None
-    for k in range(tt.shape[0]):
-        if f[k] and start is None:
-            start = float(tt[k])
-        elif not f[k] and start is not None:
-            spans.append((start, float(tt[k])))
-            start = None
-    if start is not None:
-        spans.append((start, float(tt[-1])))
-    return spans
+    f = np.concatenate([[0], (np.asarray(flag, dtype=float) > 0.5).astype(np.int8), [0]])
+    edges = np.diff(f)
+    up, down = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(float(tt[a]), float(tt[b]) if b < tt.size else float(tt[-1])) for a, b in zip(up, down, strict=True)]
 
 
 @njit(cache=True, error_model="numpy")
@@ -444,7 +458,7 @@ class ObservabilityMonitor:
         if self.kind == "synchronous":
             self._sm = _synchronous(model, determinant)
         else:
-            self._im = _induction(model)
+            self._im = _induction(model, determinant)
         if config.derivatives == "model":
             self._kernels = compile_model(model)
         self._params = model.parameter_values
@@ -743,7 +757,7 @@ def monitor_recording(
             q = ind["omega_minus_omega_O"]
             name = "omega_minus_omega_O"
         else:
-            im = _induction(model)
+            im = _induction(model, determinant)
             res = im.model_fn({**x, **u})
             ind.update({k: np.broadcast_to(np.asarray(v_, dtype=float), t.shape).copy() for k, v_ in res.items()})
             v, d = filt.run(np.stack([x["psi_ra"], x["psi_rb"], x["omega_e"], u["v_sa"], u["v_sb"]], axis=1))

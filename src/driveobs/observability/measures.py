@@ -709,10 +709,10 @@ def _svd_block(A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: 
 def _measures_kernel(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArray, ival: IntArray, fval: FloatArray,
                      cls: IntArray, last: IntArray, f_nodes: IntArray, h_nodes: IntArray, slot: IntArray,
                      n_slots: int, params: FloatArray, X: FloatArray, UD: FloatArray, K: int, rowsel: IntArray,
-                     scale: FloatArray, n_chunks: int, want_svd: bool, out_O: FloatArray, out_sv: FloatArray,
-                     out_dir: FloatArray) -> None:  # pragma: no cover - compiled
+                     scale: FloatArray, n_chunks: int, want_svd: bool, block: int, out_O: FloatArray,
+                     out_sv: FloatArray, out_dir: FloatArray) -> None:  # pragma: no cover - compiled
     """The observability matrix and its scaled SVD at every sample, in ``n_chunks`` parallel chunks of
-    blocks of :data:`BLOCK` samples.
+    blocks of ``block`` samples.
 
     ``X (N, n)`` states, ``UD (N, m, K+1)`` input derivatives, ``rowsel`` the selected rows of the stacked
     matrix (order by order, outputs in model order), ``scale (n,)`` the column scale. Writes the unscaled
@@ -727,7 +727,7 @@ def _measures_kernel(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntAr
     m = UD.shape[1]
     ny = h_nodes.shape[0]
     R = rowsel.shape[0]
-    B = BLOCK
+    B = block
     store = out_O.shape[0] > 0
     fact = np.empty(K + 1)
     fact[0] = 1.0
@@ -1033,8 +1033,8 @@ def _run(arr: ProgramArrays, X: FloatArray, UD: FloatArray, K: int, rowsel: IntA
         with np.errstate(all="ignore"):
             _measures_kernel(
                 arr.kind, arr.arg_ptr, arr.args, arr.coef, arr.ival, arr.fval, arr.cls, arr.last, arr.f_nodes,
-                arr.h_nodes, arr.slot, arr.n_slots, p, X, UD, int(K), rowsel, scale, int(n_chunks), bool(svd), out_O,
-                out_sv, out_dir,
+                arr.h_nodes, arr.slot, arr.n_slots, p, X, UD, int(K), rowsel, scale, int(n_chunks), bool(svd),
+                int(BLOCK), out_O, out_sv, out_dir,
             )  # fmt: skip
     finally:
         numba.set_num_threads(prev)
