@@ -138,7 +138,9 @@ def test_paper_command_derives_everything(tmp_path: Path) -> None:
 
 
 def test_analyze_arithmetic_and_parameters_options(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = _run(capsys, "analyze", "wrsm", "--arithmetic", "rational", "--parameters", "model", "--format", "json")
+    code, out, _ = _run(
+        capsys, "analyze", "wrsm", "--arithmetic", "rational", "--parameters", "model", "--format", "json"
+    )
     data = json.loads(out)
     assert code == 0 and data["rank_method"] == "exact rational" and data["rank"] == 5
     code, _, err = _run(capsys, "analyze", "wrsm", "--tol", "0")
