@@ -15,7 +15,8 @@ peak memory of each stage (from ``summary.json``: read, each EKF, indicators, wr
 the output arrays (recording, estimates with their variances, indicators; target: peak under 3 times it),
 and the EKF stage's samples per second against the same EKF run in memory in this process (target: the
 EKF's own speed, see ``bench_ekf.py``). A first run on the shipped example fills numba's disk cache, so no
-compilation is timed.
+compilation is timed. The machine has two cores shared with other work: the CPU time of the command and of
+each stage is reported next to the wall time, so that a loaded run can be told from a slow one.
 
 Run: ``python benchmarks/bench_io.py`` (prints JSON).
 """
@@ -58,7 +59,8 @@ def _command(recording: Path, mapping: Path, out: Path, window: tuple[float, flo
     if status != 0:
         raise RuntimeError(f"driveobs estimate failed ({status}): {stderr.strip()}")
     summary = json.loads((out / "summary.json").read_text())
-    return {"wall_s": wall, "peak_rss_bytes": usage.ru_maxrss * 1024, "summary": summary, "stdout": stdout.strip()}
+    return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "peak_rss_bytes": usage.ru_maxrss * 1024,
+            "summary": summary, "stdout": stdout.strip()}
 
 
 def _output_bytes(out: Path, n: int) -> dict[str, int]:
@@ -116,7 +118,7 @@ def run() -> dict[str, Any]:
             s = res["summary"]
             sizes = _output_bytes(d / f"out_{fmt}", n)
             total = sum(sizes.values())
-            stages = {st["stage"]: {"wall_s": round(st["wall_s"], 3),
+            stages = {st["stage"]: {"wall_s": round(st["wall_s"], 3), "cpu_s": round(st["cpu_s"], 3),
                                     "peak_rss_GB": round((st["peak_rss_bytes"] or 0) / 1e9, 3)}
                       for st in s["stages"]}  # fmt: skip
             ekf = {k.split(":", 1)[1]: n / v["wall_s"] for k, v in stages.items() if k.startswith("ekf:")}
@@ -124,6 +126,7 @@ def run() -> dict[str, Any]:
             out[fmt] = {
                 "file_MB": round(path.stat().st_size / 1e6, 1),
                 "command_wall_s": round(res["wall_s"], 2),
+                "command_cpu_s": round(res["cpu_s"], 2),
                 "command_target_s": target,
                 "command_within_target": res["wall_s"] < target,
                 "peak_rss_GB": round(res["peak_rss_bytes"] / 1e9, 3),

@@ -44,7 +44,7 @@ FORMATS = {"csv": ".csv", "csv.gz": ".csv.gz", "parquet": ".parquet", "mat": ".m
 # ---------------------------------------------------------------------------------------------- round trips
 _finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 _names = st.text(
-    alphabet=st.characters(blacklist_categories=("Cs", "Cc"), blacklist_characters="\x00"), min_size=1, max_size=12
+    alphabet=st.characters(exclude_categories=["Cs"]), min_size=1, max_size=12
 ).filter(lambda s: s != "t")
 _json = st.recursive(
     st.none() | st.booleans() | st.integers(-(2**53), 2**53) | _finite | st.text(max_size=10),

@@ -3,7 +3,10 @@
 ``driveobs estimate RECORDING --mapping MAP.toml --machine wrsm|im | --model-file M.toml --config EKF.toml
 --out DIR`` reads the recording (:mod:`driveobs.io`; the mapping names the columns), runs the EKF(s) of the
 configuration open loop over it (:func:`driveobs.estimation.run_ekf`), computes the observability
-indicators of :mod:`driveobs.monitor` and writes, like ``driveobs reproduce``:
+indicators (:func:`driveobs.monitor.monitor_recording` for synchronous machines; for the induction machine the
+monitor's definitions with ``derivatives = "model"`` evaluated here, block by block, about five times faster
+than the monitor, which also evaluates ``Delta_y2``: the same numbers, tested) and writes, like
+``driveobs reproduce``:
 
 - ``DIR/recording.parquet``: the recording as read (SI units, the model's symbols);
 - ``DIR/<label>/estimates.parquet``: ``t``, every estimated state, ``P_<state>`` (its variance);
@@ -475,7 +478,8 @@ def _reset_peak() -> bool:
 
 
 class _Stages:
-    """Wall time and peak memory of each stage of a run (the peak is per stage where Linux lets us reset it)."""
+    """Wall time, CPU time (all threads) and peak memory of each stage of a run (the peak is per stage where
+    Linux lets us reset it)."""
 
     def __init__(self) -> None:
         self.items: list[dict[str, Any]] = []
@@ -483,12 +487,12 @@ class _Stages:
     @contextmanager
     def __call__(self, name: str) -> Iterator[None]:
         reset = _reset_peak()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
             peak = _peak_rss()
-            self.items.append({"stage": name, "wall_s": time.perf_counter() - t0,
+            self.items.append({"stage": name, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
                                "peak_rss_bytes": peak, "peak_is_per_stage": reset})  # fmt: skip
 
 
@@ -1164,7 +1168,7 @@ def _spans_of(t: FloatArray, flag: FloatArray) -> list[tuple[float, float]]:
 
 
 def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, voltage: bool, flag: bool = True,
-                   chunk: int = 1 << 18) -> tuple[dict[str, FloatArray], dict[str, Any] | None]:  # fmt: skip
+                   chunk: int = 1 << 14) -> tuple[dict[str, FloatArray], dict[str, Any] | None]:  # fmt: skip
     """The IM indicators of :mod:`driveobs.monitor` along an estimate (``derivatives = "model"``): the
     condition and its parts, ``omega_s_v`` from the voltage frequency (``voltage``), the level and the flag,
     and the flag's summary. Evaluated in blocks of ``chunk`` samples (bounded temporaries); about a fifth of

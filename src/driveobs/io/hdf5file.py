@@ -218,7 +218,7 @@ def _hdf5_names(names: Sequence[str]) -> list[str]:
     taken = {"t"}
     out: list[str] = []
     for k, name in enumerate(names):
-        ok = name and "/" not in name and name not in (".", "..") and not name.startswith("#")
+        ok = name and "/" not in name and "\x00" not in name and name not in (".", "..") and not name.startswith("#")
         var = name if ok and name not in taken else f"ch{k}"
         while var in taken:
             var = f"{var}_"
@@ -266,7 +266,7 @@ def write_hdf5(
                 opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
                         "chunks": (min(arr.size, 1 << 16),)}  # fmt: skip
             ds = f.create_dataset(name, data=arr, **opts)
-            if units and name in units:
+            if units and name in units and "\x00" not in units[name]:  # HDF5 strings end at NUL (the JSON has it)
                 ds.attrs["unit"] = units[name]
     return target
 

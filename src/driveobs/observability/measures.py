@@ -591,13 +591,16 @@ def _svd_block(A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: 
     # a pair is rotated while |w_p . w_q| > 1e-9 |w_p| |w_q|: the singular values are then exact to about
     # (1e-9)^2 relative (their error is quadratic in the remaining off-diagonal part), the vectors to 1e-9
     thr2 = 1e-18
-    nrm = lane[0]
-    vn = lane[1]
-    al = lane[2]
-    be = lane[3]
-    ga = lane[4]
-    cs = lane[5]
-    sn = lane[6]
+    # separate small arrays (not views of one buffer), so that the compiler can vectorise across the lanes
+    nrm = np.empty(B)
+    vn = np.empty(B)
+    al = np.empty(B)
+    be = np.empty(B)
+    ga = np.empty(B)
+    cs = np.empty(B)
+    sn = np.empty(B)
+    tp = np.empty(B)
+    tq = np.empty(B)
     p = m
     if m > n:
         for j in range(n):
@@ -653,8 +656,11 @@ def _svd_block(A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: 
                 for b in range(B):
                     V[i, j, b] = 1.0 if i == j else 0.0
     for _sweep in range(60):
-        # the sweep is the last when no pair of any lane needed more than a rotation by 1e-6 rad: the
-        # quadratic convergence of cyclic Jacobi leaves an off-diagonal part of about 1e-12 after it
+        # the sweep is the last when no pair of any lane had a relative off-diagonal part
+        # |w_p . w_q| / (|w_p| |w_q|) above 1e-4: one-sided Jacobi converges quadratically in that relative
+        # measure (Demmel and Veselic, 1992), which is then about 1e-8 (over the relative gap of the singular
+        # values) after the sweep's rotations; the singular values are exact to its square, relative to
+        # themselves (also the tiny ones), the vectors to about 1e-8
         rotated = 0
         for jp in range(n - 1):
             for jq in range(jp + 1, n):
@@ -680,19 +686,23 @@ def _svd_block(A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: 
                     cs[b] = c_
                     sn[b] = c_ * t
                 for b in range(B):
-                    rotated += abs(sn[b]) > 1e-6
+                    rotated += ga[b] * ga[b] > 1e-8 * al[b] * be[b]
                 for i in range(p):
                     for b in range(B):
-                        wp = W[i, jp, b]
-                        wq = W[i, jq, b]
-                        W[i, jp, b] = cs[b] * wp - sn[b] * wq
-                        W[i, jq, b] = sn[b] * wp + cs[b] * wq
+                        tp[b] = W[i, jp, b]
+                        tq[b] = W[i, jq, b]
+                    for b in range(B):
+                        W[i, jp, b] = cs[b] * tp[b] - sn[b] * tq[b]
+                    for b in range(B):
+                        W[i, jq, b] = sn[b] * tp[b] + cs[b] * tq[b]
                 for i in range(n):
                     for b in range(B):
-                        vp = V[i, jp, b]
-                        vq = V[i, jq, b]
-                        V[i, jp, b] = cs[b] * vp - sn[b] * vq
-                        V[i, jq, b] = sn[b] * vp + cs[b] * vq
+                        tp[b] = V[i, jp, b]
+                        tq[b] = V[i, jq, b]
+                    for b in range(B):
+                        V[i, jp, b] = cs[b] * tp[b] - sn[b] * tq[b]
+                    for b in range(B):
+                        V[i, jq, b] = sn[b] * tp[b] + cs[b] * tq[b]
         if rotated == 0:
             break
     for j in range(n):
