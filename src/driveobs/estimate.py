@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import functools
 import itertools
 import json
@@ -733,7 +734,7 @@ def _write_json(path: Path, data: Any) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------- figures
-_MAX_POINTS = 2500
+_MAX_POINTS = 1800
 
 
 def _decimate(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -1141,21 +1142,40 @@ def _im_condition_functions(model: Model) -> dict[str, Callable[..., Any]]:
     return {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
 
 
+@functools.cache
+def _flag_kernel() -> Callable[..., None]:
+    """The compiled loop of :func:`_flag` (numba, cached on disk; built on first use)."""
+    from numba import njit
+
+    @njit(cache=True, error_model="numpy")
+    def run(q: FloatArray, a: float, threshold: float, release: float, out_r: FloatArray,
+            out_flag: FloatArray) -> None:  # pragma: no cover - compiled  # fmt: skip
+        m = q[0] * q[0]
+        raised = math.sqrt(m) < threshold
+        for k in range(q.shape[0]):
+            if k:
+                m = a * m + (1.0 - a) * (q[k] * q[k])
+            r = math.sqrt(m)
+            if raised:
+                if r > release:
+                    raised = False
+            elif r < threshold:
+                raised = True
+            out_r[k] = r
+            out_flag[k] = 1.0 if raised else 0.0
+
+    return run  # type: ignore[no-any-return]
+
+
 def _flag(q: FloatArray, mcfg: Any) -> tuple[FloatArray, FloatArray]:
-    """The monitor's level and flag (:mod:`driveobs.monitor`), vectorised: ``m_0 = q_0^2``,
+    """The monitor's level and flag (:mod:`driveobs.monitor`): ``m_0 = q_0^2``,
     ``m_k = a m_{k-1} + (1 - a) q_k^2`` (first-order RMS, ``a = exp(-Ts/tau)``), level ``r = sqrt(m)``; the
     flag is raised where ``r < threshold`` and lowered where ``r > release``, and keeps its state between.
     The same numbers as :func:`driveobs.monitor.monitor_recording` (tested)."""
-    from scipy.signal import lfilter
-
-    a = mcfg.rms_pole
-    q2 = np.square(np.nan_to_num(q, nan=0.0))
-    m, _ = lfilter([1.0 - a], [1.0, -a], q2, zi=[a * q2[0]])
-    r = np.sqrt(m)
-    event = np.where(r < mcfg.threshold, 1, np.where(r > mcfg.release_level, -1, 0)).astype(np.int8)
-    last = np.where(event != 0, np.arange(r.size), -1)
-    np.maximum.accumulate(last, out=last)
-    flag = ((last >= 0) & (event[np.maximum(last, 0)] == 1)).astype(np.float64)
+    qq = np.ascontiguousarray(np.nan_to_num(q, nan=0.0))
+    r = np.empty_like(qq)
+    flag = np.empty_like(qq)
+    _flag_kernel()(qq, float(mcfg.rms_pole), float(mcfg.threshold), float(mcfg.release_level), r, flag)
     return r, flag
 
 
@@ -1173,7 +1193,9 @@ def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, volt
     condition and its parts, ``omega_s_v`` from the voltage frequency (``voltage``), the level and the flag,
     and the flag's summary. Evaluated in blocks of ``chunk`` samples (bounded temporaries); about a fifth of
     the monitor's time, which also evaluates ``Delta_y2`` and loops in Python over the flag."""
-    fns = _im_condition_functions(model)
+    # the conditions depend on the dynamics only: filters that differ by their outputs share one derivation
+    currents = tuple(o for o in model.outputs if o.name in ("i_sa", "i_sb")) or model.outputs[:1]
+    fns = _im_condition_functions(dataclasses.replace(model, name="conditions", outputs=currents, description=""))
     n = e.t.size
     out = {k: np.empty(n, dtype=np.float64) for k in (*fns, "condition")}
     params = [p.value for p in model.parameters]

@@ -575,7 +575,7 @@ def _jets_block(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArray, 
 
 @njit(cache=True, error_model="numpy")
 def _svd_block(A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: FloatArray, hv: FloatArray,
-               lane: FloatArray, warm: bool) -> None:  # pragma: no cover - compiled
+               warm: bool) -> None:  # pragma: no cover - compiled
     """Singular values (``sv (n, B)``, unsorted) and right singular vectors (``V (n, n, B)``, columns) of the
     block of matrices ``A (m, n, B)``, lane by lane.
 
@@ -584,8 +584,8 @@ def _svd_block(A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: 
     of ``R V0``; their norms are the singular values (high relative accuracy: the small singular values
     are exact to rounding relative to themselves, not only to ``sigma_max``). ``V0`` is the identity, or
     with ``warm`` the (orthogonal) ``V`` on entry: the previous sample's vectors, after which one or two
-    sweeps suffice along a smooth trajectory. ``A`` is overwritten; ``W (>= min(m, n), n, B)``,
-    ``hv (m, B)`` and ``lane (>= 7, B)`` are work.
+    sweeps suffice along a smooth trajectory. ``A`` is overwritten; ``W (>= min(m, n), n, B)`` and
+    ``hv (m, B)`` are work.
     """
     B = A.shape[2]
     # a pair is rotated while |w_p . w_q| > 1e-9 |w_p| |w_q|: the singular values are then exact to about
@@ -761,7 +761,6 @@ def _measures_kernel(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntAr
         V = np.zeros((n, n, B))
         sv = np.zeros((n, B))
         hv = np.zeros((max(R, 1), B))
-        lane = np.zeros((7, B))
         rn = np.zeros(B)
         order = np.zeros(n, dtype=np.int64)
         sidx = np.zeros(B, dtype=np.int64)
@@ -819,7 +818,7 @@ def _measures_kernel(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntAr
                 continue
             # warm start from the strand's previous sample; a cold start every 64 samples bounds the drift of
             # V from orthogonality (rounding) to about 64 eps
-            _svd_block(A, R, n, W, V, sv, hv, lane, t % 64 != 0)
+            _svd_block(A, R, n, W, V, sv, hv, t % 64 != 0)
             kmax = min(R, n)
             for b in range(B):
                 if not valid[b]:
