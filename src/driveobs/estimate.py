@@ -1142,29 +1142,11 @@ def _im_condition_functions(model: Model) -> dict[str, Callable[..., Any]]:
     return {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
 
 
-@functools.cache
 def _flag_kernel() -> Callable[..., None]:
-    """The compiled loop of :func:`_flag` (numba, cached on disk; built on first use)."""
-    from numba import njit
+    """The monitor's compiled hysteresis loop (one implementation for the monitor and for ``estimate``)."""
+    from .monitor import _flag_run
 
-    @njit(cache=True, error_model="numpy")
-    def run(q: FloatArray, a: float, threshold: float, release: float, out_r: FloatArray,
-            out_flag: FloatArray) -> None:  # pragma: no cover - compiled  # fmt: skip
-        m = q[0] * q[0]
-        raised = math.sqrt(m) < threshold
-        for k in range(q.shape[0]):
-            if k:
-                m = a * m + (1.0 - a) * (q[k] * q[k])
-            r = math.sqrt(m)
-            if raised:
-                if r > release:
-                    raised = False
-            elif r < threshold:
-                raised = True
-            out_r[k] = r
-            out_flag[k] = 1.0 if raised else 0.0
-
-    return run  # type: ignore[no-any-return]
+    return _flag_run  # type: ignore[no-any-return]
 
 
 def _flag(q: FloatArray, mcfg: Any) -> tuple[FloatArray, FloatArray]:
