@@ -289,3 +289,32 @@ def test_unknown_scenario_is_one_line_and_exit_code_2(tmp_path: Path, capsys: py
     err_lines = capsys.readouterr().err.strip().splitlines()
     assert len(err_lines) == 1 and err_lines[0].startswith("driveobs: error: unknown scenario 'nope'")
     assert not any(tmp_path.iterdir())
+
+
+def _covered(spans: list[list[float]], t0: float, t1: float) -> bool:
+    return any(a <= t0 and t1 <= b for a, b in spans)
+
+
+def _overlaps(spans: list[list[float]], t0: float, t1: float) -> bool:
+    return any(a < t1 and t0 < b for a, b in spans)
+
+
+def test_monitor_flag_marks_the_unobservable_windows(wrsm: Run, im: Run) -> None:
+    """The monitor's flag "observability not guaranteed" (summary.json and obs_* channels): raised at the
+    WRSM standstill without injection and around the IM's zero stator frequency; not raised while the
+    WRSM turns or is injected, nor at 5 Hz. Margins of 0.05-0.3 s leave room for the hysteresis (tau = 20 ms)
+    and for the profile ramps."""
+    summary, out = wrsm
+    spans = summary["observability_flag"]["true"]["spans"]
+    assert _covered(spans, 0.05, 0.95)  # standstill, no injection
+    assert not _overlaps(spans, 1.05, 1.45)  # injection
+    assert not _overlaps(spans, 2.6, 3.4)  # moving at 100 rad/s
+    assert summary["observability_flag"]["ekf"]["spans"]  # from the estimate too
+    rec = pd.read_parquet(out / "recording.parquet")
+    assert any(c.startswith("obs_") for c in rec.columns)
+    summary, _ = im
+    spans = summary["observability_flag"]["true"]["spans"]
+    zero = summary["windows"]["zero frequency"]["t"]
+    assert _covered(spans, zero[0] + 0.3, zero[1] - 0.3)
+    five = summary["windows"]["5 Hz"]["t"]
+    assert not _overlaps(spans, five[0] + 0.1, five[1])

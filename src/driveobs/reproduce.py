@@ -59,6 +59,7 @@ from .frames import park
 from .kernels import compile_model
 from .metrics import error_metrics, indicator_metrics, window_mask
 from .model import Model
+from .monitor import monitor_recording
 from .observability.conditions import induction_conditions, observability_vector, unobservability_line
 from .plots import PlotData, render_figure
 from .recording import Recording
@@ -340,6 +341,20 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
             est_ind[e.label] = indicators(sc.indicators.kind, im, x_hat, u_true)
     timings["indicators"] = time.perf_counter() - t0
 
+    # the online monitor (driveobs.monitor): the flag "observability not guaranteed" with its hysteresis,
+    # from the true signals (its obs_* channels go into the recording) and from each estimate
+    t0 = time.perf_counter()
+    flags: dict[str, Any] = {}
+    if sc.indicators is not None:
+        im = sc.indicators.model
+        watched = monitor_recording(rec, im, determinant=False)
+        flags["true"] = watched.summary
+        for e in sc.ekfs:
+            if set(e.model.state_names) == set(im.state_names):
+                flags[e.label] = monitor_recording(rec, im, estimate=estimates[e.label], determinant=False).summary
+        rec = watched.apply(rec)
+    timings["monitor"] = time.perf_counter() - t0
+
     # metrics
     windows = sc.windows
     units: dict[str, str] = {}
@@ -380,6 +395,7 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
         },
         "units": units,
         "windows": per_window,
+        "observability_flag": flags,
     }  # fmt: skip
     timings["run_total"] = time.perf_counter() - t_start
     summary["timings_s"] = timings
