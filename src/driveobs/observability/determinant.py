@@ -27,7 +27,8 @@ class _Circle:
     s: sp.Symbol
 
 
-def _circles(model: Model) -> list[_Circle]:
+def angle_circles(model: Model) -> list[_Circle]:
+    """One ``(angle, c, s)`` triple per angle state: ``c``, ``s`` stand for its cosine and sine."""
     return [
         _Circle(v.symbol, sp.Symbol(f"__c_{v.name}", real=True), sp.Symbol(f"__s_{v.name}", real=True))
         for v in model.states
@@ -35,7 +36,8 @@ def _circles(model: Model) -> list[_Circle]:
     ]
 
 
-def _to_poly_trig(expr: sp.Expr, circles: list[_Circle]) -> sp.Expr:
+def to_poly_trig(expr: sp.Expr, circles: list[_Circle]) -> sp.Expr:
+    """``expr`` with ``cos``/``sin`` of the angle states as polynomial symbols (after ``expand_trig``)."""
     if not circles:
         return expr
     e = sp.expand_trig(expr)
@@ -75,8 +77,8 @@ def _det_poly(obs: ObservabilityMatrix) -> tuple[sp.Expr, list[_Circle]]:
     M = obs.matrix
     if M.rows != M.cols:
         raise AnalysisError(f"the selected matrix is {M.rows}x{M.cols}, not square: no determinant")
-    circles = _circles(obs.model)
-    Mp = M.applyfunc(lambda e: _to_poly_trig(e, circles))
+    circles = angle_circles(obs.model)
+    Mp = M.applyfunc(lambda e: to_poly_trig(e, circles))
     dM = DomainMatrix.from_Matrix(Mp).to_field()
     return dM.domain.to_sympy(dM.det()), circles
 
@@ -110,8 +112,8 @@ def _input_solution(model: Model, circles: list[_Circle]) -> dict[sp.Symbol, sp.
         raise AnalysisError(f"model {model.name!r}: dy/dt is not affine in the inputs")
     a = (lf - B * u).applyfunc(sp.expand)
     dy = sp.Matrix([make_symbol(output_derivative_name(o), "real") for o in model.output_names])
-    Bp = B.applyfunc(lambda e: _to_poly_trig(e, circles))
-    ap = a.applyfunc(lambda e: _to_poly_trig(e, circles))
+    Bp = B.applyfunc(lambda e: to_poly_trig(e, circles))
+    ap = a.applyfunc(lambda e: to_poly_trig(e, circles))
     dB = DomainMatrix.from_Matrix(Bp).to_field()
     if dB.det() == dB.domain.zero:
         raise AnalysisError(f"model {model.name!r}: d(dy/dt)/du is singular; the inputs cannot be eliminated")
@@ -128,9 +130,9 @@ def eliminate_inputs(expr: sp.Expr, model: Model) -> sp.Expr:
     """
     if not model.u.rows:
         return expr
-    circles = _circles(model)
+    circles = angle_circles(model)
     sol = _input_solution(model, circles)
-    e = _to_poly_trig(expr, circles).xreplace(sol)
+    e = to_poly_trig(expr, circles).xreplace(sol)
     return _from_poly_trig(_reduce_circle(e, circles), circles)
 
 
@@ -212,8 +214,8 @@ def rotor_frame(expr: sp.Expr, model: Model) -> sp.Expr:
     ``d/dt [i_sa, i_sb] = R(theta) [di_sd, di_sq] + omega R(theta) J_2 [i_sd, i_sq]``. Requires states
     ``i_sa, i_sb, theta, omega``; the result must be theta-free (checked, else an error says so).
     """
-    circles = _circles(model)
-    return _theta_free(_park_poly(_to_poly_trig(expr, circles), model, circles), circles)
+    circles = angle_circles(model)
+    return _theta_free(_park_poly(to_poly_trig(expr, circles), model, circles), circles)
 
 
 def rotor_frame_determinant(obs: ObservabilityMatrix) -> sp.Expr:

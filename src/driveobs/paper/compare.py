@@ -8,15 +8,15 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..model import Model
-from ..observability.determinant import _circles, _to_poly_trig
+from ..observability.determinant import angle_circles, to_poly_trig
 
 
 def _prepared(expr: sp.Expr, model: Model | None) -> tuple[sp.Expr, list]:
     e = model.expand(expr) if model is not None else expr
-    circles = _circles(model) if model is not None else []
+    circles = angle_circles(model) if model is not None else []
     circles = [c for c in circles if e.has(c.angle)]
     if circles:
-        e = _to_poly_trig(e, circles)
+        e = to_poly_trig(e, circles)
     return e, circles
 
 
