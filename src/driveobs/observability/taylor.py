@@ -22,6 +22,7 @@ Two arithmetics:
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from fractions import Fraction
 from functools import lru_cache
@@ -192,7 +193,7 @@ def program_for(model: Model, free_parameters: tuple[str, ...] = ()) -> Program:
     return _compile(list(base.f), list(base.h), list(base.x), list(base.u), params)
 
 
-class Field:
+class Field(ABC):
     """Dual-number Taylor-coefficient arithmetic over one number field.
 
     A dual row is an array of ``G = n + 1`` elements: a value and its gradient with respect to ``x0``.
@@ -211,21 +212,21 @@ class Field:
         self.rng = rng if rng is not None else np.random.default_rng(0)
 
     # scalars
+    @abstractmethod
     def number(self, v: Any) -> Any:
         """A number (int, float, sympy Rational) as an element."""
-        raise NotImplementedError
 
+    @abstractmethod
     def inv_int(self, k: int) -> Any:
         """``1/k`` for a positive integer ``k``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def random(self) -> Any:
         """A random non-zero element (the value at t = 0 of a transcendental function)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def sin_cos(self, a0: Any) -> tuple[Any, Any]:
         """``(sin, cos)`` at t = 0: of the value (float) or a random point of the unit circle (exact)."""
-        raise NotImplementedError
 
     def exp_value(self, a0: Any) -> Any:
         return self.random()
