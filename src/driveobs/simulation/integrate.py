@@ -69,7 +69,7 @@ _DQ_ON, _DQ_IA, _DQ_IB, _DQ_TH, _DQ_W, _DQ_VA, _DQ_VB, _DQ_IF = range(8)
 
 def f_into(x: FloatArray, u: FloatArray, p: FloatArray, out: FloatArray) -> None:
     """Placeholder for the model's in-place vector field ``out = f(x, u, p)`` in the loop templates."""
-    raise NotImplementedError("the loop templates run only inside a generated loop module")
+    raise SimulationError("f_into is a placeholder: the loop templates run only inside a generated loop module")
 
 
 def _rk4_substep(x: FloatArray, u: FloatArray, p: FloatArray, dt: float, imp: NDArray[np.int64], w_half: FloatArray,
