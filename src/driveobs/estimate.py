@@ -88,6 +88,7 @@ from numpy.typing import NDArray
 from .errors import DriveObsError
 from .estimation import EKFConfig, Estimate, run_ekf, wrap_angle
 from .io import ReadReport, RecordingMapping, read_recording_report
+from .jsonfile import json_safe, write_json
 from .model import Model
 from .recording import Recording
 
@@ -691,7 +692,7 @@ def _write_parquet(path: Path, t: FloatArray, columns: Mapping[str, FloatArray],
     schema = pa.schema([(n, pa.float64()) for n in names]).with_metadata({
         b"driveobs.format": b"driveobs.recording/1",
         b"driveobs.units": json.dumps({"t": "s", **{k: units.get(k, "") for k in names[1:]}}).encode(),
-        b"driveobs.metadata": json.dumps(_clean(metadata), allow_nan=False).encode(),
+        b"driveobs.metadata": json.dumps(json_safe(metadata), allow_nan=False).encode(),
     })  # fmt: skip
     with atomic_target(path) as tmp:
         writer = pq.ParquetWriter(str(tmp), schema, compression="lz4", use_dictionary=False)
@@ -705,31 +706,6 @@ def _write_parquet(path: Path, t: FloatArray, columns: Mapping[str, FloatArray],
                 writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
         finally:
             writer.close()
-    return path
-
-
-def _clean(value: Any) -> Any:
-    """JSON-safe copy: non-finite floats become None, numpy scalars plain numbers."""
-    if isinstance(value, Mapping):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
-def _write_json(path: Path, data: Any) -> Path:
-    from .io.base import atomic_target
-
-    text = json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"
-    with atomic_target(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
     return path
 
 
@@ -1367,7 +1343,7 @@ def estimate(
     summary["outputs"] = written
     summary["stages"] = stages.items
     summary["total_wall_s"] = time.perf_counter() - t_start
-    _write_json(target / "summary.json", summary)
+    write_json(target / "summary.json", summary)
     return summary
 
 

@@ -36,7 +36,6 @@ Every file is written atomically (temporary name, then :func:`os.replace`).
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import tempfile
@@ -56,6 +55,7 @@ from . import __version__
 from .errors import DriveObsError
 from .estimation import Estimate, run_ekf
 from .frames import park
+from .jsonfile import json_safe, write_json
 from .kernels import compile_model
 from .metrics import error_metrics, indicator_metrics, window_mask
 from .model import Model
@@ -403,35 +403,6 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
 
 
 # ---------------------------------------------------------------------------------------------- writing
-def _clean(value: Any) -> Any:
-    """JSON-safe copy: non-finite floats become None, numpy scalars plain numbers, times rounded."""
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
-
-def write_json(path: Path, data: Any) -> Path:
-    """Write ``data`` as indented JSON, atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def _estimate_recording(e: Estimate, model: Model, meta: dict[str, Any]) -> Recording:
     units = {v.name: v.unit for v in model.states}
     channels: dict[str, FloatArray] = {s: e.x_hat[:, j] for j, s in enumerate(e.state_names)}
@@ -455,7 +426,7 @@ def _save_indicators(path: Path, t: FloatArray, values: Mapping[str, FloatArray]
     arrays = [pa.array(np.asarray(t, dtype=float))] + [pa.array(np.asarray(v, dtype=float)) for v in values.values()]
     units = {"t": "s", **{k: INDICATOR_UNITS.get(k, "") for k in values}}
     table = pa.Table.from_arrays(arrays, names=names).replace_schema_metadata(
-        {b"driveobs.units": json.dumps(units).encode(), b"driveobs.metadata": json.dumps(_clean(meta)).encode()}
+        {b"driveobs.units": json.dumps(units).encode(), b"driveobs.metadata": json.dumps(json_safe(meta)).encode()}
     )
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
@@ -485,7 +456,7 @@ def write_run(run: Run, out: Path, *, started: float | None = None) -> list[Path
         est = run.estimates[e.label]
         meta = {"scenario": sc.name, "ekf": e.label, "model": e.model.name, **run.summary["ekf"][e.label]}
         target = out / e.label / "estimates.parquet"
-        written.append(_estimate_recording(est, e.model, _clean(meta)).save_parquet(target))
+        written.append(_estimate_recording(est, e.model, json_safe(meta)).save_parquet(target))
         if e.label in run.estimated_indicators:
             values = run.estimated_indicators[e.label]
             meta = {"scenario": sc.name, "source": f"estimates of {e.label}"}
