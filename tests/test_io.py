@@ -43,9 +43,8 @@ FORMATS = {"csv": ".csv", "csv.gz": ".csv.gz", "parquet": ".parquet", "mat": ".m
 
 # ---------------------------------------------------------------------------------------------- round trips
 _finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-_names = st.text(
-    alphabet=st.characters(exclude_categories=["Cs"]), min_size=1, max_size=12
-).filter(lambda s: s != "t")
+_printable = st.characters(exclude_categories=["Cs", "Cc", "Cf", "Co", "Cn"])  # readers refuse control characters
+_names = st.text(alphabet=_printable, min_size=1, max_size=12).filter(lambda s: s != "t")
 _json = st.recursive(
     st.none() | st.booleans() | st.integers(-(2**53), 2**53) | _finite | st.text(max_size=10),
     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
@@ -61,7 +60,7 @@ def recordings(draw: Any) -> Recording:
         t = np.array([0.0])
     names = draw(st.lists(_names, max_size=5, unique=True))
     channels = {name: np.array(draw(st.lists(_finite, min_size=t.size, max_size=t.size))) for name in names}
-    units = {name: draw(st.text(max_size=6)) for name in names}
+    units = {name: draw(st.text(alphabet=_printable, max_size=6)) for name in names}
     metadata = draw(st.dictionaries(st.text(max_size=8), _json, max_size=4))
     return Recording(t, channels, units, metadata)
 
@@ -224,7 +223,8 @@ unit = "mV"
     [
         ("[time]\nsample_time = 1e-4\n", "[signals] is missing"),
         ("[signals.x]\ncolumn = 'a'\nunit = 'A'\n", "[time] is missing"),
-        ("[time]\ncolumn = 't'\nunit = 's'\n[signals.x]\ncolumn = 'a'\nunit = 'furlong'\n", "unknown unit 'furlong'"),
+        ("[time]\ncolumn = 't'\nunit = 's'\n[signals.x]\ncolumn = 'a'\nunit = 'furlong'\n",
+         "unit 'furlong' has the dimension [length]"),
         ("[time]\ncolumn = 't'\nunit = 'A'\n[signals.x]\ncolumn = 'a'\nunit = 'A'\n", "'A' is not a unit of time"),
         ("[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = 'a'\nunit = 'deg'\n",
          "[signals.theta] mechanical: missing"),
@@ -415,7 +415,7 @@ def test_truncated_binary_files_refused(tmp_path: Path) -> None:
     rec = Recording(_grid_t(5000, 1e-4), {"x": np.random.default_rng(0).normal(size=5000)})
     for fmt, ext, text in (("parquet", ".parquet", "not a readable Parquet file"),
                            ("hdf5", ".h5", "not a readable HDF5 file"),
-                           ("mat", ".mat", "not a readable MAT file"),
+                           ("mat", ".mat", "truncated MAT file: it ends inside its variable number"),
                            ("mat73", ".mat", "not a readable MAT v7.3 file")):  # fmt: skip
         path = write_recording(rec, tmp_path / f"r_{fmt}{ext}", format=fmt)
         data = path.read_bytes()

@@ -122,7 +122,7 @@ def test_failed_save_leaves_the_old_file_and_no_temporary(tmp_path: Path, monkey
 
     monkeypatch.setattr(pq, "write_table", broken)
     other = make().with_metadata(model="other")
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(DriveObsError, match=r"rec\.parquet: cannot be written .*disk full"):
         other.save_parquet(target)
     assert target.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["rec.parquet"]

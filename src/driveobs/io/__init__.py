@@ -5,22 +5,25 @@ which column is which signal (the paper's section 6 runs the EKF on bench record
   file written by driveobs) -> :class:`~driveobs.recording.Recording`, read in blocks, checked, optionally
   repaired (:mod:`driveobs.io.read`);
 - :func:`write_recording`: a recording -> any format, exactly and atomically (:mod:`driveobs.io.write`);
-- :mod:`driveobs.io.mapping`: the TOML mapping file; :mod:`driveobs.io.units`: the units it knows.
+- :mod:`driveobs.io.mapping`: the TOML mapping file; :mod:`driveobs.io.units`: units (read by pint);
+- :class:`ReadLimits`: what a file may claim (rows, bytes per byte of file, blank lines, chunk size).
 """
 
-from .base import NativeInfo, RecordingFileError, TableSource
+from .base import DEFAULT_LIMITS, NativeInfo, ReadLimits, RecordingFileError, TableSource
 from .mapping import FORMATS, FileOptions, MappingError, RecordingMapping, Repairs, SignalSpec, TimeSpec
 from .read import ReadReport, detect_format, open_source, read_recording, read_recording_report
-from .units import UNITS, Unit, find_unit
+from .units import QUANTITIES, Unit, UnitError, find_unit, parse_unit
 from .write import WRITE_FORMATS, write_recording
 
 __all__ = [
+    "DEFAULT_LIMITS",
     "FORMATS",
-    "UNITS",
+    "QUANTITIES",
     "WRITE_FORMATS",
     "FileOptions",
     "MappingError",
     "NativeInfo",
+    "ReadLimits",
     "ReadReport",
     "RecordingFileError",
     "RecordingMapping",
@@ -29,9 +32,11 @@ __all__ = [
     "TableSource",
     "TimeSpec",
     "Unit",
+    "UnitError",
     "detect_format",
     "find_unit",
     "open_source",
+    "parse_unit",
     "read_recording",
     "read_recording_report",
     "write_recording",

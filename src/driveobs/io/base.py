@@ -6,15 +6,25 @@ upper bound for CSV) and, for files written by driveobs, the recording's channel
 for, as float64 arrays (missing cells as NaN), so that a reader never holds more than one block beyond its
 output arrays. Rows are counted from 0 in the code and from 1 in messages, which name the file, the column
 and the row (and, for CSV, the line).
+
+A file can claim more than it holds (a 4.6 kB HDF5 file whose datasets say 1e11 rows; a gzip-compressed CSV
+of billions of blank lines). :class:`ReadLimits` bounds what a file may make the reader allocate, and
+:func:`check_claim` refuses a claim beyond them *before* any array of that size exists:
+
+- at most ``max_rows`` data rows (default 1e9);
+- the output arrays (8 bytes per row and array) at most ``max_expansion`` times the file's size plus
+  :data:`SLACK_BYTES` (default 1024: more than any recording compresses; deflate cannot exceed 1032);
+- at most ``max_blank_lines`` blank lines in a CSV file (default 10 000);
+- an HDF5 chunk at most ``max_chunk_bytes`` decompressed (default 256 MiB: a chunk is decompressed whole).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,12 +35,16 @@ from numpy.typing import NDArray
 from ..recording import RecordingError
 
 __all__ = [
+    "DEFAULT_LIMITS",
     "FORMAT_TAG",
+    "SLACK_BYTES",
     "Chunks",
     "NativeInfo",
+    "ReadLimits",
     "RecordingFileError",
     "TableSource",
     "atomic_target",
+    "check_claim",
     "native_info_json",
     "parse_native_info",
     "strings_to_float",
@@ -47,6 +61,77 @@ FORMAT_TAG = "driveobs.recording/1"
 class RecordingFileError(RecordingError):
     """A recorded file cannot be read or is refused (missing or duplicated column, non-numeric cell, NaN,
     time not increasing, gap, truncated file, ...); the message names the file, the column and the row."""
+
+
+#: bytes any file may claim beyond ``max_expansion`` times its size (headers of a small file)
+SLACK_BYTES = 1 << 16
+
+
+@dataclass(frozen=True)
+class ReadLimits:
+    """What a recorded file may make the reader allocate (see the module docstring).
+
+    Attributes
+    ----------
+    max_rows
+        Largest number of data rows (samples) of a file.
+    max_expansion
+        Largest ratio of the bytes allocated for the output arrays (8 per row and array) to the size of the
+        file (plus :data:`SLACK_BYTES`): a file cannot claim data it does not hold.
+    max_blank_lines
+        Largest number of blank lines in a CSV file (each data row is one line).
+    max_chunk_bytes
+        Largest decompressed size of one HDF5 chunk (a chunk is decompressed whole to read any row of it).
+    """
+
+    max_rows: int = 1_000_000_000
+    max_expansion: float = 1024.0
+    max_blank_lines: int = 10_000
+    max_chunk_bytes: int = 1 << 28
+
+    def __post_init__(self) -> None:
+        for name in ("max_rows", "max_blank_lines", "max_chunk_bytes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise RecordingError(f"ReadLimits.{name} must be a non-negative integer, got {value!r}")
+        if not (isinstance(self.max_expansion, (int, float)) and self.max_expansion > 0):
+            raise RecordingError(f"ReadLimits.max_expansion must be positive, got {self.max_expansion!r}")
+
+
+#: the limits used unless a reader is given others
+DEFAULT_LIMITS = ReadLimits()
+
+
+def check_claim(path: Path, rows: int, arrays: int, limits: ReadLimits, what: str) -> None:
+    """Refuse ``rows`` rows of ``arrays`` float64 arrays from ``path`` if they exceed ``limits``.
+
+    Parameters
+    ----------
+    path
+        The file (its size on disk bounds what it may claim).
+    rows, arrays
+        The rows the file claims and the number of arrays of that length the reader would allocate.
+    what
+        What claims them, for the message (e.g. ``"dataset 'x'"``).
+
+    Raises
+    ------
+    RecordingFileError
+        Naming the file, ``what`` and the limit.
+    """
+    if rows > limits.max_rows:
+        raise RecordingFileError(
+            f"{path}: {what}: {rows} rows claimed, more than the limit of {limits.max_rows} rows (ReadLimits.max_rows)"
+        )
+    size = path.stat().st_size
+    need = 8 * rows * max(arrays, 1)
+    allowed = limits.max_expansion * (size + SLACK_BYTES)
+    if need > allowed:
+        raise RecordingFileError(
+            f"{path}: {what}: {rows} rows claimed, which would need {need / 2**20:.1f} MiB for {max(arrays, 1)} "
+            f"array(s) from a file of {size} bytes, more than {limits.max_expansion:g} times its size "
+            "(ReadLimits.max_expansion): the file is corrupt or does not hold the data it claims"
+        )
 
 
 @dataclass(frozen=True)
@@ -110,6 +195,8 @@ def parse_native_info(text: str, where: str) -> NativeInfo:
         time_column = str(data.get("time", "t"))
     except (ValueError, TypeError, KeyError, AttributeError) as exc:
         raise RecordingFileError(f"{where}: corrupt driveobs header ({exc})") from None
+    except RecursionError:
+        raise RecordingFileError(f"{where}: corrupt driveobs header (nested too deeply)") from None
     return NativeInfo(channels, columns, units, metadata, time_column)
 
 
@@ -185,24 +272,11 @@ class TableSource(ABC):
         self.close()
 
 
-class atomic_target:  # noqa: N801 - used as a context manager like open()
-    """``with atomic_target(path) as tmp:`` write ``tmp``; on success it replaces ``path`` (``os.replace``), on
-    error it is removed, so a reader never sees a half-written file."""
+def atomic_target(path: str | os.PathLike[str]) -> AbstractContextManager[Path]:
+    """``with atomic_target(path) as tmp:`` write ``tmp``; on success it replaces ``path``, on any error
+    (Ctrl-C included) it is removed, so a reader never sees a half-written file: the one atomic writer of
+    driveobs, :func:`driveobs.atomic.atomic_path` (fsync, then a rename; ``OSError`` -> a one-line
+    :class:`~driveobs.atomic.OutputError` naming the file)."""
+    from ..atomic import atomic_path
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = Path(path)
-        self.tmp: Path | None = None
-
-    def __enter__(self) -> Path:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        os.close(fd)
-        self.tmp = Path(tmp)
-        return self.tmp
-
-    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
-        assert self.tmp is not None
-        if exc_type is None:
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
+    return atomic_path(path)

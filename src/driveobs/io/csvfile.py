@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import gzip
 import io
+import zlib
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any, cast
@@ -26,7 +27,18 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from .base import Chunks, FloatArray, NativeInfo, RecordingFileError, TableSource, atomic_target, parse_native_info
+from .base import (
+    DEFAULT_LIMITS,
+    SLACK_BYTES,
+    Chunks,
+    FloatArray,
+    NativeInfo,
+    ReadLimits,
+    RecordingFileError,
+    TableSource,
+    atomic_target,
+    parse_native_info,
+)
 
 __all__ = ["CsvSource", "write_csv"]
 
@@ -34,6 +46,31 @@ _GZIP_MAGIC = b"\x1f\x8b"
 _NATIVE_PREFIX = "# driveobs: "
 #: cells read as missing values
 NULL_VALUES = ["", "NA", "N/A", "NaN", "nan", "-nan", "null", "NULL"]
+#: longest run of comment and header lines, bytes
+MAX_HEADER_BYTES = 1 << 20
+
+
+def _line_ends(partial: bytes, block: bytes) -> tuple[int, int, int | None]:
+    r"""The line ends in ``block``, how many of them end a blank line (nothing, or a lone ``\r``, before the
+    line end), and the index among them of the first blank one. ``partial`` is the unfinished line before
+    ``block`` (its last two bytes at most)."""
+    data = np.frombuffer(block, dtype=np.uint8)
+    ends = np.flatnonzero(data == 10)
+    if ends.size == 0:
+        return 0, 0, None
+    length = np.diff(ends, prepend=-1 - len(partial)) - 1
+    blank = length == 0
+    if b"\r" in block or partial.endswith(b"\r"):
+        one = np.flatnonzero(length == 1)
+        if one.size:
+            at = ends[one] - 1
+            cr = np.zeros(one.size, dtype=bool)
+            inside = at >= 0
+            cr[inside] = data[at[inside]] == 13
+            cr[~inside] = partial.endswith(b"\r")
+            blank[one] = cr
+    count = int(np.count_nonzero(blank))
+    return int(ends.size), count, (int(np.argmax(blank)) if count else None)
 
 
 def _is_gzip(path: Path) -> bool:
@@ -58,18 +95,27 @@ class CsvSource(TableSource):
         Field separator, decimal mark, and the prefix of comment lines before the header.
     """
 
-    def __init__(self, path: str | Path, *, delimiter: str = ",", decimal: str = ".", comment: str = "#") -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        delimiter: str = ",",
+        decimal: str = ".",
+        comment: str = "#",
+        limits: ReadLimits = DEFAULT_LIMITS,
+    ) -> None:
         self.path = Path(path)
         self.format = "csv"
         self.delimiter, self.decimal, self.comment = delimiter, decimal, comment
+        self.limits = limits
         if not self.path.is_file():
             raise RecordingFileError(f"{self.path}: no such file")
         try:
             self._gz = _is_gzip(self.path)
             self._scan_header()
             self._count_rows()
-        except (OSError, EOFError, gzip.BadGzipFile, UnicodeDecodeError) as exc:
-            raise RecordingFileError(f"{self.path}: not a readable CSV file ({exc})") from None
+        except (OSError, EOFError, gzip.BadGzipFile, zlib.error) as exc:
+            raise RecordingFileError(f"{self.path}: not a readable CSV file, truncated or corrupt ({exc})") from None
 
     # ------------------------------------------------------------------ header
     def _scan_header(self) -> None:
@@ -79,12 +125,19 @@ class CsvSource(TableSource):
         pending = ""
         with _open_binary(self.path, self._gz) as fh:
             while True:
-                raw = fh.readline()
+                raw = fh.readline(MAX_HEADER_BYTES + 1)
                 if not raw:
                     raise RecordingFileError(f"{self.path}: no header line (the file is empty)")
                 line_no += 1
                 offset += len(raw)
-                text = raw.decode("utf-8-sig" if line_no == 1 else "utf-8")
+                if len(raw) > MAX_HEADER_BYTES or offset > MAX_HEADER_BYTES:
+                    raise RecordingFileError(f"{self.path}: line {line_no}: the comment and header lines are longer "
+                                             f"than {MAX_HEADER_BYTES} bytes: not a CSV recording")  # fmt: skip
+                try:
+                    text = raw.decode("utf-8-sig" if line_no == 1 else "utf-8")
+                except UnicodeDecodeError as exc:
+                    raise RecordingFileError(f"{self.path}: line {line_no} is not UTF-8 text (byte "
+                                             f"{raw[exc.start]:#04x} at column {exc.start + 1})") from None  # fmt: skip
                 if not pending:
                     if self.comment and text.startswith(self.comment):
                         if text.startswith(_NATIVE_PREFIX):
@@ -110,23 +163,64 @@ class CsvSource(TableSource):
         self._unique = unique
 
     def _count_rows(self) -> None:
-        count = 0
-        last = b"\n"
+        """Count the data rows (non-blank lines) while streaming, within :attr:`limits`.
+
+        The line ends of each block are found with numpy, and blank lines told by the distance between two.
+        Counting stops, with an error naming the file, as soon as the blank lines, the rows, or the bytes the
+        rows would need exceed the limits.
+        """
+        limits = self.limits
+        size_on_disk = self.path.stat().st_size
+        allowed_rows = min(limits.max_rows, int(limits.max_expansion * (size_on_disk + SLACK_BYTES) / 8))
+        lines = 0  # line ends seen
+        blank = 0
+        first_blank: int | None = None
+        partial = b""  # the unfinished line (its last two bytes at most)
         size = 0
+        last = b"\n"
         with _open_binary(self.path, self._gz) as fh:
             fh.seek(self._data_offset)
             while True:
                 block = fh.read(1 << 24)
                 if not block:
                     break
-                count += block.count(b"\n")
                 size += len(block)
+                n_lines, k, first = _line_ends(partial, block)
+                if k:
+                    if first_blank is None:
+                        assert first is not None
+                        first_blank = lines + first
+                    blank += k
+                    if blank > limits.max_blank_lines:
+                        raise RecordingFileError(
+                            f"{self.path}: more than {limits.max_blank_lines} blank lines (the first is line "
+                            f"{self._header_lines + first_blank + 1}); a recording has one row per line "
+                            "(ReadLimits.max_blank_lines)"
+                        )
+                lines += n_lines
+                cut = block.rfind(b"\n")
+                partial = (block[cut + 1 :] if cut >= 0 else partial + block)[-2:]
                 last = block[-1:]
+                if lines - blank > allowed_rows:
+                    self._too_many(lines - blank, size_on_disk)
         self.ends_with_newline = last == b"\n"
-        if not self.ends_with_newline:
-            count += 1
-        self.n_rows = count
+        rows = lines - blank
+        if not self.ends_with_newline and size:
+            rows += 1
+        if rows > allowed_rows:
+            self._too_many(rows, size_on_disk)
+        self.n_rows = rows
+        self.blank_lines = blank
         self._data_bytes = size
+
+    def _too_many(self, rows: int, size_on_disk: int) -> None:
+        limits = self.limits
+        if rows > limits.max_rows:
+            raise RecordingFileError(f"{self.path}: more than {limits.max_rows} data rows (ReadLimits.max_rows)")
+        raise RecordingFileError(
+            f"{self.path}: more than {rows - 1} data rows from {size_on_disk} bytes: the arrays would need more "
+            f"than {limits.max_expansion:g} times the size of the file (ReadLimits.max_expansion)"
+        )
 
     def _line_offset(self, skip_lines: int) -> int:
         """Byte offset (in the decompressed data) after ``skip_lines`` lines of data."""
@@ -135,11 +229,14 @@ class CsvSource(TableSource):
             return offset
         with _open_binary(self.path, self._gz) as fh:
             fh.seek(offset)
-            for _ in range(skip_lines):
+            skipped = 0
+            while skipped < skip_lines:
                 raw = fh.readline()
                 if not raw:
                     break
                 offset += len(raw)
+                if raw.strip(b"\r\n"):  # blank lines are not rows
+                    skipped += 1
         return offset
 
     # ------------------------------------------------------------------ reading
@@ -173,7 +270,11 @@ class CsvSource(TableSource):
             quoted_strings_can_be_null=True,
         )
         row = skip_rows
-        stream = self._stream(self._line_offset(skip_rows))
+        try:
+            stream = self._stream(self._line_offset(skip_rows))
+        except (OSError, EOFError, zlib.error, pa.ArrowException) as exc:
+            raise RecordingFileError(f"{self.path}: cannot read the data after row {row} (truncated or corrupt file?):"
+                                     f" {exc}") from None  # fmt: skip
         try:
             try:
                 reader = pacsv.open_csv(stream, read_options=read_opts, parse_options=parse_opts,
@@ -203,12 +304,21 @@ class CsvSource(TableSource):
             text = io.TextIOWrapper(fh, encoding="utf-8", newline="")
             reader = csv.reader(text, delimiter=self.delimiter)
             row = 0
-            for fields in reader:
-                line = self._header_lines + reader.line_num
-                if not fields:
-                    continue
-                yield row, line, fields
-                row += 1
+            try:
+                for fields in reader:
+                    line = self._header_lines + reader.line_num
+                    if not fields:
+                        continue
+                    yield row, line, fields
+                    row += 1
+            except csv.Error as exc:
+                raise RecordingFileError(f"{self.path}: line {self._header_lines + reader.line_num}: {exc}") from None
+            except UnicodeDecodeError as exc:
+                raise RecordingFileError(f"{self.path}: after line {self._header_lines + reader.line_num}: not UTF-8 "
+                                         f"text ({exc.reason})") from None  # fmt: skip
+            except (OSError, EOFError, zlib.error) as exc:
+                raise RecordingFileError(f"{self.path}: after line {self._header_lines + reader.line_num}: truncated "
+                                         f"or corrupt ({exc})") from None  # fmt: skip
 
     def _unterminated(self) -> RecordingFileError:
         last = self._header_lines

@@ -21,9 +21,11 @@ from typing import Any
 import numpy as np
 
 from .base import (
+    DEFAULT_LIMITS,
     Chunks,
     FloatArray,
     NativeInfo,
+    ReadLimits,
     RecordingFileError,
     TableSource,
     atomic_target,
@@ -37,6 +39,8 @@ __all__ = ["Hdf5Source", "is_mat73", "matlab_names", "write_hdf5", "write_mat73"
 _MAT73_TAG = b"MATLAB 7.3 MAT-file"
 _NATIVE_ATTR = "driveobs"
 _INFO_VAR = "driveobs_info"
+#: longest driveobs header accepted in a MAT-file's ``driveobs_info``
+_MAX_INFO_CHARS = 1 << 20
 _MATLAB_CLASS = {
     np.dtype(np.float64): "double",
     np.dtype(np.float32): "single",
@@ -66,6 +70,13 @@ def _matlab_char(ds: Any) -> str:
 class Hdf5Source(TableSource):
     """An HDF5 file (or a MATLAB v7.3 MAT-file) as a :class:`~driveobs.io.base.TableSource`.
 
+    Only data stored in the file itself are read. Before any value of a dataset is read it is checked
+    (:meth:`_check_dataset`) and refused, naming the file and the dataset, if it is stored in another file
+    (external storage, a virtual dataset, an external link, a soft link that leads out of the file), or if
+    it claims more than the file holds: a contiguous dataset with fewer bytes stored than its shape says,
+    a chunked one with chunks missing (they would read as the fill value), or chunks larger than
+    :attr:`ReadLimits.max_chunk_bytes`.
+
     Parameters
     ----------
     path
@@ -74,25 +85,74 @@ class Hdf5Source(TableSource):
         Group (or compound dataset) holding the columns; ``""`` for the root.
     mat
         Read as a MAT-file (reported format ``"mat"``; MATLAB's own groups are skipped).
+    limits
+        What the file may claim.
     """
 
-    def __init__(self, path: str | Path, *, group: str = "", mat: bool = False) -> None:
+    def __init__(
+        self, path: str | Path, *, group: str = "", mat: bool = False, limits: ReadLimits = DEFAULT_LIMITS
+    ) -> None:
         import h5py
 
         self.path = Path(path)
         self.format = "mat" if mat else "hdf5"
+        self.limits = limits
+        self._kind = "MAT v7.3" if mat else "HDF5"
         if not self.path.is_file():
             raise RecordingFileError(f"{self.path}: no such file")
         try:
             self._f = h5py.File(str(self.path), "r")
         except (OSError, ValueError) as exc:
-            kind = "MAT v7.3" if mat else "HDF5"
-            raise RecordingFileError(f"{self.path}: not a readable {kind} file, truncated or corrupt ({exc})") from None
+            raise RecordingFileError(
+                f"{self.path}: not a readable {self._kind} file, truncated or corrupt ({exc})"
+            ) from None
+        self._checked: set[str] = set()
+        self._refused: dict[str, str] = {}
         try:
             self._open_group(group, mat)
+        except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
+            self._f.close()
+            raise RecordingFileError(f"{self.path}: corrupt {self._kind} file ({exc})") from None
         except BaseException:
             self._f.close()
             raise
+
+    # ------------------------------------------------------------------ what is in the file
+    def _resolve(self, path: str, depth: int = 0) -> Any:
+        """The object at ``path`` (absolute), following hard and soft links inside the file only.
+
+        Raises
+        ------
+        RecordingFileError
+            If a link on the way leads to another file, or the path does not exist (``KeyError``).
+        """
+        import h5py
+
+        if depth > 16:
+            raise RecordingFileError(f"{self.path}: {path!r}: more than 16 soft links in a row (a loop?)")
+        node: Any = self._f
+        done = ""
+        for part in [p for p in path.split("/") if p]:
+            if not isinstance(node, h5py.Group):
+                raise KeyError(path)
+            link = node.get(part, getlink=True)
+            if link is None:
+                raise KeyError(path)
+            here = f"{done}/{part}"
+            if isinstance(link, h5py.ExternalLink):
+                raise RecordingFileError(
+                    f"{self.path}: {here!r} is an external link to {link.filename!r}:{link.path!r}: refused, "
+                    "driveobs reads only data stored in the file itself"
+                )
+            if isinstance(link, h5py.SoftLink):
+                target = link.path if link.path.startswith("/") else f"{done}/{link.path}"
+                node = self._resolve(target, depth + 1)
+            elif isinstance(link, h5py.HardLink):
+                node = node[part]
+            else:
+                raise RecordingFileError(f"{self.path}: {here!r} is a user-defined link: refused")
+            done = here
+        return node
 
     def _open_group(self, group: str, mat: bool) -> None:
         import h5py
@@ -101,26 +161,47 @@ class Hdf5Source(TableSource):
         self.native = None
         if _NATIVE_ATTR in f.attrs:
             self.native = parse_native_info(str(f.attrs[_NATIVE_ATTR]), str(self.path))
-        elif mat and _INFO_VAR in f:
-            self.native = parse_native_info(_matlab_char(f[_INFO_VAR]), str(self.path))
+        elif mat and f.get(_INFO_VAR, getlink=True) is not None:  # `in` would follow an external link
+            info = self._resolve(_INFO_VAR)
+            if not isinstance(info, h5py.Dataset):
+                raise RecordingFileError(f"{self.path}: {_INFO_VAR!r} is not a dataset")
+            self._check_dataset(info, _INFO_VAR)
+            if info.size > _MAX_INFO_CHARS:
+                raise RecordingFileError(f"{self.path}: {_INFO_VAR!r} holds {info.size} characters, more than "
+                                         f"{_MAX_INFO_CHARS}: not a driveobs header")  # fmt: skip
+            self.native = parse_native_info(_matlab_char(info), str(self.path))
         where = group.strip("/")
         node: Any = f
         if where:
-            if where not in f:
-                raise RecordingFileError(f"{self.path}: no group {group!r} (the root holds: {', '.join(f.keys())})")
-            node = f[where]
+            try:
+                node = self._resolve(where)
+            except KeyError:
+                raise RecordingFileError(f"{self.path}: no group {group!r} (the root holds: {', '.join(f.keys())})"
+                                         ) from None  # fmt: skip
         self._compound: Any = None
         self._datasets: dict[str, Any] = {}
         if isinstance(node, h5py.Dataset):
             if node.dtype.names is None:
                 raise RecordingFileError(f"{self.path}: {group!r} is a dataset, not a group or a table")
+            self._check_dataset(node, where)
             self._compound = node
             self.columns = tuple(node.dtype.names)
             self.n_rows = int(node.shape[0]) if node.ndim else 1
             return
         names: list[str] = []
-        for key, item in node.items():
+        prefix = f"/{where}" if where else ""
+        for key in node:
             if key.startswith("#") or (mat and key == _INFO_VAR):
+                continue
+            try:
+                item = self._resolve(f"{prefix}/{key}")
+            except RecordingFileError as exc:  # listed, refused when used
+                names.append(key)
+                self._refused[key] = str(exc)
+                continue
+            except KeyError:  # a soft link to nothing
+                names.append(key)
+                self._refused[key] = f"{self.path}: {prefix}/{key!s} is a soft link to an object that does not exist"
                 continue
             if isinstance(item, h5py.Dataset) and item.ndim in (1, 2) and (item.ndim == 1 or 1 in item.shape):
                 names.append(key)
@@ -129,19 +210,65 @@ class Hdf5Source(TableSource):
         self._node = node
         self.n_rows = max((self._length(d) for d in self._datasets.values()), default=0)
 
+    def _check_dataset(self, ds: Any, name: str) -> None:
+        """Refuse ``ds`` before any of its values is read if it is not wholly stored in this file."""
+        try:
+            self._check_storage(ds, name)
+        except (OSError, RuntimeError, ValueError, KeyError, TypeError) as exc:
+            raise RecordingFileError(f"{self.path}: dataset {name!r}: corrupt {self._kind} file ({exc})") from None
+
+    def _check_storage(self, ds: Any, name: str) -> None:
+        import h5py
+
+        where = f"{self.path}: dataset {name!r}"
+        plist = ds.id.get_create_plist()
+        layout = plist.get_layout()
+        if layout == h5py.h5d.VIRTUAL:
+            raise RecordingFileError(f"{where} is a virtual dataset (its values are read from other files): refused, "
+                                     "driveobs reads only data stored in the file itself")  # fmt: skip
+        if plist.get_external_count() > 0:
+            target = plist.get_external(0)[0]
+            shown = target.decode("utf-8", "replace") if isinstance(target, bytes) else str(target)
+            raise RecordingFileError(f"{where} is stored externally (in {shown!r}): refused, driveobs reads only "
+                                     "data stored in the file itself")  # fmt: skip
+        item = int(ds.dtype.itemsize)
+        claimed = int(ds.size) * item
+        stored = int(ds.id.get_storage_size())
+        rows = self._length(ds) if ds.ndim in (1, 2) else int(ds.size)
+        if layout == h5py.h5d.CONTIGUOUS and stored < claimed:
+            raise RecordingFileError(f"{where} claims {rows} rows ({claimed} bytes) but {stored} bytes are stored: "
+                                     "the file is truncated or the data were never written")  # fmt: skip
+        if layout == h5py.h5d.CHUNKED and ds.size:
+            chunks = tuple(int(c) for c in ds.chunks)
+            chunk_bytes = int(np.prod(chunks)) * item
+            if chunk_bytes > self.limits.max_chunk_bytes:
+                raise RecordingFileError(f"{where} has chunks of {chunk_bytes} bytes, more than the limit of "
+                                         f"{self.limits.max_chunk_bytes} (ReadLimits.max_chunk_bytes)")  # fmt: skip
+            needed = 1
+            for size, c in zip(ds.shape, chunks, strict=True):
+                needed *= -(-int(size) // c)
+            have = int(ds.id.get_num_chunks())
+            if have < needed:
+                raise RecordingFileError(f"{where} claims {rows} rows in {needed} chunks but only {have} are stored "
+                                         "(the others would read as the fill value): the file is truncated or the "
+                                         "data were never written")  # fmt: skip
+            if plist.get_nfilters() == 0 and stored < claimed:
+                raise RecordingFileError(f"{where} claims {rows} rows ({claimed} bytes) but {stored} bytes are "
+                                         "stored: the file is truncated")  # fmt: skip
+
     @staticmethod
     def _length(ds: Any) -> int:
         return int(ds.shape[0]) if ds.ndim == 1 else int(max(ds.shape))
 
     def _dataset(self, name: str) -> Any:
-        import h5py
-
-        if name in self._datasets:
-            return self._datasets[name]
-        item = self._node.get(name) if self._compound is None else None
-        if not isinstance(item, h5py.Dataset):
+        if name in self._refused:
+            raise RecordingFileError(self._refused[name])
+        item = self._datasets.get(name)
+        if item is None:
             raise RecordingFileError(f"{self.path}: no dataset {name!r}")
-        self._datasets[name] = item
+        if name not in self._checked:
+            self._check_dataset(item, name)
+            self._checked.add(name)
         return item
 
     def count_rows(self, names: Sequence[str]) -> int:
@@ -186,9 +313,10 @@ class Hdf5Source(TableSource):
             r1 = min(r0 + chunk_rows, n)
             try:
                 out = {name: self._read(name, r0, r1) for name in names}
-            except (OSError, ValueError, KeyError) as exc:
+            except (OSError, ValueError, KeyError, RuntimeError, TypeError) as exc:
                 raise RecordingFileError(
-                    f"{self.path}: cannot read rows {r0 + 1}-{r1} (corrupt file?): {exc}"
+                    f"{self.path}: cannot read rows {r0 + 1}-{r1} of {', '.join(map(repr, names))} (truncated or "
+                    f"corrupt file?): {exc}"
                 ) from None
             yield r0, out
 

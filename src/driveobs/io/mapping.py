@@ -48,10 +48,27 @@ nothing is guessed (an angle must say whether it is mechanical, a mechanical one
 
 Channel names ending in ``_m`` are mechanical (DESIGN.md); any other angle or speed channel is electrical,
 so a mechanical source is multiplied by ``pole_pairs``.
+
+What is checked where it is read (each refusal names the file, the table and the key):
+
+- the file is UTF-8 text of at most :data:`MAX_MAPPING_BYTES` bytes, and valid TOML;
+- every channel name (a ``[signals.<name>]`` key, the names in ``to``) is an ASCII identifier
+  (:func:`driveobs.names.check_identifier`: it may become a model variable in generated code); column
+  names, the group, descriptions and metadata text contain no control characters
+  (:func:`driveobs.names.check_text`);
+- numbers are numbers: a boolean, a string, a TOML date or time, a table or an array where a number is
+  expected is refused; so is NaN or an infinity; ``sample_time`` is positive, ``scale`` not zero (it may be
+  negative: a sensor wired the other way round), ``pole_pairs`` and ``counts_per_revolution`` are
+  positive integers;
+- units are read by :mod:`driveobs.io.units` (pint); :meth:`RecordingMapping.check_units` compares them
+  with the quantities a model expects (``unit 'A' is a current (A), but channel 'psi' is a flux linkage
+  (Wb)``);
+- ``[metadata]`` holds strings, numbers, booleans, arrays and tables only (no dates: they are not JSON).
 """
 
 from __future__ import annotations
 
+import datetime
 import math
 import os
 import tomllib
@@ -61,12 +78,15 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import DriveObsError
-from .units import Unit, find_unit, known_units
+from ..names import check_identifier, check_text
+from .units import Unit, UnitError, known_units, parse_unit, quantity_of
 
 __all__ = ["FORMATS", "FileOptions", "MappingError", "RecordingMapping", "Repairs", "SignalSpec", "TimeSpec"]
 
 #: the file formats, by the names used in mapping files and on the command line
 FORMATS = ("csv", "parquet", "mat", "hdf5")
+#: largest mapping file read, bytes
+MAX_MAPPING_BYTES = 1 << 20
 
 
 class MappingError(DriveObsError):
@@ -289,6 +309,10 @@ class RecordingMapping:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise MappingError(f"{source}: not valid TOML ({exc})") from None
+        except ValueError as exc:  # an integer of more than 4300 digits
+            raise MappingError(f"{source}: not a valid mapping ({exc})") from None
+        except RecursionError:
+            raise MappingError(f"{source}: not a valid mapping (arrays or tables nested too deeply)") from None
         return _parse(data, source)
 
     @classmethod
@@ -298,10 +322,42 @@ class RecordingMapping:
         if not p.is_file():
             raise MappingError(f"{p}: no such mapping file")
         try:
-            text = p.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise MappingError(f"{p}: cannot read the mapping file ({exc})") from None
+            size = p.stat().st_size
+            if size > MAX_MAPPING_BYTES:
+                raise MappingError(f"{p}: the mapping file has {size} bytes, more than {MAX_MAPPING_BYTES}")
+            raw = p.read_bytes()
+        except OSError as exc:
+            raise MappingError(f"{p}: cannot read the mapping file ({exc.strerror or exc})") from None
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            line = raw[: exc.start].count(b"\n") + 1
+            raise MappingError(f"{p}: line {line}: the mapping file is not UTF-8 text (byte {raw[exc.start]:#04x}); "
+                               "save it as UTF-8") from None  # fmt: skip
         return cls.from_toml(text, source=str(p))
+
+    def check_units(self, expected: Mapping[str, str]) -> None:
+        """Refuse a signal whose unit is not of the quantity a model expects for its channel.
+
+        Parameters
+        ----------
+        expected
+            Channel -> the unit a model has for it (``"Wb"``, ``"rad/s"``, any spelling
+            :func:`~driveobs.io.units.parse_unit` reads). Channels not listed, and units that are not of a
+            known quantity (free text in a model), are not checked.
+
+        Raises
+        ------
+        MappingError
+            ``map.toml: [signals.psi] unit: 'A' is a current (A), but channel 'psi' is a flux linkage (Wb)``.
+        """
+        for spec in self.signals:
+            for target in spec.targets:
+                want = quantity_of(expected[target]) if target in expected else None
+                if want is not None and want.name != spec.unit.quantity:
+                    raise MappingError(f"{self.source}: [signals.{spec.key}] unit: {spec.unit.name!r} is "
+                                       f"{spec.unit.described}, but channel {target!r} is {want.described} in the "
+                                       "model")  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------- parsing
@@ -315,7 +371,8 @@ class _Table:
         self.used: set[str] = set()
 
     def err(self, key: str, text: str) -> MappingError:
-        return MappingError(f"{self.source}: [{self.where}] {key}: {text}")
+        shown = key if key.isascii() and key.isprintable() and len(key) <= 64 else repr(key[:64])
+        return MappingError(f"{self.source}: [{self.where}] {shown}: {text}")
 
     def get(self, key: str) -> Any:
         self.used.add(key)
@@ -326,25 +383,43 @@ class _Table:
         if v is None:
             return default
         if not isinstance(v, str):
-            raise self.err(key, f"expected a string, got {v!r}")
-        return v
+            raise self.err(key, f"expected a string, got {_kind(v)}")
+        try:
+            return check_text(v, "text")
+        except DriveObsError as exc:
+            raise self.err(key, str(exc).removeprefix("text: ")) from None
 
     def number(self, key: str, default: float | None = None, *, positive: bool = False) -> float | None:
         v = self.get(key)
         if v is None:
             return default
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.err(key, f"expected a number, got {_kind(v)}")
+        try:
+            value = float(v)
+        except OverflowError:  # an integer of hundreds of digits
+            raise self.err(key, "the integer is too large (more than 1e308)") from None
+        if not math.isfinite(value):
             raise self.err(key, f"expected a finite number, got {v!r}")
-        if positive and not float(v) > 0:
+        if positive and not value > 0:
             raise self.err(key, f"must be positive, got {v!r}")
-        return float(v)
+        return value
+
+    def count(self, key: str) -> int | None:
+        """A positive integer (``2`` or ``2.0``), or ``None`` when absent."""
+        v = self.number(key, positive=True)
+        if v is None:
+            return None
+        if v != int(v):
+            raise self.err(key, f"must be a whole number, got {v!r}")
+        return int(v)
 
     def boolean(self, key: str, default: bool | None = None) -> bool | None:
         v = self.get(key)
         if v is None:
             return default
         if not isinstance(v, bool):
-            raise self.err(key, f"expected true or false, got {v!r}")
+            raise self.err(key, f"expected true or false, got {_kind(v)}")
         return v
 
     def strings(self, key: str) -> tuple[str, ...] | None:
@@ -352,22 +427,72 @@ class _Table:
         if v is None:
             return None
         if not (isinstance(v, list) and all(isinstance(x, str) and x for x in v)):
-            raise self.err(key, f"expected a list of non-empty strings, got {v!r}")
+            raise self.err(key, f"expected a list of non-empty strings, got {_kind(v)}")
+        for x in v:
+            try:
+                check_text(x, "text")
+            except DriveObsError as exc:
+                raise self.err(key, str(exc).removeprefix("text: ")) from None
         return tuple(v)
 
     def unit(self, key: str = "unit", default: str | None = None) -> Unit:
-        name = self.string(key, default)
-        if name is None:
-            raise self.err(key, f"missing: the unit of the column (one of {known_units()})")
-        u = find_unit(name)
-        if u is None:
-            raise self.err(key, f"unknown unit {name!r} (known: {known_units()})")
-        return u
+        v = self.get(key)
+        if v is None:
+            v = default
+        if v is None:
+            raise self.err(key, f"missing: the unit of the column ({known_units()})")
+        try:
+            return parse_unit(v)
+        except UnitError as exc:
+            raise self.err(key, str(exc)) from None
 
     def done(self) -> None:
         extra = sorted(set(self.data) - self.used)
         if extra:
             raise self.err(extra[0], f"unknown key (allowed: {', '.join(sorted(self.used))})")
+
+
+def _kind(v: Any) -> str:
+    """What a TOML value is, for messages."""
+    if isinstance(v, bool):
+        return f"a boolean ({str(v).lower()})"
+    if isinstance(v, (datetime.datetime, datetime.date, datetime.time)):
+        return f"a TOML date/time ({v.isoformat()})"
+    if isinstance(v, Mapping):
+        return "a table"
+    if isinstance(v, list):
+        return f"an array of {len(v)}"
+    if isinstance(v, str):
+        shown = repr(v) if len(v) <= 40 else repr(v[:37] + "...")
+        return f"the string {shown}"
+    return f"{type(v).__name__} {v!r:.40}"
+
+
+#: deepest nesting of arrays and tables in ``[metadata]``
+MAX_METADATA_DEPTH = 16
+
+
+def _metadata(value: Any, where: str, depth: int = 0) -> Any:
+    """``[metadata]`` values as JSON-ready values, refusing what JSON cannot hold (dates, NaN)."""
+    if isinstance(value, (Mapping, list)) and depth >= MAX_METADATA_DEPTH:
+        raise MappingError(f"{where}: nested more than {MAX_METADATA_DEPTH} levels deep")
+    if isinstance(value, Mapping):
+        out = {}
+        for key, v in value.items():
+            check_text(key, f"{where}: key")
+            out[key] = _metadata(v, f"{where}.{key}", depth + 1)
+        return out
+    if isinstance(value, list):
+        return [_metadata(v, f"{where}[{k}]", depth + 1) for k, v in enumerate(value)]
+    if isinstance(value, str):
+        return check_text(value, where)
+    if isinstance(value, (bool, int)):
+        return value
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise MappingError(f"{where}: {value!r} is not a finite number")
+        return value
+    raise MappingError(f"{where}: {_kind(value)} cannot be stored in the metadata (use a string)")
 
 
 def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
@@ -386,6 +511,8 @@ def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
     if delimiter == decimal:
         raise file_t.err("decimal", f"the decimal mark cannot be the delimiter {delimiter!r}")
     group = file_t.string("group", "") or ""
+    if "\x00" in group:
+        raise file_t.err("group", "contains a NUL character")
     file_t.done()
     options = FileOptions(fmt, delimiter, decimal, comment, group)
 
@@ -405,8 +532,7 @@ def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
         for key in ("unit", "scale", "offset"):
             if time_t.data.get(key) is not None:
                 raise time_t.err(key, "only with a time column")
-        t_unit = find_unit("s")
-        assert t_unit is not None
+        t_unit = parse_unit("s")
         scale, offset = 1.0, 0.0
     else:
         if time_t.data.get("start") is not None:
@@ -429,6 +555,7 @@ def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
     signals: list[SignalSpec] = []
     made: dict[str, str] = {}
     for key, entry in sig_data.items():
+        check_identifier(key, f"{source}: [signals] channel name")
         spec = _signal(source, key, entry)
         for target in spec.targets:
             if target in made:
@@ -451,6 +578,10 @@ def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
     meta = top.get("metadata") or {}
     if not isinstance(meta, Mapping):
         raise MappingError(f"{source}: [metadata] must be a table")
+    try:
+        meta = _metadata(meta, f"{source}: [metadata]")
+    except DriveObsError as exc:
+        raise MappingError(str(exc)) from None
     top.done()
     return RecordingMapping(source, options, time, tuple(signals), Repairs(int(drop), interp), dict(meta))
 
@@ -488,8 +619,10 @@ def _signal(source: str, key: str, entry: Any) -> SignalSpec:
         targets = (key,)
         columns = (column,)
     for target in targets:
-        if not target.isidentifier():
-            raise tab.err("to" if phases else "column", f"channel name {target!r} is not an identifier")
+        try:
+            check_identifier(target, "channel name")
+        except DriveObsError as exc:
+            raise tab.err("to" if to is not None else "phases", str(exc)) from None
     unit = tab.unit()
     scale = tab.number("scale", 1.0)
     offset = tab.number("offset", 0.0)
@@ -497,8 +630,8 @@ def _signal(source: str, key: str, entry: Any) -> SignalSpec:
     if scale == 0:
         raise tab.err("scale", "must not be zero")
     mechanical = tab.boolean("mechanical")
-    pole_pairs = tab.number("pole_pairs", positive=True)
-    cpr = tab.number("counts_per_revolution", positive=True)
+    pole_pairs = tab.count("pole_pairs")
+    cpr = tab.count("counts_per_revolution")
     description = tab.string("description", "") or ""
     tab.done()
     if unit.is_angle_or_speed:

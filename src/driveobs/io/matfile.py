@@ -12,6 +12,8 @@ units and metadata as JSON).
 
 from __future__ import annotations
 
+import struct
+import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,11 +21,14 @@ from typing import Any
 import numpy as np
 
 from .base import (
+    DEFAULT_LIMITS,
     Chunks,
     FloatArray,
+    ReadLimits,
     RecordingFileError,
     TableSource,
     atomic_target,
+    check_claim,
     parse_native_info,
     strings_to_float,
 )
@@ -31,23 +36,87 @@ from .base import (
 __all__ = ["MatSource", "write_mat5"]
 
 _INFO_VAR = "driveobs_info"
+#: longest driveobs header accepted in ``driveobs_info``
+_MAX_INFO_CHARS = 1 << 20
+_MI_MATRIX, _MI_COMPRESSED = 14, 15
+
+
+def _scipy_errors() -> tuple[type[BaseException], ...]:
+    """What scipy.io raises for a truncated or corrupt MAT-file (each is reported with the file's name)."""
+    import scipy.io.matlab
+
+    return (scipy.io.matlab.MatReadError, ValueError, TypeError, KeyError, IndexError, AttributeError,
+            NotImplementedError, RecursionError, OSError, EOFError, struct.error, zlib.error)  # fmt: skip
+
+
+def _variable_extents(path: Path) -> tuple[int, list[tuple[int, int]]]:
+    """The file size and the ``(start, end)`` byte range of every top-level variable of a v5 MAT-file, from
+    the tags alone (no data read). A range that ends past the file size means a truncated file."""
+    size = path.stat().st_size
+    out: list[tuple[int, int]] = []
+    with open(path, "rb") as fh:
+        head = fh.read(128)
+        if len(head) < 128:
+            raise RecordingFileError(f"{path}: not a readable MAT file: {size} bytes, shorter than its 128-byte header")
+        order = {b"IM": "<", b"MI": ">"}.get(head[126:128])
+        if order is None:
+            raise RecordingFileError(f"{path}: not a MATLAB v5 MAT-file (no endian indicator in its header)")
+        pos = 128
+        while pos < size:
+            fh.seek(pos)
+            tag = fh.read(8)
+            if len(tag) < 8:
+                end = pos + 8
+            else:
+                kind, nbytes = struct.unpack(order + "II", tag)
+                if kind >> 16:  # small data element: 4 bytes of data in the tag
+                    end = pos + 8
+                else:
+                    end = pos + 8 + nbytes
+                    if kind == _MI_MATRIX:
+                        end += -nbytes % 8
+                    elif kind != _MI_COMPRESSED:
+                        raise RecordingFileError(f"{path}: corrupt MAT file: unexpected data element of type {kind} "
+                                                 f"at byte {pos}")  # fmt: skip
+            out.append((pos, end))
+            pos = end
+    return size, out
 
 
 class MatSource(TableSource):
-    """A MATLAB v5 MAT-file as a :class:`~driveobs.io.base.TableSource` (v7.3: use ``Hdf5Source(mat=True)``)."""
+    """A MATLAB v5 MAT-file as a :class:`~driveobs.io.base.TableSource` (v7.3: use ``Hdf5Source(mat=True)``).
 
-    def __init__(self, path: str | Path, *, group: str = "") -> None:
+    Before anything is loaded, the variables' tags are walked (a file that ends inside a variable is
+    refused as truncated, naming the variables before it) and their claimed sizes are checked against
+    :class:`~driveobs.io.base.ReadLimits` (a header that claims 1e11 rows in a few kB is refused).
+    """
+
+    def __init__(self, path: str | Path, *, group: str = "", limits: ReadLimits = DEFAULT_LIMITS) -> None:
         import scipy.io
 
         self.path = Path(path)
         self.format = "mat"
         self.group = group.strip("/")
+        self.limits = limits
         if not self.path.is_file():
             raise RecordingFileError(f"{self.path}: no such file")
         try:
+            with open(self.path, "rb") as fh:
+                major, _ = scipy.io.matlab.matfile_version(fh)
             info = scipy.io.whosmat(str(self.path))
-        except Exception as exc:  # scipy raises several types for a bad file
+        except _scipy_errors() as exc:
             raise RecordingFileError(f"{self.path}: not a readable MAT file, truncated or corrupt ({exc})") from None
+        size, extents = _variable_extents(self.path) if major == 1 else (0, [])
+        truncated = [k for k, (_, end) in enumerate(extents) if end > size]
+        if truncated:
+            k = truncated[0]
+            before = ", ".join(repr(name) for name, _, _ in info[:k]) or "none"
+            raise RecordingFileError(f"{self.path}: truncated MAT file: it ends inside its variable number {k + 1} "
+                                     f"(bytes {extents[k][0]}-{extents[k][1]} of a {size}-byte file; the variables "
+                                     f"before it: {before})")  # fmt: skip
+        if major == 1 and len(info) != len(extents):
+            raise RecordingFileError(f"{self.path}: corrupt MAT file: {len(extents)} variables, of which only "
+                                     f"{len(info)} can be read")  # fmt: skip
         shapes: dict[str, tuple[int, ...]] = {}
         classes: dict[str, str] = {}
         for name, shape, cls in info:
@@ -55,6 +124,9 @@ class MatSource(TableSource):
             classes[name] = cls
         self.native = None
         if _INFO_VAR in classes:
+            if int(np.prod(shapes[_INFO_VAR])) > _MAX_INFO_CHARS:
+                raise RecordingFileError(f"{self.path}: {_INFO_VAR!r} claims more than {_MAX_INFO_CHARS} characters: "
+                                         "not a driveobs header")  # fmt: skip
             text = self._load([_INFO_VAR])[_INFO_VAR]
             self.native = parse_native_info(str(np.asarray(text).ravel()[0]) if np.asarray(text).size else "",
                                             str(self.path))  # fmt: skip
@@ -65,12 +137,12 @@ class MatSource(TableSource):
                                          f"{', '.join(classes) or 'nothing'})")  # fmt: skip
             if classes[self.group] != "struct":
                 raise RecordingFileError(f"{self.path}: {self.group!r} is a {classes[self.group]}, not a struct")
-            struct = self._load([self.group])[self.group]
-            if not isinstance(struct, dict):
+            fields = self._load([self.group])[self.group]
+            if not isinstance(fields, dict):
                 raise RecordingFileError(f"{self.path}: {self.group!r} is a struct array, not one struct")
-            self._vars = struct
-            shapes = {k: np.shape(v) for k, v in struct.items()}
-            classes = {k: "struct field" for k in struct}
+            self._vars = fields
+            shapes = {k: np.shape(v) for k, v in fields.items()}
+            classes = {k: "struct field" for k in fields}
         self._shapes = shapes
         self._classes = classes
         self.columns = tuple(
@@ -83,16 +155,22 @@ class MatSource(TableSource):
 
         try:
             data = scipy.io.loadmat(str(self.path), variable_names=list(names), simplify_cells=True, mat_dtype=False)
-        except Exception as exc:  # scipy raises several types for a bad file
+        except _scipy_errors() as exc:
             raise RecordingFileError(f"{self.path}: not a readable MAT file, truncated or corrupt ({exc})") from None
+        except MemoryError:
+            raise RecordingFileError(f"{self.path}: the variables {', '.join(map(repr, names))} do not fit in this "
+                                     "machine's memory (a v7.3 MAT-file is read block by block)") from None  # fmt: skip
         missing = [n for n in names if n not in data]
         if missing:
             raise RecordingFileError(f"{self.path}: variable {missing[0]!r} could not be read (truncated file?)")
         return data
 
     def count_rows(self, names: Sequence[str]) -> int:
-        """The common length of ``names``; vectors of different lengths are refused."""
+        """The common length of ``names``; vectors of different lengths, or longer than the limits allow
+        (checked before anything is loaded), are refused."""
         lengths = {n: int(np.prod(self._shapes[n])) for n in names}
+        for n, rows in lengths.items():
+            check_claim(self.path, rows, len(lengths), self.limits, f"variable {n!r}")
         if len(set(lengths.values())) > 1:
             items = sorted(lengths.items(), key=lambda kv: kv[1])
             (a, na), (b, nb) = items[0], items[-1]
@@ -115,6 +193,10 @@ class MatSource(TableSource):
     def chunks(self, names: Sequence[str], chunk_rows: int, skip_rows: int = 0) -> Chunks:
         n = self.count_rows(names)
         values = self._values(names)
+        for name, arr in values.items():
+            if arr.size != n:
+                raise RecordingFileError(f"{self.path}: variable {name!r} holds {arr.size} values but its header "
+                                         f"says {n}: corrupt file")  # fmt: skip
         for r0 in range(skip_rows, n, chunk_rows):
             r1 = min(r0 + chunk_rows, n)
             out: dict[str, FloatArray] = {}

@@ -17,7 +17,18 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .base import Chunks, FloatArray, NativeInfo, RecordingFileError, TableSource, atomic_target, strings_to_float
+from .base import (
+    DEFAULT_LIMITS,
+    SLACK_BYTES,
+    Chunks,
+    FloatArray,
+    NativeInfo,
+    ReadLimits,
+    RecordingFileError,
+    TableSource,
+    atomic_target,
+    strings_to_float,
+)
 
 __all__ = ["ParquetSource", "write_parquet"]
 
@@ -27,15 +38,22 @@ FORMAT_KEY = b"driveobs.format"
 
 
 class ParquetSource(TableSource):
-    """A Parquet file as a :class:`~driveobs.io.base.TableSource`."""
+    """A Parquet file as a :class:`~driveobs.io.base.TableSource`.
 
-    def __init__(self, path: str | Path) -> None:
+    Before a column is read, its column chunks in the footer are checked: none may be stored in another file
+    (``file_path``), the row groups must add up to the file's row count, and no column chunk may decompress to more than
+    :attr:`~driveobs.io.base.ReadLimits.max_expansion` times its stored size (plus
+    :data:`~driveobs.io.base.SLACK_BYTES`), so that a small file cannot make pyarrow allocate gigabytes.
+    """
+
+    def __init__(self, path: str | Path, *, limits: ReadLimits = DEFAULT_LIMITS) -> None:
         self.path = Path(path)
         self.format = "parquet"
+        self.limits = limits
         if not self.path.is_file():
             raise RecordingFileError(f"{self.path}: no such file")
         try:
-            self._pf = pq.ParquetFile(str(self.path))
+            self._pf = pq.ParquetFile(str(self.path), page_checksum_verification=True)  # where the writer gave them
             schema = self._pf.schema_arrow
         except (OSError, pa.ArrowException) as exc:
             raise RecordingFileError(
@@ -51,10 +69,15 @@ class ParquetSource(TableSource):
             try:
                 units = json.loads(meta.get(UNITS_KEY, b"{}"))
                 metadata = json.loads(meta.get(METADATA_KEY, b"{}"))
-            except json.JSONDecodeError as exc:
+                if not (isinstance(units, dict) and isinstance(metadata, dict)):
+                    raise ValueError("the units and the metadata must be JSON objects")
+                units = {str(k): str(v) for k, v in units.items() if k != "t"}
+            except ValueError as exc:  # json.JSONDecodeError and UnicodeDecodeError are ValueErrors
                 raise RecordingFileError(f"{self.path}: corrupt driveobs metadata ({exc})") from None
+            except RecursionError:
+                raise RecordingFileError(f"{self.path}: corrupt driveobs metadata (nested too deeply)") from None
             channels = tuple(c for c in self.columns if c != "t")
-            self.native = NativeInfo(channels, channels, {k: v for k, v in units.items() if k != "t"}, metadata)
+            self.native = NativeInfo(channels, channels, units, metadata)
 
     def _convert(self, name: str, arr: pa.Array, row0: int) -> FloatArray:
         typ = arr.type
@@ -75,8 +98,36 @@ class ParquetSource(TableSource):
             return np.asarray(raw, dtype=np.float64) * scale
         raise RecordingFileError(f"{self.path}: column {name!r} has type {typ}, which is not numeric")
 
+    def _check_footer(self, names: Sequence[str]) -> None:
+        """Refuse the columns ``names`` if the footer's sizes do not add up or claim too much (no data read)."""
+        md = self._pf.metadata
+        index = {name: k for k, name in enumerate(self._pf.schema_arrow.names)}
+        rows = 0
+        for g in range(md.num_row_groups):
+            group = md.row_group(g)
+            rows += group.num_rows
+            for name in names:
+                k = index.get(name)
+                if k is None or k >= group.num_columns:
+                    continue
+                col = group.column(k)
+                if col.file_path:
+                    raise RecordingFileError(f"{self.path}: column {name!r}, row group {g + 1}: stored in another "
+                                             f"file ({col.file_path!r}): refused, driveobs reads only data stored "
+                                             "in the file itself")  # fmt: skip
+                packed, unpacked = int(col.total_compressed_size), int(col.total_uncompressed_size)
+                if unpacked > self.limits.max_expansion * (packed + SLACK_BYTES):
+                    raise RecordingFileError(
+                        f"{self.path}: column {name!r}, row group {g + 1}: {packed} bytes stored claim {unpacked} "
+                        f"bytes decompressed, more than {self.limits.max_expansion:g} times (ReadLimits.max_expansion)"
+                    )
+        if rows != self.n_rows:
+            raise RecordingFileError(f"{self.path}: corrupt Parquet footer: the row groups hold {rows} rows, the "
+                                     f"file says {self.n_rows}")  # fmt: skip
+
     def chunks(self, names: Sequence[str], chunk_rows: int, skip_rows: int = 0) -> Chunks:
         row = 0
+        self._check_footer(names)
         try:
             for batch in self._pf.iter_batches(batch_size=chunk_rows, columns=list(names), use_threads=True):
                 n = batch.num_rows
@@ -94,7 +145,7 @@ class ParquetSource(TableSource):
                 row += n
         except (OSError, pa.ArrowException) as exc:
             raise RecordingFileError(
-                f"{self.path}: cannot read the rows after row {row} (corrupt file?): {exc}"
+                f"{self.path}: cannot read the rows after row {row} (truncated or corrupt file?): {exc}"
             ) from None
 
     def close(self) -> None:

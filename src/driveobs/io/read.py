@@ -18,6 +18,12 @@ The result has the time ``t`` (s), the mapped channels in SI units, and in its m
 time ``Ts`` and the :class:`ReadReport` (format, rows, time source, largest step deviation, repairs done)
 under ``"read"``. Memory: the output arrays, plus one block of raw columns (``chunk_rows`` rows), plus
 a few temporary arrays of the length of the time vector for the checks.
+
+Before the output arrays are allocated, the number of rows the file claims is checked against
+:class:`~driveobs.io.base.ReadLimits` (at most 1e9 rows, and at most 1024 bytes of output arrays per
+byte of file): a file that claims more than it can hold is refused, not answered with a ``MemoryError``.
+Each format checks its own claims before reading data (HDF5: storage, chunks, external data; MAT v5:
+the variables' tags; Parquet: the footer's sizes; CSV: blank lines and rows counted while streaming).
 """
 
 from __future__ import annotations
@@ -25,18 +31,21 @@ from __future__ import annotations
 import difflib
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..errors import DriveObsError
+from ..names import MAX_NAME_LENGTH, check_text
 from ..recording import Recording, RecordingError
-from .base import FloatArray, RecordingFileError, TableSource
+from .base import DEFAULT_LIMITS, FloatArray, ReadLimits, RecordingFileError, TableSource, check_claim
 from .mapping import FORMATS, FileOptions, RecordingMapping, SignalSpec
+from .units import quantity_of
 
-__all__ = ["ReadReport", "detect_format", "open_source", "read_recording", "read_recording_report"]
+__all__ = ["ReadLimits", "ReadReport", "detect_format", "open_source", "read_recording", "read_recording_report"]
 
 #: default block size, rows
 CHUNK_ROWS = 1 << 20
@@ -84,9 +93,13 @@ def detect_format(path: Path) -> str:
 
 
 def open_source(
-    path: str | os.PathLike[str], *, format: str | None = None, options: FileOptions | None = None
+    path: str | os.PathLike[str],
+    *,
+    format: str | None = None,
+    options: FileOptions | None = None,
+    limits: ReadLimits = DEFAULT_LIMITS,
 ) -> TableSource:
-    """Open ``path`` as a table of columns (:class:`~driveobs.io.base.TableSource`)."""
+    """Open ``path`` as a table of columns (:class:`~driveobs.io.base.TableSource`), within ``limits``."""
     from .csvfile import CsvSource
     from .hdf5file import Hdf5Source, is_mat73
     from .matfile import MatSource
@@ -98,15 +111,15 @@ def open_source(
     opts = options or FileOptions()
     fmt = format or opts.format or detect_format(p)
     if fmt == "csv":
-        return CsvSource(p, delimiter=opts.delimiter, decimal=opts.decimal, comment=opts.comment)
+        return CsvSource(p, delimiter=opts.delimiter, decimal=opts.decimal, comment=opts.comment, limits=limits)
     if fmt == "parquet":
-        return ParquetSource(p)
+        return ParquetSource(p, limits=limits)
     if fmt == "mat":
         if is_mat73(p):
-            return Hdf5Source(p, group=opts.group, mat=True)
-        return MatSource(p, group=opts.group)
+            return Hdf5Source(p, group=opts.group, mat=True, limits=limits)
+        return MatSource(p, group=opts.group, limits=limits)
     if fmt == "hdf5":
-        return Hdf5Source(p, group=opts.group)
+        return Hdf5Source(p, group=opts.group, limits=limits)
     raise RecordingFileError(f"{p}: unknown format {fmt!r} (one of {', '.join(FORMATS)})")
 
 
@@ -169,6 +182,8 @@ def read_recording(
     *,
     format: str | None = None,
     chunk_rows: int = CHUNK_ROWS,
+    limits: ReadLimits = DEFAULT_LIMITS,
+    expected_units: Mapping[str, str] | None = None,
 ) -> Recording:
     """Read a recorded file (see the module docstring).
 
@@ -183,13 +198,21 @@ def read_recording(
         Overrides the format told by the mapping or the file name.
     chunk_rows
         Rows per block.
+    limits
+        What the file may claim (rows, bytes per byte of file, blank lines, chunk size): a file beyond them
+        is refused before any array of its size is allocated.
+    expected_units
+        Channel -> the unit a model has for it: with a mapping, a signal whose unit is of another quantity
+        is refused before the file is opened (:meth:`RecordingMapping.check_units`), and a channel whose
+        unit matches is labelled with the model's spelling of it.
 
     Raises
     ------
     RecordingFileError, MappingError
         With the file, the column and the row.
     """
-    return read_recording_report(path, mapping, format=format, chunk_rows=chunk_rows)[0]
+    return read_recording_report(path, mapping, format=format, chunk_rows=chunk_rows, limits=limits,
+                                 expected_units=expected_units)[0]  # fmt: skip
 
 
 def read_recording_report(
@@ -198,20 +221,29 @@ def read_recording_report(
     *,
     format: str | None = None,
     chunk_rows: int = CHUNK_ROWS,
+    limits: ReadLimits = DEFAULT_LIMITS,
+    expected_units: Mapping[str, str] | None = None,
 ) -> tuple[Recording, ReadReport]:
     """As :func:`read_recording`, also returning the :class:`ReadReport`."""
     if not (isinstance(chunk_rows, int) and chunk_rows > 0):
         raise RecordingFileError(f"chunk_rows must be a positive integer, got {chunk_rows!r}")
     m = mapping if isinstance(mapping, RecordingMapping) or mapping is None else RecordingMapping.load(mapping)
+    names: dict[str, str] = {}
+    if m is not None and expected_units:
+        m.check_units(expected_units)
+        for target in m.targets:  # the model's spelling, where it names a quantity (not free text)
+            want = expected_units.get(target, "")
+            if want.strip() not in ("", "-", "1") and quantity_of(want) is not None:
+                names[target] = want
     p = Path(path)
-    with open_source(p, format=format, options=m.file if m else None) as src:
+    with open_source(p, format=format, options=m.file if m else None, limits=limits) as src:
         if m is None:
-            return _read_native(src, chunk_rows)
-        return _Assembler(src, m, chunk_rows).run()
+            return _read_native(src, chunk_rows, limits)
+        return _Assembler(src, m, chunk_rows, limits, names).run()
 
 
 # ---------------------------------------------------------------------------------------------- no mapping
-def _read_native(src: TableSource, chunk_rows: int) -> tuple[Recording, ReadReport]:
+def _read_native(src: TableSource, chunk_rows: int, limits: ReadLimits) -> tuple[Recording, ReadReport]:
     if src.native is not None:
         info = src.native
         channels, columns, time_col = list(info.channels), list(info.columns), info.time_column
@@ -226,10 +258,11 @@ def _read_native(src: TableSource, chunk_rows: int) -> tuple[Recording, ReadRepo
         channels = [c for c in src.columns if c != "t"]
         columns = list(channels)
         units, metadata = {}, {}
+    _check_printable(src.path, channels, units)
     wanted = [time_col, *columns]
     _check_columns(src, wanted, None)
     n = _rows(src, wanted)
-    out = {c: np.empty(n, dtype=np.float64) for c in wanted}
+    out = _allocate(src, n, wanted, "columns " + ", ".join(map(repr, wanted)), limits)
     total = 0
     for row0, chunk in src.chunks(wanted, chunk_rows):
         k = len(next(iter(chunk.values())))
@@ -261,6 +294,28 @@ def _read_native(src: TableSource, chunk_rows: int) -> tuple[Recording, ReadRepo
 def _listing(names: Sequence[str], limit: int = 40) -> str:
     shown = ", ".join(repr(n) for n in names[:limit])
     return shown + (f", ... ({len(names)} columns)" if len(names) > limit else "") if names else "no columns"
+
+
+def _check_printable(path: Path, channels: Sequence[str], units: Mapping[str, str]) -> None:
+    """Refuse channel names and units with control characters (they are printed: an ANSI escape in a name
+    could forge a line of the report)."""
+    try:
+        for name in channels:
+            check_text(name, f"{path}: channel name", max_length=MAX_NAME_LENGTH * 4)
+        for name, unit in units.items():
+            check_text(unit, f"{path}: unit of channel {name!r}", max_length=MAX_NAME_LENGTH)
+    except DriveObsError as exc:
+        raise RecordingFileError(str(exc)) from None
+
+
+def _allocate(src: TableSource, n: int, names: Sequence[str], what: str, limits: ReadLimits) -> dict[str, FloatArray]:
+    """``n``-long float64 arrays, one per name, once the claim of ``n`` rows has passed the limits."""
+    check_claim(src.path, n, len(names), limits, what)
+    try:
+        return {name: np.empty(n, dtype=np.float64) for name in names}
+    except MemoryError:
+        raise RecordingFileError(f"{src.path}: {n} rows of {len(names)} arrays ({8 * n * len(names) / 2**30:.1f} "
+                                 "GiB) do not fit in this machine's memory") from None  # fmt: skip
 
 
 def _rows(src: TableSource, names: Sequence[str]) -> int:
@@ -319,8 +374,10 @@ def _convert(spec: SignalSpec, chunk: dict[str, FloatArray]) -> list[FloatArray]
 class _Assembler:
     """Reads a source through a mapping into preallocated arrays (see the module docstring)."""
 
-    def __init__(self, src: TableSource, m: RecordingMapping, chunk_rows: int) -> None:
-        self.src, self.m, self.chunk_rows = src, m, chunk_rows
+    def __init__(self, src: TableSource, m: RecordingMapping, chunk_rows: int, limits: ReadLimits,
+                 unit_names: Mapping[str, str]) -> None:  # fmt: skip
+        self.src, self.m, self.chunk_rows, self.limits = src, m, chunk_rows, limits
+        self.unit_names = dict(unit_names)
         self.repairs: list[dict[str, Any]] = []
 
     def err(self, column: str, row: int, text: str) -> RecordingFileError:
@@ -337,8 +394,10 @@ class _Assembler:
                                      f"the file has {n_file} rows")  # fmt: skip
         n = n_file - drop
         tc = m.time.column
-        t_out = np.empty(n, dtype=np.float64) if tc else None
-        out = {target: np.empty(n, dtype=np.float64) for target in m.targets}
+        arrays = [*m.targets, *(["t"] if tc else [])]
+        what = "the mapped columns " + ", ".join(map(repr, columns))
+        out = _allocate(src, n, arrays, what, self.limits)
+        t_out = out.pop("t") if tc else None
         missing: dict[str, list[np.ndarray]] = {}
         total = 0
         t_gain = m.time.scale * m.time.unit.factor
@@ -379,7 +438,7 @@ class _Assembler:
             assert tc is not None
             t, out, Ts, dev = self._time(t_out, out)
             source_text = f"column {tc!r} ({m.time.unit.name})"
-        units = {s_t: spec.unit.si for spec in m.signals for s_t in spec.targets}
+        units = {s_t: self.unit_names.get(s_t, spec.unit.si) for spec in m.signals for s_t in spec.targets}
         report = ReadReport(
             path=str(src.path),
             format=src.format,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..recording import Recording
 from .base import NativeInfo, RecordingFileError, native_info_json
-from .read import _EXTENSIONS
+from .read import _EXTENSIONS, _check_printable
 
 __all__ = ["WRITE_FORMATS", "write_recording"]
 
@@ -50,6 +50,7 @@ def write_recording(rec: Recording, path: str | os.PathLike[str], *, format: str
     if fmt not in WRITE_FORMATS:
         raise RecordingFileError(f"{target}: cannot write format {fmt!r} (one of {', '.join(WRITE_FORMATS)})")
     names = list(rec.channels)
+    _check_printable(target, names, rec.units)  # what the readers refuse is not written
     if fmt == "parquet":
         return rec.save_parquet(target)
     if fmt == "csv":
