@@ -14,7 +14,10 @@ import traceback
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHES = ["bench_paper", "bench_simulation", "bench_ekf", "bench_reproduce", "bench_observability", "bench_io"]
+BENCHES = [
+    "bench_paper", "bench_simulation", "bench_ekf", "bench_reproduce", "bench_observability", "bench_io",
+    "bench_compile", "bench_engine",
+]  # fmt: skip
 
 
 def main(argv: list[str]) -> int:

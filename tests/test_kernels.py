@@ -28,8 +28,8 @@ name = "awkward"
 states = ["x", "out", "N"]
 inputs = ["u", "dt"]
 [dynamics]
-x = "-p*x + sin(out)*u + atan2(N, 1 + x**2)"
-out = "math*sqrt(1 + x**2) - exp(-abs(out))*dt + tanh(N)"
+x = "-p*x + sin(out)*u + N/(1 + x**2)"
+out = "math*sqrt(1 + x**2) - exp(-out**2)*dt + (exp(2*N) - 1)/(exp(2*N) + 1)"
 N = "log(2 + cos(x)) - tan(0.1*out)*N + pi*u*dt"
 [outputs]
 y1 = "x*out"
