@@ -111,28 +111,82 @@ def test_floats_become_exact_rationals() -> None:
 
 _names = st.sampled_from(["x", "y", "k"])
 _leaf = st.one_of(_names, st.integers(-5, 5).map(str), st.sampled_from(["0.25", "3.5", "pi"]))
+_SYMS = {n: sp.Symbol(n, real=True) for n in "xyk"}
 
 
 def _combine(children: st.SearchStrategy[str]) -> st.SearchStrategy[str]:
+    """Valid expressions only: divisors, sqrt and log arguments are positive, exp arguments bounded."""
+    bounded = st.one_of(
+        st.tuples(st.sampled_from(["sin", "cos", "tanh", "atan"]), children).map(lambda t: f"{t[0]}({t[1]})"),
+        st.tuples(children, children).map(lambda t: f"atan2({t[0]}, 1 + ({t[1]})**2)"),
+    )
+    positive = st.one_of(
+        st.integers(1, 5).map(str),
+        children.map(lambda c: f"(1 + ({c})**2)"),
+        bounded.map(lambda c: f"exp({c})"),
+    )
     return st.one_of(
-        st.tuples(children, st.sampled_from(["+", "-", "*", "/"]), children).map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
-        st.tuples(st.sampled_from(["sin", "cos", "exp", "sqrt", "abs", "tanh"]), children).map(
-            lambda t: f"{t[0]}({t[1]})"
-        ),
-        st.tuples(children, st.integers(1, 3)).map(lambda t: f"({t[0]})**{t[1]}"),
+        st.tuples(children, st.sampled_from(["+", "-", "*"]), children).map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
+        st.tuples(children, positive).map(lambda t: f"({t[0]} / {t[1]})"),
+        bounded,
+        bounded.map(lambda c: f"exp({c})"),
+        st.tuples(st.sampled_from(["sqrt", "log"]), positive).map(lambda t: f"{t[0]}({t[1]})"),
+        st.tuples(st.one_of(_leaf, bounded), st.integers(1, 3)).map(lambda t: f"({t[0]})**{t[1]}"),
         children.map(lambda c: f"-{c}"),
+        children.map(lambda c: f"abs({c})"),
     )
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
-@given(st.recursive(_leaf, _combine, max_leaves=8))
+_valid = st.recursive(_leaf, _combine, max_leaves=8)
+
+
+@settings(max_examples=150, suppress_health_check=list(HealthCheck))
+@given(_valid)
 def test_format_parse_round_trip(text: str) -> None:
-    syms = {n: sp.Symbol(n, real=True) for n in "xyk"}
-    try:
-        e = parse_expression(text, syms)
-    except ModelError:
-        return  # e.g. a division by zero constant folded by sympy is still valid; nothing else refused
-    if e.has(sp.zoo, sp.nan):
-        return
-    back = parse_expression(format_expression(e), syms)
+    """Every valid expression is read, and what is written is read back to the same expression."""
+    e = parse_expression(text, _SYMS)  # a parser that refuses valid input fails here
+    assert not e.has(sp.zoo, sp.nan, sp.oo, sp.I)
+    back = parse_expression(format_expression(e), _SYMS)
     assert back == e or sp.simplify(back - e) == 0
+
+
+_INVALID = [
+    "({e}) / 0",
+    "({e}) / (k - k)",
+    "({e}) + sqrt(-1)",
+    "sin(sqrt(-1)) + ({e})",
+    "({e}) * log(-2)",
+    "({e}) + (-1)**(1/2)",
+    "({e})**(9**9**9)",
+    "({e})**100000",
+    "({e}) + __import__('os')",
+    "({e}).__class__",
+    "({e}) + z",
+    "({e}) + 'a'",
+    "({e}) +",
+    "atan2({e})",
+    "tanh({e}, k)",
+    "({e}) + " + "1" * 60,
+    "({e}) * 1e400",
+]
+
+
+@settings(max_examples=150, suppress_health_check=list(HealthCheck))
+@given(_valid, st.sampled_from(_INVALID))
+def test_invalid_expressions_raise_a_model_error(text: str, template: str) -> None:
+    """A valid expression made invalid is refused with a ModelError (not another exception, not accepted)."""
+    with pytest.raises(ModelError):
+        parse_expression(template.format(e=text), _SYMS, where="m.toml:5: [dynamics] x")
+
+
+@settings(max_examples=300, suppress_health_check=list(HealthCheck))
+@given(st.text(alphabet="xk0123456789+-*/().e ", max_size=40))
+def test_any_text_is_read_or_refused_cleanly(text: str) -> None:
+    """Arbitrary text is either a finite real expression or a ModelError, never another exception."""
+    try:
+        e = parse_expression(text, _SYMS)
+    except ModelError as exc:
+        assert str(exc).startswith("<expression>: ")
+        return
+    assert not e.has(sp.zoo, sp.nan, sp.oo, sp.I)
+    assert e.free_symbols <= set(_SYMS.values())

@@ -21,7 +21,10 @@ from typing import Literal, Union
 import numpy as np
 import sympy as sp
 
-from .errors import ModelError
+from .errors import DriveObsError, ModelError
+from .flux import MachineRoles
+from .limits import MAX_DERIVED, MAX_INPUTS, MAX_MODEL_NODES, MAX_OUTPUTS, MAX_PARAMETERS, MAX_STATES
+from .names import MAX_NAME_LENGTH, check_identifier, check_text
 
 Constraint = Literal["real", "positive", "nonnegative", "nonzero"]
 CONSTRAINTS: tuple[str, ...] = ("real", "positive", "nonnegative", "nonzero")
@@ -70,14 +73,16 @@ class Parameter:
     constraint: str = "positive"
 
     def __post_init__(self) -> None:
-        if self.constraint not in CONSTRAINTS:
+        if not isinstance(self.constraint, str) or self.constraint not in CONSTRAINTS:
             raise ModelError(
                 f"parameter {self.name!r}: unknown constraint {self.constraint!r} (one of {', '.join(CONSTRAINTS)})"
             )
         value = self.value
         if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-            raise ModelError(f"parameter {self.name!r}: value must be a number, got {value!r}")
-        value = float(value)
+            raise ModelError(
+                f"parameter {self.name!r}: value must be a number, got {type(value).__name__} {_shown(value)}"
+            )
+        value = _to_float(value, f"parameter {self.name!r}: value")
         if not math.isfinite(value):
             raise ModelError(f"parameter {self.name!r}: value must be finite, got {value!r}")
         ok = {
@@ -121,9 +126,18 @@ class Variable:
 
     def __post_init__(self) -> None:
         nominal = self.nominal
-        if isinstance(nominal, bool) or not isinstance(nominal, (int, float)) or not float(nominal) > 0:
-            raise ModelError(f"variable {self.name!r}: nominal value must be a positive number, got {nominal!r}")
-        object.__setattr__(self, "nominal", float(nominal))
+        if isinstance(nominal, bool) or not isinstance(nominal, (int, float, np.floating, np.integer)):
+            raise ModelError(
+                f"variable {self.name!r}: nominal value must be a positive number, got "
+                f"{type(nominal).__name__} {_shown(nominal)}"
+            )
+        value = _to_float(nominal, f"variable {self.name!r}: nominal value")
+        if not (math.isfinite(value) and value > 0):
+            raise ModelError(f"variable {self.name!r}: nominal value must be a finite positive number, got {value!r}")
+        if not isinstance(self.angle, (bool, np.bool_)):
+            raise ModelError(f"variable {self.name!r}: angle must be true or false, got {_shown(self.angle)}")
+        object.__setattr__(self, "nominal", value)
+        object.__setattr__(self, "angle", bool(self.angle))
 
     @property
     def symbol(self) -> sp.Symbol:
@@ -182,6 +196,8 @@ class Model:
     derived: tuple[Derived, ...] = ()
     description: str = ""
     reference: str = field(default="", compare=False)
+    #: the roles of the states and the flux linkages (``[flux]`` table, :mod:`driveobs.flux`), or None
+    flux: MachineRoles | None = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -199,6 +215,7 @@ class Model:
         reference: str = "",
         output_units: Mapping[str, str] | None = None,
         source: str = "<model>",
+        flux: MachineRoles | Mapping[str, object] | None = None,
     ) -> Model:
         """Build and validate a model.
 
@@ -218,12 +235,27 @@ class Model:
             Quantities defined from parameters, by name.
         source
             Where the model comes from, used in error messages (e.g. the file name).
+        flux
+            The machine's roles and flux linkages (:mod:`driveobs.flux`), a built declaration or a
+            ``[flux]`` table; None if the model declares none.
         """
-        st = tuple(v if isinstance(v, Variable) else Variable(v) for v in states)
-        ins = tuple(v if isinstance(v, Variable) else Variable(v) for v in inputs)
+        _check_model_name(name, source)
+        st = tuple(v if isinstance(v, Variable) else Variable(_symbol_name(v, f"{source}: state")) for v in states)
+        ins = tuple(v if isinstance(v, Variable) else Variable(_symbol_name(v, f"{source}: input")) for v in inputs)
         state_names = [v.name for v in st]
         seen: dict[str, str] = {}
         der_names = list(derived) if isinstance(derived, Mapping) else [d.name for d in derived]
+        out_names = list(outputs)
+        _check_counts(source, len(st), len(ins), len(out_names), len(parameters), len(der_names))
+        for kind, group in (
+            ("state", state_names),
+            ("input", [v.name for v in ins]),
+            ("parameter", [p.name for p in parameters]),
+            ("derived quantity", der_names),
+            ("output", out_names),
+        ):
+            for nm in group:
+                _symbol_name(nm, f"{source}: {kind}")
         for kind, group in (
             ("state", state_names),
             ("input", [v.name for v in ins]),
@@ -265,12 +297,35 @@ class Model:
             )
             for oname, oexpr in out_items
         )
-        return cls(name, st, ins, dyn, outs, tuple(parameters), tuple(der), description, reference)
+        roles = None
+        if flux is not None:
+            from .flux import roles_from_spec
+
+            roles = roles_from_spec(flux, table.states, table.others, source)
+        try:
+            return cls(name, st, ins, dyn, outs, tuple(parameters), tuple(der), description, reference, roles)
+        except ModelError as exc:  # the checks of __post_init__, located in the file
+            raise ModelError(f"{source}: {str(exc).removeprefix(f'model {name!r}: ')}") from None
 
     def __post_init__(self) -> None:
+        _check_model_name(self.name, "model")
         source = f"model {self.name!r}"
-        if not self.name or not isinstance(self.name, str):
-            raise ModelError("a model needs a name")
+        _check_counts(
+            source, len(self.states), len(self.inputs), len(self.outputs), len(self.parameters), len(self.derived)
+        )
+        for where, text in (("description", self.description), ("reference", self.reference)):
+            _text(text, f"{source}: {where}")
+        for v in self.states + self.inputs:
+            _text(v.unit, f"{source}: unit of {v.name!r}")
+            _text(v.description, f"{source}: description of {v.name!r}")
+        for p in self.parameters:
+            _text(p.unit, f"{source}: unit of {p.name!r}")
+            _text(p.description, f"{source}: description of {p.name!r}")
+        for o in self.outputs:
+            _symbol_name(o.name, f"{source}: output")
+            _text(o.unit, f"{source}: unit of {o.name!r}")
+        for d in self.derived:
+            _text(d.description, f"{source}: description of {d.name!r}")
         if len(self.dynamics) != len(self.states):
             raise ModelError(f"{source}: {len(self.states)} states but {len(self.dynamics)} dynamics rows")
         if not self.outputs:
@@ -283,7 +338,7 @@ class Model:
             ("derived quantity", [d.name for d in self.derived]),
         ):
             for n in items:
-                _check_name(n, f"{source}: {kind}")
+                _symbol_name(n, f"{source}: {kind}")
                 if n in names:
                     raise ModelError(f"{source}: duplicate name {n!r} (a {names[n]} and a {kind})")
                 names[n] = kind
@@ -299,6 +354,20 @@ class Model:
             table.check(e, f"{source}: dynamics of {v.name!r}")
         for o in self.outputs:
             table.check(o.expr, f"{source}: output {o.name!r}", allow_inputs=False)
+        from .expressions import check_expression
+
+        budget = MAX_MODEL_NODES
+        for where, e in (
+            *((f"derived {d.name!r}", d.expr) for d in self.derived),
+            *((f"dynamics of {v.name!r}", e) for v, e in zip(self.states, self.dynamics)),
+            *((f"output {o.name!r}", o.expr) for o in self.outputs),
+        ):
+            budget -= check_expression(e, f"{source}: {where}", max_nodes=budget)
+        _check_expansion(self, source)
+        if self.flux is not None:
+            from .flux import check_roles
+
+            check_roles(self.flux, table.states, table.others, source)
 
     # ------------------------------------------------------------------ symbols
     @cached_property
@@ -459,6 +528,7 @@ class Model:
             derived=der,
             description=self.description,
             reference=self.reference,
+            flux=self.flux.substitute(full_sub) if self.flux is not None else None,
         )
 
     def expand_derived(self) -> Model:
@@ -469,6 +539,7 @@ class Model:
             dynamics=tuple(e.xreplace(sub) for e in self.dynamics),
             outputs=tuple(replace(o, expr=o.expr.xreplace(sub)) for o in self.outputs),
             derived=(),
+            flux=self.flux.substitute(sub) if self.flux is not None else None,
         )
 
     def augment_parameters(self, names: Iterable[str] | None = None) -> Model:
@@ -487,7 +558,7 @@ class Model:
         )
         sub = {base.parameter(n).symbol: make_symbol(n, "real") for n in chosen}
         return Model(
-            name=f"{self.name}+params",
+            name=f"{self.name[: MAX_NAME_LENGTH - 7]}_params",
             states=new_states,
             inputs=base.inputs,
             dynamics=tuple(e.xreplace(sub) for e in base.dynamics) + tuple(sp.Integer(0) for _ in chosen),
@@ -516,13 +587,130 @@ class Model:
         return load_model(path)
 
 
-def _check_name(name: str, where: str) -> None:
-    if not isinstance(name, str) or not name.isidentifier() or name.startswith("__"):
-        raise ModelError(f"{where} name {name!r} is not a valid identifier")
-    from .expressions import CONSTANTS, FUNCTIONS
+def _shown(value: object) -> str:
+    shown = repr(value)
+    return shown if len(shown) <= 80 else shown[:77] + "..."
 
-    if name in FUNCTIONS or name in CONSTANTS:
-        raise ModelError(f"{where} name {name!r} is reserved (a function or constant of model files)")
+
+def _to_float(value: float | int | np.floating | np.integer, where: str) -> float:
+    """``float(value)``; a Python integer beyond the range of a double is refused (it would overflow)."""
+    try:
+        return float(value)
+    except OverflowError:
+        digits = len(str(abs(int(value)))) if abs(int(value)).bit_length() < 14000 else "too many"
+        raise ModelError(f"{where} has {digits} digits, beyond the range of a double") from None
+
+
+def _symbol_name(name: object, where: str) -> str:
+    """A state, input, output, parameter or derived name: a safe identifier, not a model-file function."""
+    from .expressions import RESERVED_NAMES
+
+    try:
+        return check_identifier(name, where, reserved=RESERVED_NAMES)
+    except ModelError:
+        raise
+    except DriveObsError as exc:
+        if isinstance(name, str) and name in RESERVED_NAMES:
+            raise ModelError(f"{where}: name {name!r} is reserved (a function or constant of model files)") from None
+        raise ModelError(str(exc)) from None
+
+
+def _check_model_name(name: object, where: str) -> None:
+    try:
+        check_identifier(name, f"{where} name")
+    except ModelError:
+        raise
+    except DriveObsError as exc:
+        raise ModelError(str(exc)) from None
+
+
+def _text(text: object, where: str) -> str:
+    try:
+        return check_text(text, where)
+    except ModelError:
+        raise
+    except DriveObsError as exc:
+        raise ModelError(str(exc)) from None
+
+
+def _check_expansion(model: Model, source: str) -> None:
+    """Derived quantities expanded (as the kernels and the Taylor engine do) stay within the limits.
+
+    A chain ``d_2 = d_1 + k*d_1``, ``d_3 = d_2 + k*d_2`` ... is small as written but doubles at every step
+    when expanded, and ``d_i = (d_(i-1) + 1)**100`` has an exact value of 100**i digits. Refused before
+    anything expands them: an expanded size beyond :data:`~driveobs.limits.MAX_MODEL_NODES` nodes (counted
+    without building the expansion), and a derived quantity or a parameter-only subexpression whose value
+    at the parameter values is not a finite real double of magnitude at most
+    :data:`~driveobs.limits.MAX_CONSTANT_MAGNITUDE`.
+    """
+    from .expressions import constant_nodes, numeric_value
+    from .limits import MAX_CONSTANT_MAGNITUDE
+
+    sizes: dict[sp.Basic, int] = {}
+
+    def expanded_size(expr: sp.Basic, where: str) -> int:
+        total = 0
+        stack = [expr]
+        while stack:
+            e = stack.pop()
+            known = sizes.get(e) if e.is_Symbol else None
+            if known is not None:
+                total += known
+            else:
+                total += 1
+                stack.extend(e.args)
+            if total > MAX_MODEL_NODES:
+                raise ModelError(
+                    f"{where}: expanded with its derived quantities it has more than {MAX_MODEL_NODES:,} nodes"
+                )
+        return total
+
+    def check_value(value: sp.Basic, what: str) -> sp.Float:
+        num = numeric_value(value)
+        if num is None or abs(num.imag) > 1e-12 * max(1.0, abs(num.real)) or abs(num.real) > MAX_CONSTANT_MAGNITUDE:
+            shown = "not a finite number" if num is None else f"{num:.6g}"
+            raise ModelError(
+                f"{source}: {what} is {shown} at the parameter values "
+                f"(a value must be a finite real number of magnitude at most {MAX_CONSTANT_MAGNITUDE:g})"
+            )
+        return sp.Float(num.real)
+
+    values: dict[sp.Basic, sp.Basic] = {p.symbol: sp.Float(p.value) for p in model.parameters}
+    for d in model.derived:
+        sizes[d.symbol] = expanded_size(d.expr, f"{source}: derived {d.name!r}")
+        values[d.symbol] = check_value(d.expr.xreplace(values), f"the derived quantity {d.name!r}")
+    total = 0
+    constants = set(values)
+    for where, e in (
+        *((f"dynamics of {v.name!r}", e) for v, e in zip(model.states, model.dynamics)),
+        *((f"output {o.name!r}", o.expr) for o in model.outputs),
+    ):
+        total += expanded_size(e, f"{source}: {where}")
+        if total > MAX_MODEL_NODES:
+            raise ModelError(f"{source}: the expressions expanded have more than {MAX_MODEL_NODES:,} nodes")
+        in_parameters = constant_nodes(e, lambda s: s in constants)
+        stack = [e]
+        while stack:
+            sub = stack.pop()
+            if sub.is_Atom:
+                continue
+            if id(sub) in in_parameters:
+                check_value(sub.xreplace(values), f"{where}: {_shown(str(sub))}")
+            else:
+                stack.extend(sub.args)
+
+
+def _check_counts(source: str, n_states: int, n_inputs: int, n_outputs: int, n_params: int, n_derived: int) -> None:
+    """The limits of :mod:`driveobs.limits` on the size of a model."""
+    for what, n, limit in (
+        ("states", n_states, MAX_STATES),
+        ("inputs", n_inputs, MAX_INPUTS),
+        ("outputs", n_outputs, MAX_OUTPUTS),
+        ("parameters", n_params, MAX_PARAMETERS),
+        ("derived quantities", n_derived, MAX_DERIVED),
+    ):
+        if n > limit:
+            raise ModelError(f"{source}: {n:,} {what}, more than the limit of {limit}")
 
 
 class _SymbolTable:

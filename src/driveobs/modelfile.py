@@ -15,30 +15,56 @@ Form (see ``DESIGN.md``)::
     R = 0.5                                              # plain value: constraint "real"
     L = { value = 0.01, unit = "H", constraint = "positive", description = "inductance" }
 
+A parameter without a ``constraint`` (a plain value or a table without the key) is ``"real"``: it carries
+no sign assumption; ``"nonnegative"`` admits 0 (a friction coefficient), ``"positive"`` does not. Types are
+strict: a boolean is ``true``/``false``, a unit or a description a string, a value a finite number. The
+limits of :mod:`driveobs.limits` apply (file size, expression size and nesting, exponents, digits, number
+of states).
+
 Optional tables: ``[derived]`` (name = expression in parameters), ``[variables.NAME]`` with ``unit``,
-``description``, ``nominal`` and ``angle`` for a state or input, and ``[output_units]``.
+``description``, ``nominal`` and ``angle`` for a state or input, ``[output_units]``, and ``[flux]``
+(the machine's state roles and rotor-frame flux linkages, see :mod:`driveobs.flux`).
 """
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
-from .errors import ModelError
-from .expressions import format_expression
-from .model import Derived, Model, Parameter, Variable
+from .errors import DriveObsError, ModelError
+from .expressions import RESERVED_NAMES, format_expression
+from .limits import MAX_LITERAL_DIGITS, MAX_MODEL_EXPRESSION_TEXT, MAX_MODEL_FILE_BYTES
+from .model import CONSTRAINTS, Derived, Model, Parameter, Variable
+from .names import check_identifier, check_text
+
+#: the tables a model file may have
+TABLES = ("model", "variables", "dynamics", "outputs", "parameters", "derived", "output_units", "flux")
+_MODEL_KEYS = ("name", "states", "inputs", "description", "reference")
+_VARIABLE_KEYS = ("unit", "description", "nominal", "angle")
+_PARAMETER_KEYS = ("value", "unit", "description", "constraint")
 
 
 def load_model(path: str | Path) -> Model:
-    """Read a TOML model file; errors name the file."""
+    """Read a TOML model file (UTF-8, at most :data:`~driveobs.limits.MAX_MODEL_FILE_BYTES`); errors name the file."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_MODEL_FILE_BYTES + 1)
     except OSError as exc:
-        raise ModelError(f"{p}: cannot read the model file ({exc.strerror})") from None
-    return model_from_toml(text, source=str(p))
+        raise ModelError(f"{p}: cannot read the model file ({exc.strerror or exc})") from None
+    if len(raw) > MAX_MODEL_FILE_BYTES:
+        raise ModelError(f"{p}: the model file is larger than the limit of {MAX_MODEL_FILE_BYTES:,} bytes")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ModelError(
+            f"{p}:{line}: the model file is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
+        ) from None
+    return model_from_toml(text.removeprefix("\ufeff"), source=str(p))
 
 
 def _line_numbers(text: str) -> dict[tuple[str, str], int]:
@@ -57,75 +83,160 @@ def _line_numbers(text: str) -> dict[tuple[str, str], int]:
     return out
 
 
+class _BadFloatError(Exception):
+    """Raised by :func:`_parse_float` inside tomllib; turned into a ModelError that names the file and line."""
+
+    def __init__(self, message: str, literal: str) -> None:
+        super().__init__(message)
+        self.literal = literal
+
+
+def _parse_float(text: str) -> float:
+    """TOML floats: finite, no silent underflow to 0, at most MAX_LITERAL_DIGITS digits."""
+    mantissa = text.lower().split("e")[0]
+    digits = sum(ch.isdigit() for ch in mantissa)
+    if digits > MAX_LITERAL_DIGITS:
+        raise _BadFloatError(f"the number {text[:60]!r} has {digits} digits, more than {MAX_LITERAL_DIGITS}", text)
+    value = float(text.replace("_", ""))
+    if not math.isfinite(value):
+        raise _BadFloatError(f"the number {text!r} is not finite (inf and nan are not model values)", text)
+    if value == 0.0 and any(ch in "123456789" for ch in mantissa):
+        raise _BadFloatError(f"the number {text!r} is too small for a double (it would be 0)", text)
+    return value
+
+
+def _error(exc: DriveObsError) -> ModelError:
+    return exc if isinstance(exc, ModelError) else ModelError(str(exc))
+
+
 def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
     """Parse a TOML model file's text into a :class:`Model`.
 
     Errors name the file, the line and the offending text, e.g.
-    ``model.toml:7: [dynamics] i_a: call of '__import__' is not allowed in ...``.
+    ``model.toml:7: [dynamics] i_a: call of '__import__' is not allowed in ...``. Every name is an ASCII
+    identifier (:func:`driveobs.names.check_identifier`), every free text is printable
+    (:func:`driveobs.names.check_text`), every value has the TOML type its key needs (a boolean is ``true``
+    or ``false``, never ``"no"``; a unit is a string, never a table), and the limits of
+    :mod:`driveobs.limits` apply.
     """
+    if len(text) > MAX_MODEL_FILE_BYTES:
+        raise ModelError(f"{source}: the model file is larger than the limit of {MAX_MODEL_FILE_BYTES:,} bytes")
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(text, parse_float=_parse_float)
     except tomllib.TOMLDecodeError as exc:
         raise ModelError(f"{source}: not valid TOML: {exc}") from None
+    except _BadFloatError as exc:
+        value = re.compile(rf"=\s*[+-]?{re.escape(exc.literal)}(?![\w.])")
+        line = next((i for i, row in enumerate(text.splitlines(), start=1) if value.search(row)), None)
+        raise ModelError(f"{source}:{line}: {exc}" if line else f"{source}: {exc}") from None
+    except (RecursionError, MemoryError):
+        raise ModelError(f"{source}: not valid TOML: nested too deeply") from None
+    except ValueError:  # Python's limit of 4,300 digits on converting an integer
+        raise ModelError(f"{source}: a number has more than {MAX_LITERAL_DIGITS} digits") from None
     lines = _line_numbers(text)
 
     def at(table: str, key: str) -> str:
         n = lines.get((table, key))
         return f"{source}:{n}: [{table}] {key}" if n else f"{source}: [{table}] {key}"
 
+    def name(value: object, table: str, *, key: str | None = None, model_name: bool = False) -> str:
+        """A name read in ``[table]``, as a key or as the value of ``key``: validated before any message uses it."""
+        n = lines.get((table, key if key is not None else value)) if isinstance(value, str) else None
+        where = f"{source}:{n}: [{table}]" if n else f"{source}: [{table}]"
+        where = f"{where} {key}" if key is not None else where
+        try:
+            return check_identifier(value, where, reserved=() if model_name else RESERVED_NAMES)
+        except DriveObsError as exc:
+            raise _error(exc) from None
+
+    def text_of(value: object, where: str) -> str:
+        try:
+            return check_text(value, where)
+        except DriveObsError as exc:
+            raise _error(exc) from None
+
+    for key in data:
+        if key not in TABLES:
+            raise ModelError(f"{source}: unknown table [{_key(key)}] (known: {', '.join(TABLES)})")
     model = _table(data, "model", source)
-    name = model.get("name")
-    if not isinstance(name, str) or not name:
-        raise ModelError(f"{source}: [model] name must be a non-empty string")
-    states = _names(model, "states", source, required=True)
-    inputs = _names(model, "inputs", source, required=False)
-    info = data.get("variables", {})
-    if not isinstance(info, dict):
-        raise ModelError(f"{source}: [variables] must be a table")
+    for key in model:
+        if key not in _MODEL_KEYS:
+            raise ModelError(f"{source}: [model] unknown key {_key(key)} (known: {', '.join(_MODEL_KEYS)})")
+    if "name" not in model:
+        raise ModelError(f"{source}: [model] needs a name")
+    model_name = name(model["name"], "model", key="name", model_name=True)
+    states = [name(n, "model", key="states") for n in _names(model, "states", source, required=True)]
+    if not states:
+        raise ModelError(f"{source}: [model] states is empty: a model needs at least one state")
+    inputs = [name(n, "model", key="inputs") for n in _names(model, "inputs", source, required=False)]
+    description = text_of(model.get("description", ""), at("model", "description"))
+    reference = text_of(model.get("reference", ""), at("model", "reference"))
+
+    info = _table(data, "variables", source, required=False)
     for key in info:
+        name(key, "variables")
         if key not in states and key not in inputs:
             raise ModelError(f"{source}: [variables.{key}] names neither a state nor an input")
 
     def variable(n: str) -> Variable:
         spec = info.get(n, {})
+        tab = f"variables.{n}"
         if not isinstance(spec, dict):
-            raise ModelError(f"{source}: [variables.{n}] must be a table")
-        unknown = set(spec) - {"unit", "description", "nominal", "angle"}
-        if unknown:
-            raise ModelError(f"{source}: [variables.{n}] unknown key {sorted(unknown)[0]!r}")
+            raise ModelError(f"{source}: [{tab}] must be a table")
+        for key in spec:
+            if key not in _VARIABLE_KEYS:
+                raise ModelError(f"{source}: [{tab}] unknown key {_key(key)} (known: {', '.join(_VARIABLE_KEYS)})")
+        angle = spec.get("angle", False)
+        if not isinstance(angle, bool):
+            raise ModelError(f"{at(tab, 'angle')}: must be true or false (a TOML boolean), got {_shown(angle)}")
         try:
             return Variable(
                 n,
-                unit=str(spec.get("unit", "")),
-                description=str(spec.get("description", "")),
+                unit=text_of(spec.get("unit", ""), at(tab, "unit")),
+                description=text_of(spec.get("description", ""), at(tab, "description")),
                 nominal=spec.get("nominal", 1.0),
-                angle=bool(spec.get("angle", False)),
+                angle=angle,
             )
         except ModelError as exc:
-            raise ModelError(f"{source}: [variables.{n}]: {exc}") from None
+            msg = str(exc).removeprefix(f"variable {n!r}: ")
+            raise ModelError(f"{at(tab, 'nominal')}: {msg}") from None
 
     dynamics = _table(data, "dynamics", source)
     outputs = _table(data, "outputs", source)
     if not outputs:
         raise ModelError(f"{source}: [outputs] is empty: a model needs at least one measured output")
     params_tab = _table(data, "parameters", source, required=False)
+    derived_tab = _table(data, "derived", source, required=False)
+    out_units = _table(data, "output_units", source, required=False)
+    for tab_name, tab in (("dynamics", dynamics), ("outputs", outputs), ("parameters", params_tab),
+                          ("derived", derived_tab), ("output_units", out_units)):  # fmt: skip
+        for key in tab:
+            name(key, tab_name)
+    for key in out_units:
+        if key not in outputs:
+            raise ModelError(f"{at('output_units', key)}: names no output (outputs: {', '.join(outputs)})")
+    units = {k: text_of(v, at("output_units", k)) for k, v in out_units.items()}
+
     params: list[Parameter] = []
     for pname, spec in params_tab.items():
         where = at("parameters", pname)
         try:
             if isinstance(spec, dict):
-                unknown = set(spec) - {"value", "unit", "description", "constraint"}
-                if unknown:
-                    raise ModelError(f"unknown key {sorted(unknown)[0]!r}")
+                for key in spec:
+                    if key not in _PARAMETER_KEYS:
+                        raise ModelError(f"unknown key {_key(key)} (known: {', '.join(_PARAMETER_KEYS)})")
                 if "value" not in spec:
                     raise ModelError("missing 'value'")
+                constraint = spec.get("constraint", "real")
+                if not isinstance(constraint, str) or constraint not in CONSTRAINTS:
+                    raise ModelError(f"constraint must be one of {', '.join(CONSTRAINTS)}, got {_shown(constraint)}")
                 params.append(
                     Parameter(
                         pname,
                         spec["value"],
-                        unit=str(spec.get("unit", "")),
-                        description=str(spec.get("description", "")),
-                        constraint=str(spec.get("constraint", "real")),
+                        unit=text_of(spec.get("unit", ""), "unit"),
+                        description=text_of(spec.get("description", ""), "description"),
+                        constraint=constraint,
                     )
                 )
             else:
@@ -133,26 +244,30 @@ def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
         except ModelError as exc:
             msg = str(exc).removeprefix(f"parameter {pname!r}: ")
             raise ModelError(f"{where}: {msg}") from None
-    derived_tab = _table(data, "derived", source, required=False)
-    out_units = data.get("output_units", {})
-    for key in data:
-        if key not in {"model", "variables", "dynamics", "outputs", "parameters", "derived", "output_units"}:
-            raise ModelError(f"{source}: unknown table [{key}]")
-    for key in model:
-        if key not in {"name", "states", "inputs", "description", "reference"}:
-            raise ModelError(f"{source}: [model] unknown key {key!r}")
+
+    exprs = {
+        tab_name: {k: _Located(_text(v, at(tab_name, k)), at(tab_name, k)) for k, v in tab.items()}
+        for tab_name, tab in (("dynamics", dynamics), ("outputs", outputs), ("derived", derived_tab))
+    }
+    total = sum(len(e) for tab in exprs.values() for e in tab.values())
+    if total > MAX_MODEL_EXPRESSION_TEXT:
+        raise ModelError(
+            f"{source}: the expressions have {total:,} characters together, more than the limit of "
+            f"{MAX_MODEL_EXPRESSION_TEXT:,}"
+        )
     return Model.build(
-        name,
+        model_name,
         states=[variable(n) for n in states],
         inputs=[variable(n) for n in inputs],
-        dynamics={k: _Located(_text(v, at("dynamics", k)), at("dynamics", k)) for k, v in dynamics.items()},
-        outputs={k: _Located(_text(v, at("outputs", k)), at("outputs", k)) for k, v in outputs.items()},
+        dynamics=exprs["dynamics"],
+        outputs=exprs["outputs"],
         parameters=params,
-        derived={k: _Located(_text(v, at("derived", k)), at("derived", k)) for k, v in derived_tab.items()},
-        description=str(model.get("description", "")),
-        reference=str(model.get("reference", "")),
-        output_units={str(k): str(v) for k, v in out_units.items()},
+        derived=exprs["derived"],
+        description=description,
+        reference=reference,
+        output_units=units,
         source=source,
+        flux=_table(data, "flux", source, required=False) if "flux" in data else None,
     )
 
 
@@ -193,6 +308,17 @@ def model_to_toml(model: Model) -> str:
             lines.append(f"nominal = {v.nominal!r}")
             if v.angle:
                 lines.append("angle = true")
+    if model.flux is not None:
+        tab = model.flux.to_table()
+        lines += ["", "[flux]"]
+        for k, val in tab.items():
+            if isinstance(val, list):
+                lines.append(f"{k} = [" + ", ".join(_q(x) for x in val) + "]")
+            elif isinstance(val, str):
+                lines.append(f"{k} = {_q(val)}")
+        for k, val in tab.items():
+            if isinstance(val, dict):
+                lines += ["", f"[flux.{k}]"] + [f"{n} = {_q(e)}" for n, e in val.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -224,24 +350,41 @@ def _table(data: dict[str, Any], key: str, source: str, required: bool = True) -
     return tab
 
 
-def _names(model: dict[str, Any], key: str, source: str, required: bool) -> list[str]:
+def _names(model: dict[str, Any], key: str, source: str, required: bool) -> list[object]:
     if key not in model:
         if required:
             raise ModelError(f"{source}: [model] needs {key!r}")
         return []
     val = model[key]
-    if not isinstance(val, list) or not all(isinstance(v, str) for v in val):
-        raise ModelError(f"{source}: [model] {key} must be a list of names")
+    if not isinstance(val, list):
+        raise ModelError(f"{source}: [model] {key} must be a list of names, got {type(val).__name__}")
     return list(val)
+
+
+def _key(key: object) -> str:
+    """A TOML key for a message: a plain key as it is, anything else as a shortened repr."""
+    if isinstance(key, str) and re.fullmatch(r"[A-Za-z0-9_\-]{1,64}", key):
+        return key
+    return _shown(key)
+
+
+def _shown(value: object) -> str:
+    """A value for a message: a shortened repr (control characters escaped)."""
+    shown = repr(value)
+    return shown if len(shown) <= 80 else shown[:77] + "..."
 
 
 def _text(v: object, where: str) -> str:
     if isinstance(v, bool):
         raise ModelError(f"{where}: expected an expression, got {v!r}")
-    if isinstance(v, (int, float)):
+    if isinstance(v, int):
+        if v.bit_length() > 4 * MAX_LITERAL_DIGITS:
+            raise ModelError(f"{where}: the integer has more than {MAX_LITERAL_DIGITS} digits")
+        return str(v)
+    if isinstance(v, float):
         return repr(v)
     if not isinstance(v, str):
-        raise ModelError(f"{where}: expected an expression as a string, got {type(v).__name__}")
+        raise ModelError(f"{where}: expected an expression as a string, got {type(v).__name__} {_shown(v)}")
     return v
 
 

@@ -69,7 +69,8 @@ def check_identifier(name: object, where: str, *, reserved: Iterable[str] = ()) 
         raise DriveObsError(f"{where}: name {_shown(name)} is longer than {MAX_NAME_LENGTH} characters")
     if not _IDENTIFIER.match(name):
         raise DriveObsError(
-            f"{where}: name {_shown(name)} is not an ASCII identifier (letters, digits and _, not starting with a digit)"
+            f"{where}: name {_shown(name)} is not an ASCII identifier "
+            "(letters, digits and _, not starting with a digit)"
         )
     if keyword.iskeyword(name) or keyword.issoftkeyword(name):
         raise DriveObsError(f"{where}: name {name!r} is a Python keyword")
