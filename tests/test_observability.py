@@ -211,3 +211,76 @@ def test_rational_and_modular_arithmetic_agree(name: str) -> None:
         b = generic_rank(m, constant_inputs=constant)
         assert a.profile == b.profile and a.method == "exact rational" and b.method == "exact mod P"
         assert a.error_probability < 1e-6
+
+
+def test_jets_of_tanh_atan2_abs_equal_the_symbolic_lie_derivatives() -> None:
+    """Every function the engine accepts is evaluated by the jets as sympy differentiates it."""
+    x1, x2, x3 = sp.symbols("x1 x2 x3", real=True)
+    m = Model.build(
+        "functions",
+        states=["x1", "x2", "x3"],
+        dynamics={
+            "x1": sp.tanh(x2) + sp.atan2(x3, x1),
+            "x2": sp.Abs(x1 - x3) * x2 + sp.exp(2 * x3) + sp.tan(x1),
+            "x3": x1 * sp.atan(x2) - sp.exp(-x1) + sp.log(1 + x2**2),
+        },
+        outputs={"y": x1 + sp.Abs(x2)},
+        parameters=[],
+    )
+    K = 3
+    x = np.array([0.7, -1.3, 0.4])
+    jets = taylor_jets(program_for(m), x, np.zeros((0, K + 1)), np.zeros(0), K)
+    sub = dict(zip(m.x, x))
+    for k, L in enumerate(lie_derivatives(m, K)):
+        sym = np.array(L.jacobian(m.x).xreplace(sub).evalf(), dtype=float)
+        val = np.array(L.xreplace(sub).evalf(), dtype=float).ravel()
+        np.testing.assert_allclose(jets.gradients[k], sym, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(jets.values[k], val, rtol=1e-10, atol=1e-12)
+    assert program_for(m).exact and generic_rank(m).rank == 3
+
+
+def test_canonical_form_makes_identities_visible() -> None:
+    from driveobs.observability.canonical import canonical
+
+    x, p, k = sp.symbols("x p k", real=True)
+    assert canonical(-k * x + sp.exp(x + p) - sp.exp(x) * sp.exp(p)) == -k * x
+    assert canonical(sp.sin(x + p) - sp.sin(x) * sp.cos(p) - sp.cos(x) * sp.sin(p)) == 0
+    assert canonical(x * (sp.log(x * p) - sp.log(x) - sp.log(p))) == 0
+    t = canonical(sp.tanh(x))
+    assert not t.has(sp.tanh) and sp.simplify(t - sp.tanh(x).rewrite(sp.exp)) == 0
+
+
+def test_kernel_names_the_symmetry_of_two_parallel_integrators() -> None:
+    from driveobs.observability.rank import generic_kernel
+
+    m = Model.build(
+        "parallel",
+        states=["x1", "x2", "a"],
+        dynamics={"x1": "-a*x1", "x2": "-a*x2", "a": "0"},
+        outputs={"y": "x1 + x2"},
+        parameters=[],
+    )
+    ker = generic_kernel(m, generic_rank(m))
+    # the kernel is d/dx1 - d/dx2: a translation of x1 against x2 (constant direction)
+    assert ker.dimension == 1 and ker.unobservable == ("x1", "x2") and ker.basis == (("x1", "x2"),)
+    assert ker.symmetries == ("translation x1 -> x1 + (-1)*t, x2 -> x2 + (1)*t",) or ker.symmetries == (
+        "translation x1 -> x1 + (1)*t, x2 -> x2 + (-1)*t",
+    )
+
+
+def test_models_outside_the_exact_arithmetic_get_a_high_precision_rank_and_kernel() -> None:
+    """sqrt is not a function of the exact engine: the rank and the kernel come from 100-digit floating
+    point; x2' = 0, y' = -k y + p sqrt(x2): the scaling x2 -> lambda^2 x2, p -> p/lambda is invisible."""
+    from driveobs.observability.rank import generic_kernel
+
+    m = Model.build(
+        "sqrt",
+        states=["x1", "x2"],
+        dynamics={"x1": "-k*x1 + p*sqrt(x2)", "x2": "0"},
+        outputs={"y": "x1"},
+        parameters=[Parameter("p", 1.3), Parameter("k", 0.5)],
+    ).augment_parameters()
+    g = generic_rank(m)
+    assert g.method.startswith("float, 100 digits") and "sqrt" in g.method and g.rank == 3
+    ker = generic_kernel(m, g)
+    assert ker.method.startswith("float") and ker.unobservable == ("x2", "p")

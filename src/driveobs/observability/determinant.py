@@ -22,7 +22,7 @@ from .matrix import ObservabilityMatrix
 # ------------------------------------------------------------------------------------- trig handling
 @dataclass(frozen=True)
 class _Circle:
-    angle: sp.Symbol
+    angle: sp.Expr
     c: sp.Symbol
     s: sp.Symbol
 
@@ -36,6 +36,22 @@ def angle_circles(model: Model) -> list[_Circle]:
     ]
 
 
+def trig_circles(model: Model, exprs: list[sp.Expr]) -> list[_Circle]:
+    """The angle states' circles and one more ``(arg, c, s)`` per other argument of ``sin``/``cos`` in
+    ``exprs`` (after ``expand_trig``): every such pair is reduced modulo ``c^2 + s^2 = 1``."""
+    circles = angle_circles(model)
+    known = {cc.angle for cc in circles}
+    args: list[sp.Expr] = []
+    for e in exprs:
+        for f in sp.expand_trig(e).atoms(sp.sin, sp.cos):
+            a = f.args[0]
+            if a not in known and a not in args:
+                args.append(a)
+    for i, a in enumerate(sorted(args, key=sp.default_sort_key)):
+        circles.append(_Circle(a, sp.Symbol(f"__c{i}", real=True), sp.Symbol(f"__s{i}", real=True)))
+    return circles
+
+
 def to_poly_trig(expr: sp.Expr, circles: list[_Circle]) -> sp.Expr:
     """``expr`` with ``cos``/``sin`` of the angle states as polynomial symbols (after ``expand_trig``)."""
     if not circles:
@@ -47,7 +63,7 @@ def to_poly_trig(expr: sp.Expr, circles: list[_Circle]) -> sp.Expr:
         sub[sp.sin(cc.angle)] = cc.s
     e = e.xreplace(sub)
     for cc in circles:
-        if e.has(cc.angle):
+        if cc.angle.is_Symbol and e.has(cc.angle) and cc.c.name.startswith("__c_"):
             raise AnalysisError(f"{cc.angle} appears outside sin/cos; cannot reduce the trigonometric form")
     return e
 
@@ -77,7 +93,7 @@ def _det_poly(obs: ObservabilityMatrix) -> tuple[sp.Expr, list[_Circle]]:
     M = obs.matrix
     if M.rows != M.cols:
         raise AnalysisError(f"the selected matrix is {M.rows}x{M.cols}, not square: no determinant")
-    circles = angle_circles(obs.model)
+    circles = trig_circles(obs.model, list(M))
     Mp = M.applyfunc(lambda e: to_poly_trig(e, circles))
     dM = DomainMatrix.from_Matrix(Mp).to_field()
     return dM.domain.to_sympy(dM.det()), circles
@@ -151,28 +167,49 @@ _CIRCLE_POINTS = (
 )
 
 
+def _measured(model: Model, state: str) -> sp.Symbol:
+    """The derivative symbol ``d<output>`` of the output that measures ``state`` directly."""
+    for o in model.outputs:
+        if o.expr == model.sym(state):
+            return make_symbol(output_derivative_name(o.name), "real")
+    raise AnalysisError(f"model {model.name!r}: the rotor frame needs the state {state!r} measured as an output")
+
+
 def _park_poly(expr: sp.Expr, model: Model, circles: list[_Circle]) -> sp.Expr:
-    needed = {"i_sa", "i_sb", "theta", "omega"}
-    if not needed <= set(model.state_names):
-        raise AnalysisError(f"model {model.name!r}: the rotor frame needs states {sorted(needed)}")
-    omega = model.sym("omega")
-    cc = next(c for c in circles if c.angle == model.sym("theta"))
-    d = dq_symbols("i_f" in model.state_names)
+    """Substitute the paper's Park rotation, with the roles the model declares (:mod:`driveobs.flux`)."""
+    from ..flux import SynchronousFlux
+
+    roles = model.flux
+    if not isinstance(roles, SynchronousFlux):
+        raise AnalysisError(
+            f"model {model.name!r}: the rotor frame needs the machine's roles (a [flux] table of kind "
+            "'synchronous': stator currents, angle, speed)"
+        )
+    omega = model.sym(roles.speed)
+    cc = next((c for c in circles if c.angle == model.sym(roles.angle)), None)
+    if cc is None:
+        raise AnalysisError(
+            f"model {model.name!r}: the rotor frame needs the state {roles.angle!r} declared as an angle "
+            f"([variables.{roles.angle}] angle = true)"
+        )
+    rotor = [name for name, _ in roles.rotor]
+    d = dq_symbols(bool(rotor))
     R = sp.Matrix([[cc.c, -cc.s], [cc.s, cc.c]])
     J2 = sp.Matrix([[0, -1], [1, 0]])
     idq = sp.Matrix([d["i_sd"], d["i_sq"]])
     didq = sp.Matrix([d["di_sd"], d["di_sq"]])
     iab = R * idq
     diab = R * didq + omega * R * J2 * idq
-    sub = {
-        model.sym("i_sa"): iab[0],
-        model.sym("i_sb"): iab[1],
-        make_symbol("di_sa", "real"): diab[0],
-        make_symbol("di_sb", "real"): diab[1],
+    a, b = roles.stator
+    sub: dict[sp.Expr, sp.Expr] = {
+        model.sym(a): iab[0],
+        model.sym(b): iab[1],
+        _measured(model, a): diab[0],
+        _measured(model, b): diab[1],
     }
-    if "i_f" in model.state_names:
-        sub[model.sym("i_f")] = d["i_f"]
-        sub[make_symbol("di_f", "real")] = d["di_f"]
+    for name in rotor:  # rotor circuits are in the rotor frame already
+        sub[model.sym(name)] = make_symbol(name, "real")
+        sub[_measured(model, name)] = make_symbol(f"d{name}", "real")
     return expr.xreplace(sub)
 
 
@@ -226,6 +263,10 @@ def rotor_frame_determinant(obs: ObservabilityMatrix) -> sp.Expr:
     ``cos``/``sin`` form; the result is read at ``theta = 0`` and checked exactly at other angles.
     """
     det, circles = _det_poly(obs)
+    extra = [cc for cc in circles if not cc.c.name.startswith("__c_")]
+    if extra:  # sin/cos of other arguments than the angle states: back to functions
+        det = _from_poly_trig(det, extra)
+        circles = [cc for cc in circles if cc.c.name.startswith("__c_")]
     e = det.xreplace(_input_solution(obs.model, circles)) if obs.model.u.rows else det
     return _theta_free(_park_poly(e, obs.model, circles), circles)
 
@@ -269,13 +310,19 @@ def _sign_definite(f: sp.Expr, model: Model) -> bool:
 
 
 def _as_condition(f: sp.Expr, solve_for: list[sp.Symbol]) -> str:
+    """``f = 0`` solved for the first symbol it is linear in (when the solution is finite)."""
     if f.is_Symbol:
         return f"{f} = 0"
     for s in solve_for:
-        if f.has(s) and sp.degree(f, s) == 1:
-            sol = sp.solve(f, s)
-            if len(sol) == 1:
-                return f"{s} = {sp.sstr(sp.factor(sol[0]))}"
+        if not f.has(s) or not f.is_polynomial(s) or sp.degree(f, s) != 1:
+            continue
+        a = f.coeff(s, 1)
+        if a.has(s) or a.is_zero:
+            continue
+        sol = sp.factor(-(f - a * s).expand() / a)
+        if sol.has(sp.zoo, sp.nan, sp.oo, -sp.oo) or sol.has(s):
+            continue
+        return f"{s} = {sp.sstr(sol)}"
     return f"{sp.sstr(f)} = 0"
 
 
@@ -290,17 +337,17 @@ def singular_set(det: sp.Expr, model: Model) -> SingularSet:
     pfacs: list[tuple[sp.Expr, int]] = []
     nonvanishing: list[tuple[sp.Expr, int]] = []
     for f, k in facs:
-        if f.free_symbols - params:
+        if isinstance(f, sp.exp):  # exp never vanishes
+            nonvanishing.append((f, k))
+        elif f.free_symbols - params:
             vanishing.append((f, k))
         elif _sign_definite(f, model):
             nonvanishing.append((f, k))
         else:
             pfacs.append((f, k))
-    speeds = [
-        s
-        for s in (model.symbol_map.get("omega"), model.symbol_map.get("omega_e"), model.symbol_map.get("Omega"))
-        if s is not None
-    ]
+    # conditions read best solved for the speed, when the model declares which state it is
+    speed = getattr(model.flux, "speed", None)
+    speeds = [model.sym(speed)] if speed else []
     order = speeds + list(model.x) + list(model.u)
     conds = []
     for f, _k in vanishing:

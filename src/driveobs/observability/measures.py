@@ -71,10 +71,10 @@ __all__ = [
 ]
 
 # node kinds of the compiled interpreter
-_CONST, _STATE, _INPUT, _PARAM, _LIN, _MUL, _DIV, _SIN, _COS, _EXP, _LOG, _RPOW = range(12)
+_CONST, _STATE, _INPUT, _PARAM, _LIN, _MUL, _DIV, _SIN, _COS, _EXP, _LOG, _RPOW, _ATAN2 = range(13)
 _KIND_CODES = {
     "const": _CONST, "state": _STATE, "input": _INPUT, "param": _PARAM, "add": _LIN, "mul": _MUL,
-    "div": _DIV, "sin": _SIN, "cos": _COS, "exp": _EXP, "log": _LOG, "rpow": _RPOW,
+    "div": _DIV, "sin": _SIN, "cos": _COS, "exp": _EXP, "log": _LOG, "rpow": _RPOW, "atan2": _ATAN2,
 }  # fmt: skip
 # node classes: parameter constants, functions of time only (through the inputs), state-dependent
 _C_CONST, _C_TIME, _C_STATE = 0, 1, 2
@@ -86,8 +86,9 @@ class ProgramArrays:
 
     The rewriting folds every product and quotient by a parameter constant into a coefficient: a node is a
     linear combination ``sum_q c_q a_q`` (kind ``lin``, coefficients are constant nodes), a product or a
-    quotient of two non-constant nodes, a function of one node, or a constant/state/input/parameter. So the
-    Taylor arithmetic is spent only on the genuinely nonlinear operations.
+    quotient of two non-constant nodes, a function of one node, ``atan2`` of the three nodes ``(y, x,
+    x^2 + y^2)`` of the program (``atan(u)`` is ``atan2(u, 1)``), or a constant/state/input/parameter. So
+    the Taylor arithmetic is spent only on the genuinely nonlinear operations.
 
     Attributes
     ----------
@@ -200,6 +201,10 @@ def program_arrays(program: Program) -> ProgramArrays:
             cl = {"const": _C_CONST, "param": _C_CONST, "state": _C_STATE, "input": _C_TIME}[kd]
             rep.append((-1, rw.emit(code, ival=iv, fval=fv, cls=cl)))
             continue
+        if kd == "abs":  # |a| = (a a)^(1/2), the interpreter's real power
+            arg = materialise(a[0])
+            rep.append((-1, rw.emit(_RPOW, (rw.emit(_MUL, (arg, arg)),), fval=0.5)))
+            continue
         classes = [rw.cls[rep[j][1]] for j in a]
         if kd == "cos":
             rep.append((-1, partner[i]))
@@ -238,6 +243,8 @@ def program_arrays(program: Program) -> ProgramArrays:
             rw.ival[s_id], rw.ival[c_id] = c_id, s_id
             partner[int(node.value)] = c_id
             rep.append((-1, s_id))
+        elif kd == "atan2":  # arguments (y, x, x^2 + y^2), as the Taylor engine compiles atan2 and atan
+            rep.append((-1, rw.emit(_ATAN2, tuple(materialise(j) for j in a))))
         else:  # exp, log, rpow
             arg = materialise(a[0])
             rep.append((-1, rw.emit(_KIND_CODES[kd], (arg,), fval=float(node.value) if kd == "rpow" else 0.0)))
@@ -326,6 +333,8 @@ def _eval_constants(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArr
             v = math.exp(cv[a0])
         elif kd == _LOG:
             v = math.log(cv[a0])
+        elif kd == _ATAN2:
+            v = math.atan2(cv[a0], cv[args[aptr[i] + 1]])
         else:  # _RPOW
             v = cv[a0] ** fval[i]
         cv[i] = v
@@ -342,6 +351,27 @@ def _bconv(T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, j0: int, j
             out[g, b] = 0.0
     for j in range(j0, j1 + 1):
         w = float(j) if weighted else 1.0
+        for b in range(B):
+            out[0, b] += w * T[sa, j, 0, b] * T[sb, k - j, 0, b]
+        if Gi > 1:
+            if cb == _C_STATE:
+                for g in range(1, Gi):
+                    for b in range(B):
+                        out[g, b] += w * T[sa, j, 0, b] * T[sb, k - j, g, b]
+            if ca == _C_STATE:
+                for g in range(1, Gi):
+                    for b in range(B):
+                        out[g, b] += w * T[sa, j, g, b] * T[sb, k - j, 0, b]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _bconv_add(T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, sign: float, Gi: int,
+               out: FloatArray) -> None:  # pragma: no cover - compiled
+    """``out[g, :] += sign sum_{j=1..k} j (T[sa, j] (x) T[sb, k-j])[g, :]`` in dual numbers, lane by lane
+    (:func:`_bconv` weighted, accumulated; both nodes non-constant)."""
+    B = T.shape[3]
+    for j in range(1, k + 1):
+        w = sign * j
         for b in range(B):
             out[0, b] += w * T[sa, j, 0, b] * T[sb, k - j, 0, b]
         if Gi > 1:
@@ -542,6 +572,85 @@ def _jets_block(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArray, 
                     for g in range(1, Gi):
                         for b in range(B):
                             T[si, k, g, b] = (tmp[g, b] - T[si, k, 0, b] * T[sa, 0, g, b]) / T[sa, 0, 0, b]
+            elif kd == _ATAN2:
+                # w = atan2(y, x), r = x^2 + y^2: r w' = x y' - y x', whose coefficient of t^(k-1) gives
+                # k r_0 w_k = sum_{j=1..k} j (y_j x_{k-j} - x_j y_{k-j}) - sum_{j=1..k-1} j w_j r_{k-j}
+                # (a constant x or y: only its order 0, ``cv``; x and y are never both constant here)
+                yn = args[aptr[i]]
+                xn = args[aptr[i] + 1]
+                rn_ = args[aptr[i] + 2]
+                cy = cls[yn]
+                cx = cls[xn]
+                sy = slot[yn]
+                sx = slot[xn]
+                sr = slot[rn_]
+                if k == 0:
+                    for g in range(1, Gi):
+                        for b in range(B):
+                            tmp[g, b] = 0.0
+                    if cx == _C_CONST:
+                        x0 = cv[xn]
+                        for b in range(B):
+                            T[si, 0, 0, b] = math.atan2(T[sy, 0, 0, b], x0)
+                        for g in range(1, Gi):
+                            for b in range(B):
+                                tmp[g, b] = x0 * T[sy, 0, g, b]
+                    elif cy == _C_CONST:
+                        y0 = cv[yn]
+                        for b in range(B):
+                            T[si, 0, 0, b] = math.atan2(y0, T[sx, 0, 0, b])
+                        for g in range(1, Gi):
+                            for b in range(B):
+                                tmp[g, b] = -y0 * T[sx, 0, g, b]
+                    else:
+                        for b in range(B):
+                            T[si, 0, 0, b] = math.atan2(T[sy, 0, 0, b], T[sx, 0, 0, b])
+                        if cy == _C_STATE:
+                            for g in range(1, Gi):
+                                for b in range(B):
+                                    tmp[g, b] += T[sx, 0, 0, b] * T[sy, 0, g, b]
+                        if cx == _C_STATE:
+                            for g in range(1, Gi):
+                                for b in range(B):
+                                    tmp[g, b] -= T[sy, 0, 0, b] * T[sx, 0, g, b]
+                    for g in range(1, Gi):
+                        for b in range(B):
+                            T[si, 0, g, b] = tmp[g, b] / T[sr, 0, 0, b]
+                else:
+                    if k > 1:
+                        _bconv(T, si, c, sr, cls[rn_], k, 1, k - 1, True, Gi, tmp)
+                        for g in range(Gi):
+                            for b in range(B):
+                                tmp[g, b] = -tmp[g, b]
+                    else:
+                        for g in range(Gi):
+                            for b in range(B):
+                                tmp[g, b] = 0.0
+                    if cx == _C_CONST:  # sum_j j y_j x_{k-j} = k x_0 y_k, and x_j = 0 for j >= 1
+                        wx = k * cv[xn]
+                        for b in range(B):
+                            tmp[0, b] += wx * T[sy, k, 0, b]
+                        if cy == _C_STATE:
+                            for g in range(1, Gi):
+                                for b in range(B):
+                                    tmp[g, b] += wx * T[sy, k, g, b]
+                    elif cy == _C_CONST:
+                        wy = k * cv[yn]
+                        for b in range(B):
+                            tmp[0, b] -= wy * T[sx, k, 0, b]
+                        if cx == _C_STATE:
+                            for g in range(1, Gi):
+                                for b in range(B):
+                                    tmp[g, b] -= wy * T[sx, k, g, b]
+                    else:
+                        _bconv_add(T, sy, cy, sx, cx, k, 1.0, Gi, tmp)
+                        _bconv_add(T, sx, cx, sy, cy, k, -1.0, Gi, tmp)
+                    for b in range(B):
+                        den = T[sr, 0, 0, b] * k
+                        v = tmp[0, b] / den
+                        T[si, k, 0, b] = v
+                        for g in range(1, Gi):
+                            T[si, k, g, b] = (tmp[g, b] - v * k * T[sr, 0, g, b]) / den
             else:  # _RPOW: y = a^q, k a_0 y_k = sum_{j=1..k} (q j - (k - j)) a_j y_{k-j}
                 a = args[aptr[i]]
                 sa = slot[a]

@@ -16,7 +16,16 @@ Two arithmetics:
   by drawing their value at ``t = 0`` at random together with the argument (``sin`` and ``cos`` on the
   unit circle, as a rational point ``((1-s^2)/(1+s^2), 2s/(1+s^2))``): ``theta`` and
   ``(cos theta, sin theta)`` are algebraically independent functions, so a minor that vanishes at such
-  points for all draws vanishes identically.
+  points for all draws vanishes identically. Identities between the functions (``exp(a + b) = exp(a)
+  exp(b)``, angle additions, ``log(a b)``) are made visible first by the canonical form of
+  :mod:`driveobs.observability.canonical`; ``exp(k a)`` with an integer ``k`` is ``exp(a)^k``;
+* ``"mp"``: mpmath floating point at the caller's working precision, every function evaluated at the real
+  point (the cross-check of the exact rank, and the rank of programs the exact arithmetic cannot run).
+
+Functions: ``sin``, ``cos``, ``tan`` (as ``sin/cos``), ``exp``, ``log``, ``tanh`` (through ``exp``), integer
+powers, ``atan`` and ``atan2`` (node ``atan2``: value ``atan2(y, x)``, derivative ``(x y' - y x')/(x^2 + y^2)``),
+``abs`` (node ``abs``: ``sign(a) a``, not differentiable where ``a = 0``; the exact fields draw the sign at
+random, the region of the point), non-integer powers and irrational constants (floating point only).
 """
 
 from __future__ import annotations
@@ -40,7 +49,7 @@ P = 2_147_483_647
 
 @dataclass(frozen=True)
 class Node:
-    kind: str  # const state input param add mul div sin cos exp log rpow
+    kind: str  # const state input param add mul div sin cos exp log rpow abs atan2
     args: tuple[int, ...] = ()
     value: Any = None  # const: sympy Rational/number; state/input/param: index; rpow: exponent; sin/cos: partner
 
@@ -114,9 +123,10 @@ def _compile(
         return acc
 
     def check_related(kind: str, arg: sp.Expr) -> None:
+        c1, m1 = sp.sympify(arg).as_coeff_Mul()
         for other in related[kind]:
-            ratio = sp.simplify(arg / other)
-            if ratio.is_Rational and ratio not in (1, -1):
+            c2, m2 = sp.sympify(other).as_coeff_Mul()
+            if m1 == m2 and abs(c1) != abs(c2):
                 inexact(f"{kind} arguments {arg} and {other} are rationally related")
         related[kind].append(arg)
 
@@ -168,13 +178,32 @@ def _compile(
             c_id = add(Node("cos", (a,), s_id))
             memo[key_s], memo[key_c] = s_id, c_id
             return memo[e]
-        elif isinstance(e, sp.tan):
-            return build(sp.sin(e.args[0]) / sp.cos(e.args[0]))
         elif isinstance(e, sp.exp):
-            check_related("exp", e.args[0])
-            out = add(Node("exp", (build(e.args[0]),)))
+            c, rest = sp.sympify(e.args[0]).as_coeff_Mul()
+            if c.is_Integer and abs(int(c)) > 1 and not rest.is_Number:
+                # exp(k a) = exp(a)^k: one atom per monomial, so that exp(2x) and exp(x) stay related
+                out = power(build(sp.exp(rest)), abs(int(c)))
+                if c < 0:
+                    out = add(Node("div", (const(sp.Integer(1)), out)))
+            elif c == -1 and not rest.is_Number:
+                out = add(Node("div", (const(sp.Integer(1)), build(sp.exp(rest)))))
+            else:
+                check_related("exp", e.args[0])
+                out = add(Node("exp", (build(e.args[0]),)))
         elif isinstance(e, sp.log):
             out = add(Node("log", (build(e.args[0]),)))
+        elif isinstance(e, sp.Abs):
+            # |a| = sign(a) a: locally a constant multiple of a away from a = 0
+            out = add(Node("abs", (build(e.args[0]),)))
+        elif isinstance(e, (sp.atan2, sp.atan)):
+            yy, xx = (e.args[0], sp.Integer(1)) if isinstance(e, sp.atan) else e.args
+            yi, xi = build(yy), build(xx)
+            r = add(Node("add", (add(Node("mul", (xi, xi))), add(Node("mul", (yi, yi))))))
+            out = add(Node("atan2", (yi, xi, r)))
+        elif isinstance(e, (sp.tanh, sp.tan)) or (e.is_Pow and e.base is sp.E):
+            from .canonical import canonical
+
+            return build(canonical(e))
         else:
             raise AnalysisError(f"the Taylor engine cannot evaluate {type(e).__name__} (in {e})")
         memo[e] = out
@@ -188,7 +217,9 @@ def _compile(
 @lru_cache(maxsize=64)
 def program_for(model: Model, free_parameters: tuple[str, ...] = ()) -> Program:
     """Compile ``model`` (derived quantities expanded); parameters are program inputs."""
-    base = model.expand_derived()
+    from .canonical import canonical_model
+
+    base = canonical_model(model.expand_derived())
     params = [p.symbol for p in base.parameters]
     return _compile(list(base.f), list(base.h), list(base.x), list(base.u), params)
 
@@ -233,6 +264,13 @@ class Field(ABC):
 
     def log_value(self, a0: Any) -> Any:
         return self.random()
+
+    def atan2_value(self, y0: Any, x0: Any) -> Any:
+        return self.random()
+
+    def sign_value(self, a0: Any) -> Any:
+        """``sign(a)`` at t = 0 (exact fields: a random sign, the region of the point)."""
+        return self.number(1 if self.rng.integers(0, 2) else -1)
 
     # dual rows
     def red(self, a: np.ndarray) -> np.ndarray:
@@ -282,7 +320,13 @@ class FloatField(Field):
         return math.exp(a0)
 
     def log_value(self, a0: Any) -> float:
-        return math.log(a0)
+        return math.log(a0) if a0 > 0 else math.nan
+
+    def atan2_value(self, y0: Any, x0: Any) -> float:
+        return math.atan2(y0, x0)
+
+    def sign_value(self, a0: Any) -> float:
+        return math.nan if a0 == 0 else math.copysign(1.0, a0)
 
 
 class ModPField(Field):
@@ -357,7 +401,69 @@ class RationalField(Field):
         return 2 * t / (1 + t * t), (1 - t * t) / (1 + t * t)
 
 
-FIELDS: dict[str, type[Field]] = {"float": FloatField, "modp": ModPField, "rational": RationalField}
+class MpField(Field):
+    """High-precision floating point (mpmath ``mpf`` in object arrays, at the working precision of the
+    caller's ``mpmath.workdps``): every function is evaluated at the real point itself, so that identities
+    between functions hold to the working precision (the cross-check of the exact rank)."""
+
+    name = "float (mpmath)"
+    dtype = object
+
+    def number(self, v: Any) -> Any:
+        import mpmath
+
+        if isinstance(v, mpmath.mpf):
+            return v
+        if isinstance(v, (bool, int, np.integer)):
+            return mpmath.mpf(int(v))
+        if isinstance(v, (float, np.floating)):
+            return mpmath.mpf(float(v))
+        if isinstance(v, Fraction):
+            return mpmath.mpf(v.numerator) / v.denominator
+        r = sp.sympify(v)
+        if r.is_Rational:
+            return mpmath.mpf(int(r.p)) / int(r.q)
+        return mpmath.mpf(str(sp.N(r, mpmath.mp.dps + 10)))
+
+    def inv_int(self, k: int) -> Any:
+        import mpmath
+
+        return mpmath.mpf(1) / k
+
+    def random(self) -> Any:
+        return self.number(float(self.rng.uniform(0.5, 1.5)))
+
+    def sin_cos(self, a0: Any) -> tuple[Any, Any]:
+        import mpmath
+
+        return mpmath.sin(a0), mpmath.cos(a0)
+
+    def exp_value(self, a0: Any) -> Any:
+        import mpmath
+
+        if abs(a0) > 1e6:
+            raise ValueError(f"exp of a number beyond 1e6 in magnitude ({mpmath.nstr(a0, 3)})")
+        return mpmath.exp(a0)
+
+    def log_value(self, a0: Any) -> Any:
+        import mpmath
+
+        if a0 <= 0:
+            raise ValueError("log of a number <= 0")
+        return mpmath.log(a0)
+
+    def atan2_value(self, y0: Any, x0: Any) -> Any:
+        import mpmath
+
+        return mpmath.atan2(y0, x0)
+
+    def sign_value(self, a0: Any) -> Any:
+        if a0 == 0:
+            raise ValueError("abs of 0 is not differentiable")
+        return self.number(1 if a0 > 0 else -1)
+
+
+FIELDS: dict[str, type[Field]] = {"float": FloatField, "modp": ModPField, "rational": RationalField, "mp": MpField}
 
 
 @dataclass(frozen=True)
@@ -449,6 +555,7 @@ def taylor_jets(
     w = np.array([F.number(k) for k in range(K + 1)], dtype=dt)
     values_p = [F.number(v) for v in pa]
 
+    aux: dict[int, Any] = {}  # per-node state: sign of abs, derivative series of atan2
     for k in range(K + 1):
         for idx, node in enumerate(nodes):
             row = S[idx]
@@ -515,6 +622,30 @@ def taylor_jets(
                         Lw = F.weighted(row[1:k], w[1:k])
                         r = F.red(r - F.red(F.conv(Lw, A[k - 1 : 0 : -1]) * F.inv_int(k)))
                     row[k] = F.div(r, A[0])
+            elif kind == "abs":
+                A = S[node.args[0]]
+                if k == 0:
+                    aux[idx] = F.sign_value(A[0, 0])
+                row[k] = F.red(A[k] * aux[idx])
+            elif kind == "atan2":
+                Y, Xn, R = (S[a] for a in node.args)
+                if k == 0:
+                    num = np.empty(G, dtype=dt)
+                    num[0] = F.number(0)
+                    num[1:] = F.red(Xn[0, 0] * Y[0, 1:] - Y[0, 0] * Xn[0, 1:])
+                    row[0, 0] = F.atan2_value(Y[0, 0], Xn[0, 0])
+                    row[0, 1:] = F.div(num, R[0])[1:]
+                    aux[idx] = np.zeros((K + 1, G), dtype=dt) if dt is not object else _object_zeros(F, K + 1, G)
+                else:
+                    # a' = q = (x y' - y x') / (x^2 + y^2); a_k = q_{k-1} / k
+                    Q = aux[idx]
+                    Yw = F.weighted(Y[1 : k + 1], w[1 : k + 1])
+                    Xw = F.weighted(Xn[1 : k + 1], w[1 : k + 1])
+                    wk = F.red(F.conv(Xn[k - 1 :: -1][:k], Yw) - F.conv(Y[k - 1 :: -1][:k], Xw))
+                    if k > 1:
+                        wk = F.red(wk - F.conv(R[1:k], Q[k - 2 :: -1][: k - 1]))
+                    Q[k - 1] = F.div(wk, R[0])
+                    row[k] = F.red(Q[k - 1] * F.inv_int(k))
             elif kind == "rpow":  # float only (the compiler marks such programs inexact)
                 A = S[node.args[0]]
                 rr = float(node.value)
@@ -542,6 +673,12 @@ def taylor_jets(
             values[k, o] = row[0]
             grads[k, o] = row[1:]
     return Jets(values, grads)
+
+
+def _object_zeros(F: Field, rows: int, cols: int) -> np.ndarray:
+    out = np.empty((rows, cols), dtype=object)
+    out[...] = F.number(0)
+    return out
 
 
 def rank_profile(rows: np.ndarray, field: str = "modp") -> list[int]:
