@@ -67,8 +67,12 @@ def test_im_indicator_vanishes_on_the_unobservability_line() -> None:
         np.testing.assert_allclose(off["indicator"], dw, rtol=1e-9)  # the indicator is omega_e - omega_e,line
         assert np.all(off["sigma_min"] / off["sigma_max"] > 1e-6)
         assert np.all(off["rank"] == 6)
-    # the line's slope is -R_r / (p psi^2) with the appendix values
-    assert line.omega_e(1.0, psi, model.parameter_values) == pytest.approx(-1.5e-3 / (4 * psi**2))
+    # the line's slope is -R_r / (c p psi^2) with the appendix values: c = 3/2 for the physical torque of "im"
+    # (the paper's -R_r / (p psi^2) with its convention, model im_paper)
+    assert line.omega_e(1.0, psi, model.parameter_values) == pytest.approx(-1.5e-3 / (1.5 * 4 * psi**2))
+    paper = get_machine("im", torque="paper")
+    slope_paper = unobservability_line(induction_conditions(paper)).omega_e(1.0, psi, paper.parameter_values)
+    assert slope_paper == pytest.approx(-1.5e-3 / (4 * psi**2))
 
 
 def test_im_map_grid_and_line(tmp_path: Path) -> None:

@@ -7,6 +7,8 @@ import sympy as sp
 
 from driveobs.machines import get_machine
 from driveobs.observability.conditions import observability_vector, wrsm_approximation_factor
+from driveobs.observability.determinant import dq_symbols, rotor_frame_determinant
+from driveobs.observability.matrix import observability_matrix
 from driveobs.paper import derive, reference
 from driveobs.paper.compare import compare, is_zero_numeric
 
@@ -78,3 +80,62 @@ def test_spmsm_unobservable_at_standstill_and_others_not() -> None:
     for mach in ("ipmsm", "syrm", "wrsm"):
         m = get_machine(mach)
         assert sp.simplify(derive.sm_delta(mach).subs(m.sym("omega"), 0)) != 0
+
+
+def test_erratum_wrsm_D_changes_sign_when_sigma_Delta_is_negative() -> None:
+    """Erratum 3 (docs/errata.md): D^WRSM = ((L_Delta i_sd + M_f i_f)^2 + sigma_Delta L_Delta^2 i_sq^2)/(sigma_d
+    L_d L_q) is not positive when 0 < L_Delta < M_f^2/L_f (sigma_Delta < 0, sigma_d > 0): the engine's own
+    coefficient of omega, on a WRSM with L_f = 0.2 H, is negative where Psi_Od = 0 and zero on a cone."""
+    m = get_machine("wrsm").with_parameters(L_f=0.2)
+    vals = m.numeric_substitution()
+    L_d, L_q, L_f, M_f = (vals[m.sym(n)] for n in ("L_d", "L_q", "L_f", "M_f"))
+    L_Delta = L_d - L_q
+    assert 0 < L_Delta < M_f**2 / L_f and M_f**2 < L_d * L_f  # sigma_Delta < 0 < sigma_d
+    delta = rotor_frame_determinant(observability_matrix(m, derive.WRSM_ROWS))
+    w = m.sym("omega")
+    D = sp.diff(delta, w).xreplace(vals)
+    d = dq_symbols(True)
+    # Psi_Od = 0: i_f = -L_Delta i_sd / M_f, with a q current
+    point = {d["i_sd"]: sp.Integer(10), d["i_sq"]: sp.Integer(10), d["i_f"]: -L_Delta * 10 / M_f}
+    assert sp.nsimplify(D.xreplace(point)) < 0
+    # and D = 0 where (L_Delta i_sd + M_f i_f)^2 = -sigma_Delta L_Delta^2 i_sq^2
+    sigma_Delta = 1 - M_f**2 / (L_Delta * L_f)
+    i_f0 = (sp.sqrt(-sigma_Delta) * L_Delta * 10 - L_Delta * 10) / M_f
+    assert sp.simplify(D.xreplace({**point, d["i_f"]: i_f0})) == 0
+    # with the appendix's L_f = 0.85 H, sigma_Delta > 0 and D > 0 at the same kind of point
+    ref = get_machine("wrsm")
+    rv = ref.numeric_substitution()
+    D_ref = sp.diff(derive.sm_delta("wrsm"), w).xreplace(rv)
+    ref_point = {**point, d["i_f"]: -(rv[ref.sym("L_d")] - rv[ref.sym("L_q")]) * 10 / rv[ref.sym("M_f")]}
+    assert sp.nsimplify(D_ref.xreplace(ref_point)) > 0
+
+
+def test_erratum_varying_currents_are_necessary_not_sufficient_at_standstill() -> None:
+    """Erratum 4 (docs/errata.md): "the WRSM can be observable at standstill if i_sd, i_sq, i_f are not
+    constant at the same time" (section 3.4) gives a necessary condition only. The engine's determinant at
+    omega = 0 vanishes with all three currents changing, proportionally (di/dt = lambda i: Psi_O keeps its
+    direction), and with only the d-axis currents changing at i_sq = 0; it vanishes for every WRSM, IPMSM and
+    SyRM at standstill along such trajectories."""
+    for name in ("wrsm", "ipmsm", "syrm"):
+        m = get_machine(name)
+        delta = derive.sm_delta(name).xreplace({m.sym("omega"): 0})
+        d = dq_symbols("i_f" in m.state_names)
+        currents = [d["i_sd"], d["i_sq"]] + ([d["i_f"]] if "i_f" in d else [])
+        rates = [d["di_sd"], d["di_sq"]] + ([d["di_f"]] if "i_f" in d else [])
+        vals = m.numeric_substitution()
+        i_now = [sp.Integer(-7), sp.Integer(0), sp.Integer(3)][: len(currents)]
+        # d-axis currents ramping, q current zero: no current is constant but i_sq
+        ramp = dict(zip(currents, i_now)) | dict(zip(rates, [sp.Integer(50), sp.Integer(0), sp.Integer(-20)]))
+        assert sp.simplify(delta.xreplace(vals).xreplace(ramp)) == 0, name
+        if name == "ipmsm":
+            continue  # the magnet flux is not scaled by the currents: Psi_O turns when i_sq ramps
+        # every current changing in proportion: di/dt = 2 i, none constant
+        i_pt = [sp.Integer(-7), sp.Integer(4), sp.Integer(3)][: len(currents)]
+        prop = dict(zip(currents, i_pt)) | dict(zip(rates, [2 * i for i in i_pt]))
+        assert all(v != 0 for v in prop.values())
+        assert sp.simplify(delta.xreplace(vals).xreplace(prop)) == 0, name
+    # whereas the same currents turning Psi_O (di_sq != 0 with Psi_Od != 0) make it nonzero
+    m = get_machine("wrsm")
+    d = dq_symbols(True)
+    turn = {d["i_sd"]: -7, d["i_sq"]: 4, d["i_f"]: 3, d["di_sd"]: 0, d["di_sq"]: 30, d["di_f"]: 0, m.sym("omega"): 0}
+    assert sp.nsimplify(derive.sm_delta("wrsm").xreplace(m.numeric_substitution()).xreplace(turn)) != 0

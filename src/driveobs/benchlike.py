@@ -537,7 +537,7 @@ def im_bench(duration: float = 8.0, *, spec: BenchSpec = IM_SPEC, name: str = "i
         raise BenchError(f"the log [{log_start!r}, {log_start + duration!r}] s must lie in [0, {end}] s "
                          "(or repeat=True)")  # fmt: skip
     Ts = 5e-5
-    model = get_machine("im_plant")
+    model = get_machine("im_plant", torque="paper")  # the shipped recordings: the paper's torque (no 3/2)
     plant = with_dead_time(model, V_dt=spec.dead_time_voltage, i_dt=spec.dead_time_current)
     p = _machine_params(plant, spec.mismatch)
     f_points: tuple[tuple[float, float], ...] = IM_FREQUENCY

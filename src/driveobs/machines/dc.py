@@ -1,7 +1,8 @@
 """DC machines of the paper's section 2.3: permanent-magnet DC and series DC.
 
 State ``x = [i_a, Omega, T_l]`` (armature current, mechanical speed, load torque assumed constant), input
-``u = [v]``, output ``y = i_a``.
+``u = [v]``, output ``y = i_a``. ``Omega`` is the mechanical speed, so the friction ``f_v Omega`` is per
+mechanical rad/s as in every machine of the library; ``f_v = 0`` is allowed.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ def pm_dc() -> Model:
     """
     i_a, Omega, T_l = symbols("i_a Omega T_l")
     (v,) = symbols("v")
-    R_a, L_a, K_e, J, f_v = (make_symbol(n, "positive") for n in ["R_a", "L_a", "K_e", "J", "f_v"])
+    R_a, L_a, K_e, J = (make_symbol(n, "positive") for n in ["R_a", "L_a", "K_e", "J"])
+    f_v = make_symbol("f_v", "nonnegative")
     return Model.build(
         "pm_dc",
         states=_STATES,
@@ -40,7 +42,7 @@ def pm_dc() -> Model:
             Parameter("L_a", 5e-3, "H", "armature inductance"),
             Parameter("K_e", 0.5, "V s/rad", "back-EMF (and torque) constant"),
             Parameter("J", 2e-3, "kg m^2", "rotor inertia"),
-            Parameter("f_v", 1e-4, "N m s/rad", "viscous friction coefficient"),
+            Parameter("f_v", 1e-4, "N m s/rad", "viscous friction coefficient (mechanical)", "nonnegative"),
         ],
         description="Permanent-magnet DC machine, speed and load torque estimated from the armature current",
         reference="section 2.3.1 (PM-DCM observability)",
@@ -55,7 +57,8 @@ def series_dc() -> Model:
     """
     i_a, Omega, T_l = symbols("i_a Omega T_l")
     (v,) = symbols("v")
-    K, J, f_v = (make_symbol(n, "positive") for n in ["K", "J", "f_v"])
+    K, J = (make_symbol(n, "positive") for n in ["K", "J"])
+    f_v = make_symbol("f_v", "nonnegative")
     L, R = make_symbol("L", "positive"), make_symbol("R", "positive")
     return Model.build(
         "series_dc",
@@ -74,7 +77,7 @@ def series_dc() -> Model:
             Parameter("L_f", 6e-3, "H", "series field inductance"),
             Parameter("K", 0.05, "H", "field-armature mutual inductance (torque K i_a^2)"),
             Parameter("J", 1e-2, "kg m^2", "rotor inertia"),
-            Parameter("f_v", 1e-4, "N m s/rad", "viscous friction coefficient"),
+            Parameter("f_v", 1e-4, "N m s/rad", "viscous friction coefficient (mechanical)", "nonnegative"),
         ],
         derived={"L": "L_a + L_f", "R": "R_a + R_f"},
         description="Series DC machine, speed and load torque estimated from the armature current",

@@ -7,13 +7,25 @@ output the stator currents (and the speed, in the variants with speed measuremen
 The electrical equations are written once (:func:`_im_equations`); the scaled model applies the paper's
 change of variables ``I~ = L_sigma I_s``, ``Psi~ = k_r Psi_r`` to them symbolically, and the simulation
 plant adds viscous friction and a load-torque input to the same equations.
+
+Torque: physical by default, ``T_m = 3/2 p k_r I_s^T J_2 Psi_r`` (amplitude-invariant Clarke transform);
+``torque="paper"`` (library names ``*_paper``) is the paper's eq. ``ss_IM:3`` without the 3/2, with which
+its section-5 and section-6 numbers were computed.
+
+Load torque: ``T_l`` is the load torque of every machine of the library (the plant's input here). The
+estimation models of eq. ``ss_im`` have no friction term; their constant torque state is the paper's
+*resistant torque* ``T_r = T_l + f_v Omega_m`` (load plus friction, ``Omega_m = omega_e/p``), a different
+quantity and therefore a different name. Friction is per mechanical rad/s (``f_v Omega_m``), as in the
+DC and synchronous machines, and may be zero.
 """
 
 from __future__ import annotations
 
 import sympy as sp
 
+from ..flux import InductionRoles
 from ..model import Model, Parameter, Variable, make_symbol, symbols
+from .synchronous import Torque, torque_factor
 
 #: appendix A of the paper
 IM_APPENDIX = {
@@ -35,7 +47,7 @@ _PARAMS = {
     "M": ("H", "mutual inductance"),
     "p": ("1", "number of pole pairs"),
     "J": ("kg m^2", "rotor and load inertia"),
-    "f_v": ("N m s/rad", "viscous friction coefficient (mechanical)"),
+    "f_v": ("N m s/rad", "viscous friction coefficient (per mechanical rad/s)"),
 }
 
 #: derived quantities of eq. ss_im, in the order they are defined
@@ -52,14 +64,31 @@ _SCALED = {"a": "-R_sigma/L_sigma", "b": "-R_s/L_sigma", "c": "p**2/L_sigma"}
 J2 = sp.Matrix([[0, -1], [1, 0]])
 
 
+def _constraint(name: str) -> str:
+    return "nonnegative" if name == "f_v" else "positive"
+
+
 def _parameters(names: list[str]) -> list[Parameter]:
-    return [Parameter(n, IM_APPENDIX[n], *_PARAMS[n]) for n in names]
+    return [Parameter(n, IM_APPENDIX[n], *_PARAMS[n], constraint=_constraint(n)) for n in names]
 
 
-def _im_equations() -> tuple[sp.Matrix, sp.Matrix, sp.Expr, sp.Expr]:
+def _suffix(torque: str) -> str:
+    return "_paper" if torque == "paper" else ""
+
+
+_ROLE_NAMES = ("i_sa", "i_sb", "psi_ra", "psi_rb")
+
+
+def _roles(torque_expr: sp.Expr, names: tuple[str, str, str, str] = _ROLE_NAMES) -> InductionRoles:
+    """The roles of the states (stator currents, rotor fluxes, speed) and the torque, for the conditions."""
+    return InductionRoles((names[0], names[1]), (names[2], names[3]), "omega_e", torque_expr)
+
+
+def _im_equations(torque: str = "physical") -> tuple[sp.Matrix, sp.Matrix, sp.Expr, sp.Expr]:
     """``dI_s/dt``, ``dPsi_r/dt``, electromagnetic torque ``T_m`` and ``domega_e/dt`` before the load.
 
-    Eqs. ``ss_IM:1``-``ss_IM:3``: ``T_m = p k_r I_s^T J_2 Psi_r`` and ``domega_e/dt = p/J (T_m - T_r)``.
+    Eqs. ``ss_IM:1``-``ss_IM:3``: ``T_m = c p k_r I_s^T J_2 Psi_r`` (``c = 3/2`` for the physical torque,
+    ``1`` in the paper's convention) and ``domega_e/dt = p/J (T_m - T_r)``.
     """
     i_sa, i_sb, psi_ra, psi_rb, omega_e = symbols("i_sa i_sb psi_ra psi_rb omega_e")
     v_sa, v_sb = symbols("v_sa v_sb")
@@ -72,7 +101,7 @@ def _im_equations() -> tuple[sp.Matrix, sp.Matrix, sp.Expr, sp.Expr]:
     gamma = sp.eye(2) / tau_r - omega_e * J2
     dI = -R_sigma / L_sigma * I + k_r / L_sigma * gamma * Psi + V / L_sigma
     dPsi = -gamma * Psi + M / tau_r * I
-    T_m = p * k_r * (I.T * J2 * Psi)[0, 0]
+    T_m = torque_factor(torque) * p * k_r * (I.T * J2 * Psi)[0, 0]
     return dI, dPsi, T_m, sp.Integer(0)
 
 
@@ -89,14 +118,17 @@ _INPUTS = [
 ]
 
 
-def im(speed_measured: bool = False) -> Model:
-    """Induction machine, eq. ``ss_im``, appendix parameters; outputs ``i_sa, i_sb`` (and ``omega_e``)."""
-    dI, dPsi, T_m, _ = _im_equations()
+def im(speed_measured: bool = False, torque: Torque = "physical") -> Model:
+    """Induction machine, eq. ``ss_im``, appendix parameters; outputs ``i_sa, i_sb`` (and ``omega_e``).
+
+    ``torque="physical"``: ``T_m = 3/2 p k_r I_s^T J_2 Psi_r``; ``"paper"``: the paper's, without 3/2.
+    """
+    dI, dPsi, T_m, _ = _im_equations(torque)
     J, p = make_symbol("J", "positive"), make_symbol("p", "positive")
     (T_r,) = symbols("T_r")
     outputs = ["i_sa", "i_sb"] + (["omega_e"] if speed_measured else [])
     return Model.build(
-        "im_speed" if speed_measured else "im",
+        ("im_speed" if speed_measured else "im") + _suffix(torque),
         states=[*_STATE_INFO, Variable("T_r", "N m", "resistant torque (load and friction, constant)", nominal=10.0)],
         inputs=_INPUTS,
         dynamics={
@@ -110,19 +142,21 @@ def im(speed_measured: bool = False) -> Model:
         outputs=outputs,
         parameters=_parameters(["R_s", "R_r", "L_s", "L_r", "M", "p", "J"]),
         derived=_DERIVED,
-        description="Induction machine in the stationary frame" + (", speed measured" if speed_measured else ""),
+        description="Induction machine in the stationary frame" + (", speed measured" if speed_measured else "")
+        + (", the paper's torque convention (no 3/2)" if torque == "paper" else ""),
         reference="eq. ss_im; appendix A",
+        flux=_roles(T_m),
     )
 
 
-def im_scaled(speed_measured: bool = False) -> Model:
+def im_scaled(speed_measured: bool = False, torque: Torque = "physical") -> Model:
     """The scaled induction machine model, eq. ``ss_im_2``: states ``it_sa = L_sigma i_sa``,
     ``psit_ra = k_r psi_ra`` (``t`` for the paper's tilde), ``omega_e``, ``T_r``.
 
     Derived by substituting ``I_s = I~/L_sigma``, ``Psi_r = Psi~/k_r`` into eq. ``ss_im`` and scaling
     the derivatives; the result is written with the paper's ``a``, ``b``, ``c`` and ``tau_r``.
     """
-    base = im()
+    base = im(torque=torque)
     it_sa, it_sb, pt_ra, pt_rb = symbols("it_sa it_sb psit_ra psit_rb")
     L_sigma, k_r = base.sym("L_sigma"), base.sym("k_r")
     names = ["i_sa", "i_sb", "psi_ra", "psi_rb"]
@@ -157,27 +191,32 @@ def im_scaled(speed_measured: bool = False) -> Model:
         Variable("T_r", "N m", "resistant torque (constant)", nominal=10.0),
     ]
     return Model.build(
-        "im_scaled_speed" if speed_measured else "im_scaled",
+        ("im_scaled_speed" if speed_measured else "im_scaled") + _suffix(torque),
         states=states,
         inputs=_INPUTS,
         dynamics=dyn,
         outputs=outputs,
         parameters=_parameters(["R_s", "R_r", "L_s", "L_r", "M", "p", "J"]),
         derived={**_DERIVED, **_SCALED},
-        description="Scaled induction machine model" + (", speed measured" if speed_measured else ""),
+        description="Scaled induction machine model" + (", speed measured" if speed_measured else "")
+        + (", the paper's torque convention (no 3/2)" if torque == "paper" else ""),
         reference="eq. ss_im_2",
+        flux=_roles(base.flux.torque.xreplace(sub), ("it_sa", "it_sb", "psit_ra", "psit_rb"))
+        if isinstance(base.flux, InductionRoles)
+        else None,
     )
 
 
-def im_plant() -> Model:
+def im_plant(torque: Torque = "physical") -> Model:
     """The induction machine as a simulation plant: eq. ``ss_im`` with viscous friction and the load
     torque ``T_l`` as an input, ``domega_e/dt = p/J (T_m - T_l) - f_v/J omega_e`` (``f_v`` of the
-    appendix, per mechanical rad/s)."""
-    dI, dPsi, T_m, _ = _im_equations()
-    J, p, f_v = (make_symbol(n, "positive") for n in ["J", "p", "f_v"])
+    appendix, per mechanical rad/s: ``f_v Omega_m = f_v omega_e / p``)."""
+    dI, dPsi, T_m, _ = _im_equations(torque)
+    J, p = (make_symbol(n, "positive") for n in ["J", "p"])
+    f_v = make_symbol("f_v", "nonnegative")
     omega_e, T_l = symbols("omega_e T_l")
     return Model.build(
-        "im_plant",
+        "im_plant" + _suffix(torque),
         states=list(_STATE_INFO),
         inputs=[*_INPUTS, Variable("T_l", "N m", "load torque", nominal=10.0)],
         dynamics={
@@ -190,6 +229,8 @@ def im_plant() -> Model:
         outputs=["i_sa", "i_sb", "omega_e"],
         parameters=_parameters(["R_s", "R_r", "L_s", "L_r", "M", "p", "J", "f_v"]),
         derived=_DERIVED,
-        description="Induction machine plant with friction and load-torque input (simulation)",
+        description="Induction machine plant with friction and load-torque input (simulation)"
+        + (", the paper's torque convention (no 3/2)" if torque == "paper" else ""),
         reference="eq. ss_im with the appendix friction",
+        flux=_roles(T_m),
     )

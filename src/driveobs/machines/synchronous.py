@@ -12,9 +12,18 @@ which is eq. ``ss_sm`` (with ``Psi_m = 0`` for the WRSM). With ``L_0 = (L_d + L_
 
 Rotor types: ``wound`` (WRSM), ``hybrid`` (HESM: wound rotor and magnets), ``pm`` (IPMSM, or SPMSM when
 ``L_d = L_q``), ``reluctance`` (SyRM). Speed is either constant (``domega/dt = 0``, the paper's analysis
-model) or given by the mechanics ``domega/dt = p/J (T_e - T_l) - f_v/J omega`` with a constant load torque
-state ``T_l``; ``T_e = p (psi_sd i_sq - psi_sq i_sd)``, the torque convention of the paper's IM model
-(eq. ``ss_IM:3``, no 3/2 factor).
+model) or given by the mechanics ``J dOmega_m/dt = T_e - T_l - f_v Omega_m`` (``Omega_m = omega/p`` the
+mechanical speed, ``f_v`` per mechanical rad/s), i.e. ``domega/dt = p/J (T_e - T_l) - f_v/J omega``, with a
+constant load-torque state ``T_l``. The torque is the physical one of the amplitude-invariant Clarke
+transform, ``T_e = 3/2 p (psi_sd i_sq - psi_sq i_sd)``; ``torque="paper"`` (library names ``*_mech_paper``)
+keeps the paper's convention without the 3/2 (that of its IM model, eq. ``ss_IM:3``). With the 3/2, the
+symmetric stator-field mutual inductance ``M_f`` of eq. ``ss_sm`` means that the field quantities are referred
+to the stator's amplitude-invariant scaling: the field's power is ``3/2 v_f i_f`` like the stator's
+``3/2 (v_sa i_sa + v_sb i_sb)`` (the power balance of ``tests/test_torque.py``).
+
+Every machine declares its rotor-frame flux linkages (:class:`~driveobs.flux.SynchronousFlux`); the
+inductance matrix and the magnet flux of the equations above are read from them (their Jacobian and their
+value at zero current), so the flux linkages are written once.
 """
 
 from __future__ import annotations
@@ -23,9 +32,21 @@ from typing import Literal
 
 import sympy as sp
 
+from ..flux import SynchronousFlux, rotor_frame_symbol
 from ..model import Model, Parameter, Variable, make_symbol, symbols
 
 Rotor = Literal["wound", "hybrid", "pm", "reluctance"]
+Torque = Literal["physical", "paper"]
+
+#: factor of ``p (psi x i)`` in the electromagnetic torque, per convention
+TORQUE_FACTOR: dict[str, sp.Rational] = {"physical": sp.Rational(3, 2), "paper": sp.Integer(1)}
+
+
+def torque_factor(torque: str) -> sp.Rational:
+    """``3/2`` for the physical torque of the amplitude-invariant transform, ``1`` for the paper's."""
+    if torque not in TORQUE_FACTOR:
+        raise ValueError(f"torque convention must be 'physical' or 'paper', got {torque!r}")
+    return TORQUE_FACTOR[torque]
 
 #: appendix A of the paper
 WRSM_APPENDIX = {
@@ -50,8 +71,13 @@ _PARAM_INFO = {
     "psi_r": ("Wb", "permanent-magnet flux linkage"),
     "J": ("kg m^2", "rotor and load inertia"),
     "p": ("1", "number of pole pairs"),
-    "f_v": ("N m s/rad", "viscous friction coefficient (per electrical rad/s)"),
+    "f_v": ("N m s/rad", "viscous friction coefficient (per mechanical rad/s)"),
 }
+
+
+def _constraint(name: str) -> str:
+    """Friction may be zero; every other parameter of the machines is positive."""
+    return "nonnegative" if name == "f_v" else "positive"
 
 
 def _rotation(theta: sp.Expr) -> sp.Matrix:
@@ -65,6 +91,7 @@ def synchronous_machine(
     *,
     salient: bool = True,
     mechanics: bool = False,
+    torque: Torque = "physical",
     values: dict[str, float],
     description: str = "",
     reference: str = "",
@@ -81,6 +108,8 @@ def synchronous_machine(
         ``L_d != L_q`` (parameters ``L_d``, ``L_q``) or not (parameter ``L_0``).
     mechanics
         Add the speed dynamics and a constant load-torque state ``T_l``; otherwise ``domega/dt = 0``.
+    torque
+        ``"physical"`` (``T_e = 3/2 p psi x i``) or ``"paper"`` (without the 3/2); used with ``mechanics``.
     values
         Parameter values in SI units (every parameter the model uses).
     """
@@ -88,29 +117,42 @@ def synchronous_machine(
     magnets = rotor in ("hybrid", "pm")
     i_sa, i_sb, i_f, omega, theta, T_l = symbols("i_sa i_sb i_f omega theta T_l")
     v_sa, v_sb, v_f = symbols("v_sa v_sb v_f")
-    P = {n: make_symbol(n, "positive") for n in _PARAM_INFO}
+    P = {n: make_symbol(n, _constraint(n)) for n in _PARAM_INFO}
     if salient:
         L_d, L_q = P["L_d"], P["L_q"]
     else:
         L_d = L_q = P["L_0"]
 
+    factor = torque_factor(torque)
+    # the rotor-frame flux linkages, written once: the equations take L_dq and the magnet flux from them
+    i_sd, i_sq = rotor_frame_symbol("i_sd"), rotor_frame_symbol("i_sq")
+    psi_r = P["psi_r"] if magnets else sp.Integer(0)
+    if wound:
+        flux_dq = [L_d * i_sd + P["M_f"] * i_f + psi_r, L_q * i_sq, P["M_f"] * i_sd + P["L_f"] * i_f]
+        dq_currents = [i_sd, i_sq, i_f]
+    else:
+        flux_dq = [L_d * i_sd + psi_r, L_q * i_sq]
+        dq_currents = [i_sd, i_sq]
+    flux = SynchronousFlux(
+        ("i_sa", "i_sb"), "theta", "omega", flux_dq[0], flux_dq[1], (("i_f", flux_dq[2]),) if wound else ()
+    )
+    flux_vec = sp.Matrix(flux_dq)
+    L_dq = flux_vec.jacobian(dq_currents)
+    if L_dq.free_symbols & set(dq_currents):
+        raise ValueError(f"{name}: the flux linkages are not linear in the currents")
+    psi0 = flux_vec.xreplace({c: 0 for c in dq_currents})
     Rot = _rotation(theta)
     if wound:
         T = sp.diag(Rot, sp.Integer(1))
-        L_dq = sp.Matrix([[L_d, 0, P["M_f"]], [0, L_q, 0], [P["M_f"], 0, P["L_f"]]])
         current = sp.Matrix([i_sa, i_sb, i_f])
         voltage = sp.Matrix([v_sa, v_sb, v_f])
         resistance = sp.diag(P["R_s"], P["R_s"], P["R_f"])
     else:
         T = Rot
-        L_dq = sp.diag(L_d, L_q)
         current = sp.Matrix([i_sa, i_sb])
         voltage = sp.Matrix([v_sa, v_sb])
         resistance = sp.diag(P["R_s"], P["R_s"])
-    psi_m = sp.zeros(current.rows, 1)
-    if magnets:
-        psi_m[0, 0] = P["psi_r"] * sp.cos(theta)
-        psi_m[1, 0] = P["psi_r"] * sp.sin(theta)
+    psi_m = T * psi0  # magnet flux in the stator frame (zero for the WRSM and the SyRM)
     # Work in the rotor frame, where the inductances are constant: with T^T dL/dtheta T (theta-free,
     # found by trigsimp, not typed in) the stator-frame equation keeps a compact nested form.
     inductance = T * L_dq * T.T
@@ -144,8 +186,8 @@ def synchronous_machine(
     dynamics["theta"] = omega
     if mechanics:
         flux_rot = L_dq * i_rot + psi_rot
-        torque = P["p"] * (flux_rot[0] * i_rot[1] - flux_rot[1] * i_rot[0])
-        dynamics["omega"] = P["p"] / P["J"] * (torque - T_l) - P["f_v"] / P["J"] * omega
+        T_e = factor * P["p"] * (flux_rot[0] * i_rot[1] - flux_rot[1] * i_rot[0])
+        dynamics["omega"] = P["p"] / P["J"] * (T_e - T_l) - P["f_v"] / P["J"] * omega
         states.append(Variable("T_l", "N m", "load torque (constant)", nominal=10.0))
         dynamics["T_l"] = sp.Integer(0)
     else:
@@ -159,7 +201,7 @@ def synchronous_machine(
         if pname in used:
             if pname not in values:
                 raise KeyError(f"{name}: no value for parameter {pname}")
-            params.append(Parameter(pname, values[pname], unit, desc))
+            params.append(Parameter(pname, values[pname], unit, desc, constraint=_constraint(pname)))
     return Model.build(
         name,
         states=states,
@@ -169,67 +211,80 @@ def synchronous_machine(
         parameters=params,
         description=description,
         reference=reference,
+        flux=flux,
     )
 
 
 _MECH_DEFAULTS = {"f_v": 1e-4}
 
 
-def wrsm(mechanics: bool = False) -> Model:
+def _variant_name(base: str, mechanics: bool, torque: str) -> str:
+    """``wrsm``, ``wrsm_mech`` (physical torque) or ``wrsm_mech_paper`` (the paper's torque convention)."""
+    if not mechanics:
+        return base
+    return f"{base}_mech" + ("_paper" if torque == "paper" else "")
+
+
+def wrsm(mechanics: bool = False, torque: Torque = "physical") -> Model:
     """Salient wound-rotor synchronous machine, eq. ``ss_sm``; parameters of the paper's appendix."""
     return synchronous_machine(
-        "wrsm_mech" if mechanics else "wrsm",
+        _variant_name("wrsm", mechanics, torque),
         "wound",
         mechanics=mechanics,
+        torque=torque,
         values={**WRSM_APPENDIX, **_MECH_DEFAULTS},
         description="Salient wound-rotor synchronous machine (appendix parameters)",
         reference="eq. ss_sm; appendix A",
     )
 
 
-def hesm(mechanics: bool = False) -> Model:
+def hesm(mechanics: bool = False, torque: Torque = "physical") -> Model:
     """Hybrid-excited SM: the appendix WRSM with magnets adding ``psi_r = 0.01 Wb`` on the d axis."""
     return synchronous_machine(
-        "hesm_mech" if mechanics else "hesm",
+        _variant_name("hesm", mechanics, torque),
         "hybrid",
         mechanics=mechanics,
+        torque=torque,
         values={**WRSM_APPENDIX, "psi_r": 0.01, **_MECH_DEFAULTS},
         description="Hybrid-excited synchronous machine (appendix WRSM plus 0.01 Wb of magnet flux)",
         reference="section 3.4, remark on HESM",
     )
 
 
-def ipmsm(mechanics: bool = False) -> Model:
+def ipmsm(mechanics: bool = False, torque: Torque = "physical") -> Model:
     """Interior PMSM: a 60 kW class traction machine (L_q > L_d), documented plausible values."""
     return synchronous_machine(
-        "ipmsm_mech" if mechanics else "ipmsm",
+        _variant_name("ipmsm", mechanics, torque),
         "pm",
         mechanics=mechanics,
+        torque=torque,
         values={"R_s": 0.02, "L_d": 0.2e-3, "L_q": 0.5e-3, "psi_r": 0.06, "J": 0.02, "p": 4.0, **_MECH_DEFAULTS},
         description="Interior permanent-magnet synchronous machine (traction class)",
         reference="section 3.3, eqs. cond_pmsm_1, cond_pmsm_2",
     )
 
 
-def spmsm(mechanics: bool = False) -> Model:
+def spmsm(mechanics: bool = False, torque: Torque = "physical") -> Model:
     """Surface PMSM: a 1 kW class servo motor, documented plausible values."""
     return synchronous_machine(
-        "spmsm_mech" if mechanics else "spmsm",
+        _variant_name("spmsm", mechanics, torque),
         "pm",
         salient=False,
         mechanics=mechanics,
+        torque=torque,
         values={"R_s": 0.5, "L_0": 2e-3, "psi_r": 0.08, "J": 5e-4, "p": 4.0, **_MECH_DEFAULTS},
         description="Surface permanent-magnet synchronous machine (servo class)",
         reference="section 3.3, eq. non_salient",
     )
 
 
-def syrm(mechanics: bool = False) -> Model:
+def syrm(mechanics: bool = False, torque: Torque = "physical") -> Model:
     """Synchronous reluctance machine: a 5 kW class industrial machine (L_d > L_q)."""
     return synchronous_machine(
-        "syrm_mech" if mechanics else "syrm",
+        _variant_name("syrm", mechanics, torque),
         "reluctance",
         mechanics=mechanics,
+        torque=torque,
         values={"R_s": 0.3, "L_d": 30e-3, "L_q": 6e-3, "J": 0.02, "p": 2.0, **_MECH_DEFAULTS},
         description="Synchronous reluctance machine (industrial class)",
         reference="section 3.3, eq. cond_syrm",

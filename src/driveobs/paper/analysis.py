@@ -16,6 +16,7 @@ from pathlib import Path
 
 import sympy as sp
 
+from ..atomic import write_text
 from ..machines import get_machine
 from ..model import Model
 from ..observability.rank import generic_rank
@@ -133,8 +134,8 @@ def all_results() -> list[Result]:
     pm, sdc = get_machine("pm_dc"), get_machine("series_dc")
     wr, he = get_machine("wrsm"), get_machine("hesm")
     ip, spm, sy = get_machine("ipmsm"), get_machine("spmsm"), get_machine("syrm")
-    ims, imv = get_machine("im_scaled"), get_machine("im_scaled_speed")
-    im = get_machine("im")
+    ims, imv = get_machine(derive.IM_SCALED), get_machine(derive.IM_SCALED_SPEED)
+    im = get_machine(derive.IM)
     R: list[Result] = []
     add = R.append
     # ---- section 2.3
@@ -431,6 +432,8 @@ def all_results() -> list[Result]:
             lambda: line.slope,
             lambda: reference.im_unobservability_slope(im, line.psi_rd),
             im,
+            note=f"the paper's torque p k_r (psi x i) (model {derive.IM}); with the physical torque "
+            f"3/2 p k_r (psi x i) (model 'im') the slope is {sp.sstr(derive.im_line('im').slope)}",
         )
     )
     return R
@@ -527,9 +530,7 @@ def write_report(out: Path) -> dict[str, object]:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    write_text(path, text)
 
 
 def _markdown(results: list[Result], ranks: list[RankRow], total: float) -> str:

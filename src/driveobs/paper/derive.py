@@ -102,13 +102,11 @@ def sm_D_N(machine: str) -> tuple[sp.Expr, sp.Expr]:
 
 
 def sm_omega_identity(machine: str) -> sp.Expr:
-    """``Delta - |Psi_O|^2/(L_d L_q) (omega - omega_O)`` (zero for the brushless machines)."""
+    """``Delta - |Psi_O|^2/det(L_dq) (omega - omega_O)`` (zero for the brushless machines), with ``Psi_O``
+    and ``det(L_dq)`` (``L_d L_q``) derived from the model's flux linkages."""
     m = get_machine(machine)
     vec = observability_vector(m)
-    names = set(m.parameter_names)
-    L_d = m.sym("L_d") if "L_d" in names else m.sym("L_0")
-    L_q = m.sym("L_q") if "L_q" in names else m.sym("L_0")
-    return sm_delta(machine) - vec.magnitude2 / (L_d * L_q) * (m.sym("omega") - vec.omega_O)
+    return sm_delta(machine) - vec.magnitude2 / vec.inductance_det * (m.sym("omega") - vec.omega_O)
 
 
 def sm_factor(machine: str) -> sp.Expr:
@@ -124,9 +122,15 @@ def sm_vector(machine: str) -> tuple[sp.Expr, sp.Expr]:
 
 
 # ------------------------------------------------------------------------------------ induction
+#: the paper's IM results are printed with its torque convention (eq. ss_IM:3 without the 3/2)
+IM = "im_paper"
+IM_SCALED = "im_scaled_paper"
+IM_SCALED_SPEED = "im_scaled_speed_paper"
+
+
 def im_scaled_model_check() -> sp.Matrix:
     """eq. ss_im_2 minus the change of variables applied to eq. ss_im (all derived quantities expanded)."""
-    base, scaled = get_machine("im"), get_machine("im_scaled")
+    base, scaled = get_machine(IM), get_machine(IM_SCALED)
     L_sigma, k_r = base.sym("L_sigma"), base.sym("k_r")
     it = scaled.syms("it_sa it_sb psit_ra psit_rb")
     sub = dict(zip(base.syms("i_sa i_sb psi_ra psi_rb"), [it[0] / L_sigma, it[1] / L_sigma, it[2] / k_r, it[3] / k_r]))
@@ -136,15 +140,15 @@ def im_scaled_model_check() -> sp.Matrix:
 
 
 def im_matrix_y1() -> sp.Matrix:
-    return observability_matrix(get_machine("im_scaled_speed"), IM_Y1_ROWS).matrix
+    return observability_matrix(get_machine(IM_SCALED_SPEED), IM_Y1_ROWS).matrix
 
 
 def im_delta_y1() -> sp.Expr:
-    return sp.factor(determinant(observability_matrix(get_machine("im_scaled_speed"), IM_Y1_ROWS)))
+    return sp.factor(determinant(observability_matrix(get_machine(IM_SCALED_SPEED), IM_Y1_ROWS)))
 
 
 def im_scaled_lie() -> sp.Matrix:
-    m = get_machine("im_scaled")
+    m = get_machine(IM_SCALED)
     return sp.Matrix.vstack(*lie_derivatives(m, 2))
 
 
@@ -154,16 +158,16 @@ def im_domega(m: Model) -> sp.Expr:
 
 
 def im_matrix_y2() -> sp.Matrix:
-    return observability_matrix(get_machine("im_scaled"), IM_Y2_ROWS).matrix
+    return observability_matrix(get_machine(IM_SCALED), IM_Y2_ROWS).matrix
 
 
 def im_delta_y2() -> sp.Expr:
-    return determinant(observability_matrix(get_machine("im_scaled"), IM_Y2_ROWS))
+    return determinant(observability_matrix(get_machine(IM_SCALED), IM_Y2_ROWS))
 
 
 def im_unscaled(expr: sp.Expr) -> sp.Expr:
     """Rewrite an expression of the scaled IM states in the unscaled ones (``it = L_sigma i``...)."""
-    base, scaled = get_machine("im"), get_machine("im_scaled")
+    base, scaled = get_machine(IM), get_machine(IM_SCALED)
     L_sigma, k_r = base.sym("L_sigma"), base.sym("k_r")
     ia, ib, pa, pb = base.syms("i_sa i_sb psi_ra psi_rb")
     sub = dict(zip(scaled.syms("it_sa it_sb psit_ra psit_rb"), [L_sigma * ia, L_sigma * ib, k_r * pa, k_r * pb]))
@@ -176,11 +180,11 @@ def im_arctan_ratio() -> sp.Expr:
     A constant of the parameters only (``p k_r^2 / (J tau_r^2)``): the determinant vanishes exactly on
     the arctan condition of eq. cond_obsv_im.
     """
-    base = get_machine("im")
+    base = get_machine(IM)
     cond = induction_conditions(base)
     tau_r, w = base.syms("tau_r omega_e")
     pa, pb = base.syms("psi_ra psi_rb")
-    scaled = get_machine("im_scaled")
+    scaled = get_machine(IM_SCALED)
     delta = base.expand(im_unscaled(scaled.expand(im_delta_y2())))
     denom = base.expand((1 + tau_r**2 * w**2) * (pa**2 + pb**2) * cond.condition)
     return sp.factor(sp.cancel(delta / denom))
@@ -192,8 +196,10 @@ class LineResult:
     psi_rd: sp.Symbol
 
 
-def im_line() -> LineResult:
-    line = unobservability_line(induction_conditions(get_machine("im")))
+def im_line(machine: str = IM) -> LineResult:
+    """The unobservability line of ``machine``: the paper's torque convention by default (``im_paper``);
+    ``im_line("im")`` gives the physical torque's slope, ``2/3`` of it."""
+    line = unobservability_line(induction_conditions(get_machine(machine)))
     return LineResult(line.slope, line.psi_rd)
 
 
