@@ -72,6 +72,7 @@ class _Reference(ExtendedKalmanFilter):  # type: ignore[misc]
     def run(self, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = self.k.params
         xs, ps = [], []
+        self.nis: list[float] = []
         for i in range(y.shape[0]):
             if i > 0:
                 self.F = self.jac(self.x[:, 0].copy(), u[i - 1], p, self.cfg.Ts)
@@ -83,6 +84,7 @@ class _Reference(ExtendedKalmanFilter):  # type: ignore[misc]
             )
             xs.append(self.x[:, 0].copy())
             ps.append(np.diag(self.P).copy())
+            self.nis.append(float((self.y.T @ np.linalg.solve(self.S, self.y))[0, 0]))
         return np.array(xs), np.array(ps)
 
 
@@ -113,9 +115,13 @@ def test_agrees_with_filterpy_over_10k_steps(case: str, method: str, implementat
         cfg = EKFConfig(Q=[1e-2, 1.0, 1e-3], R=[0.05**2], P0=[1.0, 1e4, 1.0], x0=[0.0, 50.0, 0.0], Ts=1e-4,
                         method=method)  # type: ignore[arg-type]  # fmt: skip
     est = run_ekf(k, t, u, y, cfg, implementation=implementation)  # type: ignore[arg-type]
-    ref_x, ref_p = _Reference(k, cfg).run(u, y)
+    ref = _Reference(k, cfg)
+    ref_x, ref_p = ref.run(u, y)
     _assert_close(est.x_hat, ref_x, 1e-9, "x_hat")
     _assert_close(est.P_diag, ref_p, 1e-9, "diag P")
+    # the normalised innovation squared of the compiled loop is filterpy's y^T S^-1 y
+    np.testing.assert_allclose(est.nis, ref.nis, rtol=1e-7, atol=1e-12)
+    assert est.output_names == k.output_names and np.all(est.nis >= 0)
     # the filter did something: it left its initial guess and its covariance changed
     assert np.max(np.abs(est.x_hat[-1] - cfg.x0) / np.max(np.abs(ref_x), axis=0)) > 0.1
     assert not np.allclose(est.P_diag[-1], np.diag(cfg.P0))
@@ -164,6 +170,7 @@ def test_wrsm_unrolled_and_loop_agree_with_rk4() -> None:
     b = run_ekf(k, t, u, y, cfg, implementation="loop")
     _assert_close(a.x_hat, b.x_hat, 1e-10, "x_hat")
     _assert_close(a.P_diag, b.P_diag, 1e-10, "diag P")
+    np.testing.assert_allclose(a.nis, b.nis, rtol=1e-8, atol=1e-14)
 
 
 @pytest.mark.parametrize("parallel", [True, False])
@@ -184,10 +191,12 @@ def test_batch_equals_a_loop_of_single_runs(parallel: bool) -> None:
         single = run_ekf(k, t, u, ys[b], one, params=params[b])
         np.testing.assert_array_equal(res.x_hat[b], single.x_hat)
         np.testing.assert_array_equal(res.P_diag[b], single.P_diag)
+        np.testing.assert_array_equal(res.nis[b], single.nis)
     assert not np.allclose(res.x_hat[0], res.x_hat[1])  # the filters do differ
     # storing every 10th sample gives those samples
     sparse = run_ekf_batch(k, t, u, ys, cfg, x0=x0s, Q=Qs, params=params, parallel=parallel, every=10)
     np.testing.assert_array_equal(sparse.x_hat, res.x_hat[:, ::10])
+    np.testing.assert_array_equal(sparse.nis, res.nis[:, ::10])
     np.testing.assert_array_equal(sparse.t, t[::10])
 
 
@@ -219,14 +228,14 @@ def test_divergence_names_the_step_and_the_time() -> None:
 
 
 def test_innovation_covariance_failure_is_reported() -> None:
-    """d x1/dt = -sqrt(|x2|): at x2 = 0 the Jacobian is 0/0, the covariance NaN, S not positive definite."""
+    """d x1/dt = -sqrt(x2): at x2 = 0 the Jacobian is infinite, the covariance too, S not positive definite."""
     model = Model.from_toml(
         """
         [model]
         name = "cusp"
         states = ["x1", "x2"]
         [dynamics]
-        x1 = "-sqrt(abs(x2))"
+        x1 = "-sqrt(x2)"
         x2 = "0"
         [outputs]
         x1 = "x1"
@@ -336,5 +345,6 @@ def test_generated_filters_for_user_models(text: str) -> None:
     b = run_ekf(k, t, u, y, cfg, implementation="loop")
     _assert_close(a.x_hat, b.x_hat, 1e-10, "x_hat")
     _assert_close(a.P_diag, b.P_diag, 1e-10, "diag P")
+    np.testing.assert_allclose(a.nis, b.nis, rtol=1e-8, atol=1e-14)
     err = np.abs(a.x_hat - x)
     assert np.max(err[0]) > 0.3 and np.max(err[-500:]) < 0.02

@@ -3,9 +3,11 @@ the flag's threshold and hysteresis, and the paper's situations (section 5)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,7 +27,9 @@ from driveobs.simulation import (
     FieldPI,
     ImposedSpeed,
     Injection,
+    InputProfile,
     PiecewiseLinear,
+    Sinusoid,
     simulate,
     v_over_f,
 )
@@ -201,7 +205,8 @@ def test_flag_threshold_and_hysteresis() -> None:
     # standstill, up to 20 rad/s, down to 7.5 rad/s (between threshold 5 and release 10), up, down to 0
     omega = np.interp(t, [0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0],
                       [0, 0, 20, 20, 7.5, 7.5, 20, 20, 0])  # fmt: skip
-    cfg = MonitorConfig(Ts=Ts, threshold=5.0, release=10.0, tau=1e-3)
+    # the RMS level's hysteresis alone (the windowed measure, which sees the speed's emf, is tested below)
+    cfg = MonitorConfig(Ts=Ts, threshold=5.0, release=10.0, tau=1e-3, windowed=False)
     mon = ObservabilityMonitor(get_machine("spmsm"), cfg)
     tt, xs, us = _spmsm_samples(omega, Ts)
     out = [mon.update(float(ti), x, u) for ti, x, u in zip(tt, xs, us)]
@@ -222,7 +227,8 @@ def test_flag_threshold_and_hysteresis() -> None:
     # without hysteresis the same levels would chatter on a noisy signal at the threshold
     rng = np.random.default_rng(0)
     noisy = 5.0 + 0.5 * rng.standard_normal(t.size)
-    mon2 = ObservabilityMonitor(get_machine("spmsm"), MonitorConfig(Ts=Ts, threshold=5.0, release=8.0, tau=1e-3))
+    mon2 = ObservabilityMonitor(get_machine("spmsm"), MonitorConfig(Ts=Ts, threshold=5.0, release=8.0, tau=1e-3,
+                                                                    windowed=False))
     _, xs2, us2 = _spmsm_samples(noisy, Ts)
     f2 = np.array([mon2.update(float(ti), x, u)["flag"] for ti, x, u in zip(t, xs2, us2)])
     assert np.count_nonzero(np.diff(f2)) <= 1
@@ -327,3 +333,157 @@ def test_monitor_from_the_ekf_estimate(wrsm_rec: Recording) -> None:
     assert not flag[(t > 0.13) & (t < 0.2)].any()
     true = monitor_recording(wrsm_rec, model).indicators["flag"]
     assert np.mean(flag[t > 0.12] == true[t > 0.12]) > 0.97
+
+
+# ---------------------------------------------------------------------------------------------- injection (section 5)
+TS_INJ = 250e-6  # 4 kHz: the square wave at half the sample rate is 2 kHz
+F_INJ = 0.5 / TS_INJ
+
+
+def _standstill(name: str, injection: bool, t_end: float = 0.2) -> Recording:
+    """A PMSM at standstill (theta = 0.5 rad), 0.1 V on the beta axis; with ``injection`` a +-1 V square wave
+    at half the sample rate on the alpha axis (a sine at f_s/2 sampled at its peaks: +1, -1, ... held over each
+    sample)."""
+    v_a = Sinusoid(1.0, F_INJ, math.pi / 2) if injection else 0.0
+    return simulate(get_machine(name), t_end=t_end, Ts=TS_INJ, x0={"theta": 0.5},
+                    drivers=[ImposedSpeed(0.0), InputProfile("v_sa", v_a), InputProfile("v_sb", 0.1)])  # fmt: skip
+
+
+def _ekf_from_one_radian(name: str, rec: Recording) -> tuple[Any, np.ndarray]:
+    from driveobs.estimation import EKFConfig, run_ekf
+
+    model = get_machine(name)
+    x0 = np.array([rec["i_sa"][0], rec["i_sb"][0], 0.0, rec["theta"][0] + 1.0])
+    cfg = EKFConfig(Q=[1e-2, 1e-2, 1.0, 1e-4], R=[1e-4, 1e-4], P0=[1, 1, 10, 4], x0=x0, Ts=TS_INJ, method="rk4")
+    u = np.stack([rec["v_sa"], rec["v_sb"]], axis=1)
+    y = np.stack([rec["i_sa"], rec["i_sb"]], axis=1)
+    est = run_ekf(model, rec.t, u, y, cfg)
+    return est, np.angle(np.exp(1j * (est.state("theta") - rec["theta"])))
+
+
+def test_the_derivative_bandwidth_follows_the_injection() -> None:
+    """Three times the injected frequency when that stays below 0.8 Nyquist; else the default, and the summary
+    says that the filter cannot pass the injection."""
+    assert MonitorConfig(Ts=1e-4).filter.omega_c == pytest.approx(2 * math.pi / 5e-4)  # a fifth of 10 kHz
+    cfg = MonitorConfig(Ts=1e-4, injection_frequency=1000.0)
+    assert cfg.filter.omega_c == pytest.approx(2 * math.pi * 3000.0) and "passes" in cfg.bandwidth_choice
+    fast = MonitorConfig(Ts=TS_INJ, injection_frequency=F_INJ)
+    assert fast.filter.omega_c == pytest.approx(2 * math.pi / (5 * TS_INJ)) and "cannot pass" in fast.bandwidth_choice
+    assert fast.window_samples >= round(4 / F_INJ / TS_INJ)
+    with pytest.raises(MonitorError, match="Nyquist"):
+        MonitorConfig(Ts=TS_INJ, injection_frequency=3000.0)
+
+
+def test_injection_at_standstill_is_seen_and_constant_current_stays_flagged() -> None:
+    """IPMSM at standstill: with the 2 kHz square wave the EKF converges from 1 rad within 5 ms and the monitor,
+    from the EKF's estimates, does not flag (the windowed measure sees the injection) whereas omega - omega_O
+    alone, filtered, would cry wolf; without injection (constant current once settled) the flag stays."""
+    model = get_machine("ipmsm")
+    cfg = MonitorConfig(Ts=TS_INJ, injection_frequency=F_INJ)
+    rec = _standstill("ipmsm", injection=True)
+    est, err = _ekf_from_one_radian("ipmsm", rec)
+    t = rec.t
+    assert abs(err[0]) == pytest.approx(1.0) and abs(err[round(5e-3 / TS_INJ)]) < 0.1
+    assert np.max(np.abs(err[t > 0.02])) < 1e-3
+    res = monitor_recording(rec, model, cfg, estimate=est)
+    ind = res.indicators
+    settled = t > cfg.window_samples * TS_INJ + 0.01
+    assert not np.any(ind["flag"][settled] == 1.0)
+    assert np.min(ind["sigma_window"][settled]) > 10 * cfg.window_threshold
+    # the instantaneous condition is only sufficient: it does not see the injection (its RMS stays low)
+    assert np.max(ind["indicator"][settled]) < cfg.threshold
+    alone = monitor_recording(rec, model, dataclasses.replace(cfg, windowed=False), estimate=est)
+    assert np.all(alone.indicators["flag"][settled] == 1.0)
+    assert res.summary["necessary_sufficient"]["sigma_window"].startswith("necessary")
+    assert "cannot pass" in res.summary["filter_bandwidth_choice"]
+    # no injection: once the current has settled (L/R = 25 ms) nothing sees the position: flagged
+    still = _standstill("ipmsm", injection=False, t_end=0.3)
+    r2 = monitor_recording(still, model, MonitorConfig(Ts=TS_INJ))
+    late = still.t > 0.15
+    assert np.all(r2.indicators["flag"][late] == 1.0)
+    assert np.max(r2.indicators["sigma_window"][late]) < MonitorConfig(Ts=TS_INJ).window_threshold
+
+
+def test_spmsm_at_standstill_stays_flagged_whatever_the_injection() -> None:
+    """The SPMSM is unobservable at standstill (section 3.4): the windowed measure is zero under injection too,
+    and the EKF indeed does not correct its 1 rad error."""
+    rec = _standstill("spmsm", injection=True, t_end=0.1)
+    _, err = _ekf_from_one_radian("spmsm", rec)
+    assert np.min(np.abs(err)) > 0.9
+    res = monitor_recording(rec, get_machine("spmsm"), MonitorConfig(Ts=TS_INJ, injection_frequency=F_INJ))
+    assert np.all(res.indicators["flag"][rec.t > 0.02] == 1.0)
+    assert np.max(res.indicators["sigma_window"]) < 1e-9
+
+
+def test_a_model_without_flux_linkages_uses_the_windowed_measure_and_says_why() -> None:
+    model = dataclasses.replace(get_machine("ipmsm"), flux=None, name="ipmsm_without_flux")
+    rec = _standstill("ipmsm", injection=True, t_end=0.1)
+    res = monitor_recording(rec, model, MonitorConfig(Ts=TS_INJ, injection_frequency=F_INJ))
+    assert "omega_O" not in res.indicators and "delta" not in res.indicators
+    assert res.summary["indicator"] == "sigma_window"
+    reason = res.summary["skipped"]["psi_O, theta_O, omega_O, omega_minus_omega_O"]
+    assert "flux linkages" in reason
+    assert not np.any(res.indicators["flag"][rec.t > 0.03] == 1.0)
+    still = _standstill("ipmsm", injection=False, t_end=0.3)
+    r2 = monitor_recording(still, model, MonitorConfig(Ts=TS_INJ))
+    assert np.all(r2.indicators["flag"][still.t > 0.15] == 1.0)
+    # sample by sample: the same numbers
+    mon = ObservabilityMonitor(model, MonitorConfig(Ts=TS_INJ, injection_frequency=F_INJ))
+    rows = [mon.update(float(rec.t[k]), {s: float(rec[s][k]) for s in model.state_names},
+                       {s: float(rec[s][k]) for s in model.input_names}) for k in range(len(rec))]  # fmt: skip
+    np.testing.assert_allclose([r["sigma_window"] for r in rows], res.indicators["sigma_window"], rtol=1e-7,
+                               atol=1e-10)  # fmt: skip
+    np.testing.assert_array_equal([r["flag"] for r in rows], res.indicators["flag"])
+    assert mon.spans == res.spans
+
+
+def test_undefined_indicators_are_nan_and_the_flag_undefined_not_zero() -> None:
+    """A synchronous reluctance machine at zero current: Psi_O = 0, omega_O undefined. The indicator is NaN, never 0;
+    with the windowed measure off the flag is undefined there (a third state, counted with its span), and
+    the recording channel says -1 and leaves the undefined indicator out."""
+    N = 400
+    t = np.arange(N) * 1e-4
+    zero = t < 0.02  # zero current, then 5 A on q (Psi_O = psi_r then: defined)
+    ia = np.where(zero, 0.0, -5.0 * np.sin(0.3))
+    ib = np.where(zero, 0.0, 5.0 * np.cos(0.3))
+    ch = {"i_sa": ia, "i_sb": ib, "omega": np.zeros(N), "theta": np.full(N, 0.3), "v_sa": np.zeros(N),
+          "v_sb": np.zeros(N)}  # fmt: skip
+    # a machine without magnets (psi_r = 0): Psi_O = L_Delta i_sd + j L_Delta i_sq vanishes at zero current
+    syrm = get_machine("syrm")
+    rec = Recording(t, {k: v for k, v in ch.items() if k in (*syrm.state_names, *syrm.input_names)})
+    cfg = MonitorConfig(Ts=1e-4, derivatives="model", windowed=False)
+    res = monitor_recording(rec, syrm, cfg)
+    w = res.indicators["omega_O"]
+    assert np.all(np.isnan(w[zero])) and np.all(np.isfinite(w[~zero]))
+    f = res.indicators["flag"]
+    assert np.all(np.isnan(f[zero])) and np.all(np.isin(f[~zero], (0.0, 1.0)))
+    und = res.summary["undefined"]
+    assert und["samples"] == int(zero.sum()) and und["spans"] == [[0.0, pytest.approx(0.02)]]
+    out = res.apply(rec)
+    assert "obs_omega_O" not in out and set(np.unique(out["obs_flag"])) <= {-1.0, 0.0, 1.0}
+    assert np.all(out["obs_flag"][zero] == -1.0)
+    assert out.metadata["observability_flag"]["not_written"]["omega_O"]["undefined_samples"] == int(zero.sum())
+    # sample by sample: NaN too, the same flag
+    mon = ObservabilityMonitor(syrm, cfg)
+    rows = [mon.update(float(t[k]), {s: float(rec[s][k]) for s in syrm.state_names},
+                       {s: float(rec[s][k]) for s in syrm.input_names}) for k in range(N)]  # fmt: skip
+    assert all(math.isnan(r["omega_O"]) for r, z in zip(rows, zero) if z)
+    np.testing.assert_array_equal([r["flag"] for r in rows], f)
+    assert mon.undefined_spans == [(0.0, pytest.approx(0.02))]
+
+
+def test_windowed_measure_in_blocks_is_the_same() -> None:
+    """The batch evaluates the windowed measure in blocks of bounded memory: the same windows as one block."""
+    from driveobs.monitor import _windowed, _windowed_batch
+
+    model = get_machine("ipmsm")
+    rec = _standstill("ipmsm", injection=True, t_end=0.1)
+    w = _windowed(model)
+    assert not isinstance(w, str)
+    X = np.stack([rec[s] for s in model.state_names], axis=1)
+    U = np.stack([rec[s] for s in model.input_names], axis=1)
+    small = _windowed_batch(w, model, X, U, None, 37, chunk=50)
+    whole = _windowed_batch(w, model, X, U, None, 37, chunk=1 << 20)
+    np.testing.assert_allclose(small[0], whole[0], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(small[1], whole[1], rtol=0, atol=1e-12)
+    assert np.max(whole[1]) > 0.1  # the injection is seen

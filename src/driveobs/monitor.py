@@ -31,13 +31,51 @@ exact and the filter uses only the present and past samples. Its bandwidth is ``
 signal of an indicator passes through the same filter, so values and derivatives stay aligned (all delayed
 by the same ``2 zeta / omega_c``). ``derivatives="model"`` takes them from the model's own prediction
 ``f(x_hat, u)`` instead (no delay; as good as the model and the estimate). No non-causal smoother is used.
+The bandwidth is chosen from the sample time and, when the configuration names it, the injected frequency
+``f_inj``: ``omega_c = 2 pi max(fs / 5, 3 f_inj)`` while that stays below ``0.8`` of the Nyquist frequency; an
+injection too fast for that (e.g. a square wave at ``fs / 2``) cannot pass any causal derivative filter at
+this sample time, the summary says so, and the windowed measure (below) carries it.
 
-Flag. The indicator ``q`` (``omega - omega_O`` or the IM condition, rad/s) is turned into a level by a
-causal RMS, ``q_rms^2 = LPF_tau(q^2)`` (first order, time constant ``tau``): a 1 kHz injection makes
-``omega_O`` oscillate about zero, and observability over a short window is what matters. The flag
-"observability not guaranteed" is raised when ``q_rms < threshold`` and lowered when ``q_rms > release``
-(hysteresis, ``release >= threshold``). The spans where it is raised are returned, written into the
-Recording (channel ``obs_flag``, 1 where raised) and into the summary (for ``summary.json``).
+Windowed measure. ``Delta`` and ``omega - omega_O`` look at one instant: a fast injection (the paper's
+high-frequency signal, a square wave at half the sample rate) makes the state observable *over a window*
+although the instantaneous first-order matrix stays singular, and a derivative filter slower than the
+injection removes it from ``omega_O``. The monitor therefore also evaluates, at every sample, the model's
+numeric observability matrix ``O_k = d/dx [h, L_f h, ..., L_f^K h]`` (:mod:`driveobs.observability.measures`;
+every output up to the smallest order ``K`` that gives at least ``n`` rows; columns times the states' nominal
+values, each row scaled to unit norm, as :func:`~driveobs.observability.measures.measures_at` does) and the
+sliding-window Gram matrix ``G_k = (1/N_w) sum_{j=k-N_w+1..k} O_j^T O_j`` over the last ``N_w`` samples
+(``window`` seconds). Reported: ``sigma_min`` (the smallest singular value of ``O_k``, the instantaneous
+numeric measure, dimensionless) and ``sigma_window = sqrt(lambda_min(G_k))``: zero exactly when one
+direction of the state space is invisible to every row of every sample of the window. ``G_k`` is the local
+observability Gramian of the linearisation along the trajectory with the transition matrices taken as the
+identity over the (short) window. The inputs' derivatives needed by ``K >= 2`` come from the derivative
+filter; no derivative filter is involved for ``K = 1`` (the synchronous machines), so the windowed measure
+sees an injection at any frequency below Nyquist.
+
+Which indicator is necessary, which sufficient (for local weak observability at the sample, section 2.2):
+
+* ``omega != omega_O`` (equivalently ``Delta != 0``; the IM's ``d/dt arctan(tau_r omega_e) + omega_s != 0``)
+  is **sufficient**: the partial matrix is then regular. It is not necessary: ``omega = omega_O`` at one
+  instant does not make the machine unobservable when the currents vary fast (injection).
+* ``sigma_min > 0`` (full rank of the full-order matrix) is **sufficient** and, for analytic models, necessary
+  on open sets (it can vanish on a thin set where the system is still observable).
+* ``sigma_window > 0`` is **necessary** for the EKF to correct the direction in question over the window
+  (a direction in the kernel of every ``O_j`` is not seen by any measurement of the window, to first order),
+  and it is what the EKF uses when an injection makes the state observable.
+
+Flag. The instantaneous indicator ``q`` (``omega - omega_O`` or the IM condition, rad/s) is turned into a
+level by a causal RMS, ``q_rms^2 = LPF_tau(q^2)`` (first order, time constant ``tau``). The flag
+"observability not guaranteed" is raised when ``q_rms < threshold`` *and* ``sigma_window < window_threshold``
+(neither indicator sees the state), and lowered when ``q_rms > release`` *or* ``sigma_window >
+window_release`` (hysteresis). An indicator that is undefined at a sample (``omega_O`` where ``Psi_O = 0``,
+``omega_s`` at zero flux) is NaN in the outputs, never 0; where every indicator of the flag is undefined the
+flag is *undefined* too (NaN in the channel ``obs_flag``; a third state, counted in the summary with its
+time spans), and the hysteresis keeps its state across. A model that declares no flux linkages has no
+observability vector: its vector indicators are skipped (the reason is in the summary) and the flag watches
+the windowed measure alone. The spans where the flag is raised are returned, written into the Recording
+(channel ``obs_flag``: 1 where raised, 0 where lowered, -1 where undefined, since a recording's channels
+hold finite numbers; an indicator undefined somewhere is not made a channel, and the metadata says which and
+where) and into the summary.
 """
 
 from __future__ import annotations
@@ -74,6 +112,7 @@ __all__ = [
     "MonitorError",
     "MonitorResult",
     "ObservabilityMonitor",
+    "flag_levels",
     "flag_spans",
     "machine_kind",
     "monitor_recording",
@@ -248,8 +287,8 @@ class MonitorConfig:
         ``"filter"`` (causal state-variable filter of the signals) or ``"model"`` (the model's prediction
         ``f(x_hat, u)``).
     omega_c
-        Bandwidth of the derivative filter, rad/s (default ``2 pi / (5 Ts)``, a fifth of the sample rate:
-        2 kHz at 10 kHz, which passes the paper's 1 kHz injection).
+        Bandwidth of the derivative filter, rad/s (default: ``2 pi / (5 Ts)``, a fifth of the sample rate, or
+        ``2 pi 3 f_inj`` when that is higher and below ``0.8`` of the Nyquist frequency; see the module).
     zeta
         Damping of the derivative filter.
     threshold
@@ -260,6 +299,18 @@ class MonitorConfig:
         Time constant of the RMS filter of the indicator, s (default 20 ms).
     prefix
         Prefix of the channels written into a recording.
+    injection_frequency
+        Frequency of an injected test signal, Hz (``None``: no injection declared); sets the derivative
+        filter's default bandwidth and the windowed measure's default window (at least four periods).
+    window
+        Length of the windowed measure's window, s (default ``tau``, at least four injection periods).
+    window_threshold
+        The windowed measure ``sigma_window`` (dimensionless, see the module) below which it does not see the
+        state (default ``0.01``).
+    window_release
+        ``sigma_window`` above which it sees the state (default ``1.5 window_threshold``).
+    windowed
+        Evaluate the windowed measure (default ``True``); without it the flag watches ``q`` alone.
     """
 
     Ts: float
@@ -270,27 +321,79 @@ class MonitorConfig:
     release: float | None = None
     tau: float = 0.02
     prefix: str = "obs_"
+    injection_frequency: float | None = None
+    window: float | None = None
+    window_threshold: float = 0.01
+    window_release: float | None = None
+    windowed: bool = True
 
     def __post_init__(self) -> None:
         if self.derivatives not in ("filter", "model"):
             raise MonitorError(f"monitor: derivatives must be 'filter' or 'model', got {self.derivatives!r}")
-        for name in ("Ts", "threshold", "tau"):
+        for name in ("Ts", "threshold", "tau", "window_threshold"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise MonitorError(f"monitor: {name} must be a positive number, got {v!r}")
+        for name in ("injection_frequency", "window", "omega_c"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                  or not (math.isfinite(v) and v > 0)):  # fmt: skip
+                raise MonitorError(f"monitor: {name} must be a positive number, got {v!r}")
+        if not isinstance(self.windowed, bool):
+            raise MonitorError(f"monitor: windowed must be true or false, got {self.windowed!r}")
         if self.release is not None and not (math.isfinite(self.release) and self.release >= self.threshold):
             raise MonitorError(
                 f"monitor: release ({self.release!r} rad/s) must be at least the threshold ({self.threshold!r} rad/s)"
             )
+        if self.window_release is not None and not (
+            math.isfinite(self.window_release) and self.window_release >= self.window_threshold
+        ):
+            raise MonitorError(f"monitor: window_release ({self.window_release!r}) must be at least the "
+                               f"window_threshold ({self.window_threshold!r})")  # fmt: skip
+        if self.injection_frequency is not None and self.injection_frequency * self.Ts > 0.5 + 1e-12:
+            raise MonitorError(f"monitor: injection_frequency = {self.injection_frequency:g} Hz is above the Nyquist "
+                               f"frequency 1/(2 Ts) = {0.5 / self.Ts:g} Hz: it cannot be in the samples")  # fmt: skip
 
     @property
     def release_level(self) -> float:
         return float(self.release) if self.release is not None else 1.5 * self.threshold
 
     @property
+    def window_release_level(self) -> float:
+        return float(self.window_release) if self.window_release is not None else 1.5 * self.window_threshold
+
+    @property
+    def window_samples(self) -> int:
+        """Samples in the windowed measure's window (at least 2)."""
+        w = self.window if self.window is not None else self.tau
+        if self.window is None and self.injection_frequency is not None:
+            w = max(w, 4.0 / self.injection_frequency)
+        return max(2, round(w / self.Ts))
+
+    def _bandwidth(self) -> tuple[float, str]:
+        if self.omega_c is not None:
+            return float(self.omega_c), "given"
+        default = 2.0 * math.pi / (5.0 * self.Ts)
+        if self.injection_frequency is None:
+            return default, "a fifth of the sample rate"
+        wanted = 2.0 * math.pi * 3.0 * self.injection_frequency
+        limit = 0.8 * math.pi / self.Ts
+        if wanted <= default:
+            return default, "a fifth of the sample rate (above 3 f_inj)"
+        if wanted <= limit:
+            return wanted, "3 f_inj (the injection passes)"
+        return default, (f"a fifth of the sample rate: the injection at {self.injection_frequency:g} Hz cannot pass "
+                         f"(3 f_inj = {3 * self.injection_frequency:g} Hz is above 0.8 of the Nyquist frequency "
+                         f"{0.5 / self.Ts:g} Hz), so omega_O misses it; the windowed measure sees it")  # fmt: skip
+
+    @property
     def filter(self) -> DerivativeFilter:
-        omega_c = self.omega_c if self.omega_c is not None else 2.0 * math.pi / (5.0 * self.Ts)
-        return DerivativeFilter(self.Ts, float(omega_c), self.zeta)
+        return DerivativeFilter(self.Ts, self._bandwidth()[0], self.zeta)
+
+    @property
+    def bandwidth_choice(self) -> str:
+        """Why the derivative filter has its bandwidth (for the summary)."""
+        return self._bandwidth()[1]
 
     @property
     def rms_pole(self) -> float:
@@ -324,28 +427,41 @@ def _angle_speed() -> Callable[..., Any]:
 @dataclass(frozen=True, eq=False)
 class _Synchronous:
     wound: bool
-    vector: Callable[[Mapping[str, Any]], dict[str, Any]]
+    vector: Callable[[Mapping[str, Any]], dict[str, Any]] | None
     delta: Callable[..., Any] | None
     delta_args: tuple[str, ...]
+    skipped: dict[str, str]
 
 
 @cache
 def _synchronous(model: Model, determinant: bool) -> _Synchronous:
+    from .errors import AnalysisError
     from .observability.determinant import rotor_frame_determinant
     from .observability.matrix import observability_matrix
 
-    vec = observability_vector(model)
-    wound = vec.wound
+    wound = "i_f" in model.state_names
+    try:
+        vec = observability_vector(model)
+    except AnalysisError as exc:  # no declared flux linkages: the windowed numeric measure stands in
+        reason = f"the observability vector is not available: {exc}"
+        return _Synchronous(wound, None, None, (), {"psi_O, theta_O, omega_O, omega_minus_omega_O": reason,
+                                                     "delta": reason})
     delta = None
     args: tuple[str, ...] = ()
+    skipped: dict[str, str] = {}
     rows = "i_sa:0 i_sb:0 i_f:0 i_sa:1 i_sb:1" if wound else "i_sa:0 i_sb:0 i_sa:1 i_sb:1"
-    if determinant and len(rows.split()) == model.n:
+    if not determinant:
+        skipped["delta"] = "not asked for (determinant=False)"
+    elif len(rows.split()) != model.n:
+        skipped["delta"] = (f"the rotor-frame determinant needs a square partial matrix ({rows}), the model has "
+                            f"{model.n} states; sigma_min and sigma_window stand in")  # fmt: skip
+    else:
         det = rotor_frame_determinant(observability_matrix(model, rows))
         syms = [*vec.currents, *vec.current_derivatives, model.sym("omega")]
         params = [p.symbol for p in model.parameters]
         delta = sp.lambdify(syms + params, det, modules="numpy", cse=True)
         args = tuple(str(s) for s in syms)
-    return _Synchronous(wound, vec.numeric(), delta, args)
+    return _Synchronous(vec.wound, vec.numeric(), delta, args, skipped)
 
 
 @dataclass(frozen=True, eq=False)
@@ -391,9 +507,76 @@ def _induction(model: Model, determinant: bool = True) -> _Induction:
     return _Induction(_im_functions(cond, model, determinant), fn, tuple(str(p) for p in params))
 
 
+# ---------------------------------------------------------------------------------------------- windowed measure
+@dataclass(frozen=True, eq=False)
+class _Windowed:
+    """The rows of the numeric observability matrix the windowed measure uses, and how to evaluate them."""
+
+    rows: str
+    order: int
+    scale: FloatArray
+    prepared: tuple[Any, ...]
+
+
+@cache
+def _windowed(model: Model) -> _Windowed | str:
+    """The windowed measure's set-up for ``model``, or the reason why it cannot be evaluated."""
+    from .observability.measures import _prepare
+
+    n, ny = model.n, len(model.outputs)
+    if ny == 0:
+        return "the model has no outputs"
+    K = -(-n // ny) - 1
+    if K > 2:
+        return (f"it needs the output derivatives up to order {K} and so the inputs' derivatives up to order "
+                f"{K - 1}; the monitor takes at most the first from its derivative filter")  # fmt: skip
+    rows = " ".join(f"{o}:{j}" for j in range(K + 1) for o in model.output_names)
+    x0 = np.array([[v.nominal for v in model.states]])
+    ud0 = np.zeros((1, len(model.input_names), K + 1))
+    try:
+        prepared = _prepare(model, x0, ud0, None, rows, None)
+    except DriveObsError as exc:  # e.g. a function the numeric engine does not evaluate
+        return f"the numeric observability matrix of {model.name!r} cannot be evaluated: {exc}"
+    scale = np.array([v.nominal for v in model.states], dtype=float)
+    return _Windowed(rows, K, scale, prepared)
+
+
+def _scaled_gram(O: FloatArray, scale: FloatArray) -> FloatArray:
+    """``O^T O`` of each sample's matrix ``(N, r, n)`` with columns times ``scale`` and rows of unit norm."""
+    A = O * scale[None, None, :]
+    norm = np.sqrt(np.sum(A * A, axis=2, keepdims=True))
+    A = np.divide(A, norm, out=np.zeros_like(A), where=norm > 0)
+    return np.matmul(A.transpose(0, 2, 1), A)
+
+
+def _sqrt_lambda_min(G: FloatArray) -> FloatArray:
+    """``sqrt(max(lambda_min, 0))`` of symmetric matrices ``(N, n, n)``."""
+    lam = np.linalg.eigvalsh(G)[:, 0]
+    return np.sqrt(np.maximum(lam, 0.0))
+
+
+def _window_matrices(w: _Windowed, model: Model, X: FloatArray, U: FloatArray, dU: FloatArray | None) -> FloatArray:
+    from .errors import AnalysisError
+    from .observability.measures import observability_matrices
+
+    N = X.shape[0]
+    UD = np.zeros((N, len(model.input_names), w.order + 1))
+    if len(model.input_names):
+        UD[:, :, 0] = U
+        if w.order >= 2 and dU is not None:
+            UD[:, :, 1] = dU
+    try:
+        return observability_matrices(model, X, UD, rows=w.rows)
+    except AnalysisError as exc:
+        raise MonitorError(f"monitor: the windowed measure of {model.name!r}: {exc}") from None
+
+
 # ---------------------------------------------------------------------------------------------- flag
 def flag_spans(t: Any, flag: Any) -> list[tuple[float, float]]:
-    """The spans ``(t_raise, t_lower)`` where a 0/1 flag is 1; a span still open at the end ends at ``t[-1]``."""
+    """The spans ``(t_raise, t_lower)`` where a 0/1 flag is 1; a span still open at the end ends at ``t[-1]``.
+
+    Samples where the flag is undefined (NaN) are not raised; ``flag_spans(t, np.isnan(flag))`` gives the
+    spans where it is undefined."""
     tt = np.asarray(t, dtype=float)
     f = np.concatenate([[0], (np.asarray(flag, dtype=float) > 0.5).astype(np.int8), [0]])
     edges = np.diff(f)
@@ -402,21 +585,84 @@ def flag_spans(t: Any, flag: Any) -> list[tuple[float, float]]:
 
 
 @njit(cache=True, error_model="numpy")
-def _flag_run(q: FloatArray, a: float, threshold: float, release: float, out_rms: FloatArray,
-              out_flag: FloatArray) -> None:  # pragma: no cover - compiled
-    m = q[0] * q[0]
-    raised = math.sqrt(m) < threshold
+def _flag_step(state: FloatArray, q: float, s: float, a: float, threshold: float, release: float,
+               w_threshold: float, w_release: float) -> tuple[float, float]:  # pragma: no cover - compiled
+    """One sample of the flag: ``state = [m, raised]`` (``m`` NaN before the first defined ``q``; ``raised``
+    -1 before the first defined sample, else 0 or 1) is updated in place; returns ``(level, flag)``.
+
+    ``level = sqrt(m)``, ``m = a m + (1 - a) q^2`` (``m = q^2`` at the first defined ``q``; an undefined ``q``
+    leaves ``m`` and gives a NaN level). The flag is raised when every defined indicator is low
+    (``level < threshold``, ``s < w_threshold``), lowered when one is high (``level > release``,
+    ``s > w_release``), kept in between; NaN (undefined, the state kept) when none is defined."""
+    r = math.nan
+    if math.isfinite(q):
+        if math.isnan(state[0]):
+            state[0] = q * q
+        else:
+            state[0] = a * state[0] + (1.0 - a) * (q * q)
+        r = math.sqrt(state[0])
+    have_q = math.isfinite(r)
+    have_s = math.isfinite(s)
+    if not (have_q or have_s):
+        return r, math.nan
+    low = (not have_q or r < threshold) and (not have_s or s < w_threshold)
+    high = (have_q and r > release) or (have_s and s > w_release)
+    if state[1] < 0.0:
+        state[1] = 1.0 if low else 0.0
+    elif state[1] > 0.5:
+        if high:
+            state[1] = 0.0
+    elif low:
+        state[1] = 1.0
+    return r, state[1]
+
+
+@njit(cache=True, error_model="numpy")
+def _flag_run(q: FloatArray, s: FloatArray, a: float, threshold: float, release: float, w_threshold: float,
+              w_release: float, out_rms: FloatArray, out_flag: FloatArray) -> None:  # pragma: no cover - compiled
+    """:func:`_flag_step` over whole signals (``s`` NaN where there is no windowed measure)."""
+    state = np.array([math.nan, -1.0])
     for k in range(q.shape[0]):
-        if k:
-            m = a * m + (1.0 - a) * (q[k] * q[k])
-        r = math.sqrt(m)
-        if raised:
-            if r > release:
-                raised = False
-        elif r < threshold:
-            raised = True
+        r, f = _flag_step(state, q[k], s[k], a, threshold, release, w_threshold, w_release)
         out_rms[k] = r
-        out_flag[k] = 1.0 if raised else 0.0
+        out_flag[k] = f
+
+
+def flag_levels(q: Any, config: MonitorConfig, s: Any = None) -> tuple[FloatArray, FloatArray]:
+    """The RMS level of ``q`` and the flag (1 raised, 0 lowered, NaN undefined) for ``config``, with the
+    windowed measure ``s`` (optional)."""
+    qq = np.ascontiguousarray(np.asarray(q, dtype=np.float64))
+    ss = (np.full_like(qq, math.nan) if s is None else np.ascontiguousarray(np.asarray(s, dtype=np.float64)))
+    r = np.empty_like(qq)
+    flag = np.empty_like(qq)
+    _flag_run(qq, ss, config.rms_pole, config.threshold, config.release_level, config.window_threshold,
+              config.window_release_level, r, flag)  # fmt: skip
+    return r, flag
+
+
+class _Spans:
+    """Spans where a condition held, built sample by sample (``(t_start, t_first_sample_without)``)."""
+
+    __slots__ = ("closed", "start", "t_last")
+
+    def __init__(self) -> None:
+        self.closed: list[tuple[float, float]] = []
+        self.start: float | None = None
+        self.t_last: float | None = None
+
+    def update(self, t: float, on: bool) -> None:
+        if on and self.start is None:
+            self.start = t
+        elif not on and self.start is not None:
+            self.closed.append((self.start, t))
+            self.start = None
+        self.t_last = t
+
+    def spans(self) -> list[tuple[float, float]]:
+        out = list(self.closed)
+        if self.start is not None and self.t_last is not None:
+            out.append((self.start, self.t_last))
+        return out
 
 
 # ---------------------------------------------------------------------------------------------- units
@@ -424,7 +670,8 @@ _UNITS = {
     "i_sd": "A", "i_sq": "A", "i_f": "A", "di_sd": "A/s", "di_sq": "A/s", "di_f": "A/s",
     "psi_Od": "Wb", "psi_Oq": "Wb", "theta_O": "rad", "omega_O": "rad/s", "omega_minus_omega_O": "rad/s",
     "delta": "SI", "omega_s": "rad/s", "omega_s_v": "rad/s", "darctan": "rad/s", "condition": "rad/s",
-    "delta_y2": "SI", "omega_r": "rad/s", "T_m": "N m", "indicator": "rad/s", "flag": "1",
+    "delta_y2": "SI", "omega_r": "rad/s", "T_m": "N m", "indicator": "rad/s", "flag": "1", "sigma_min": "1",
+    "sigma_window": "1",
 }  # fmt: skip
 
 
@@ -438,7 +685,7 @@ class ObservabilityMonitor:
         The observer's model: a synchronous machine (states ``i_sa, i_sb[, i_f], omega, theta``) or the
         induction machine (states ``i_sa, i_sb, psi_ra, psi_rb, omega_e, T_r``).
     config
-        Settings (sample time, derivative source, flag levels).
+        Settings (sample time, derivative source, flag levels, injection, windowed measure).
     determinant
         Also evaluate the rotor-frame determinant ``Delta`` (synchronous machines with constant speed).
 
@@ -455,10 +702,16 @@ class ObservabilityMonitor:
         self.kind: Kind = machine_kind(model)
         self.filter = config.filter
         self._determinant = determinant
+        self._skipped: dict[str, str] = {}
         if self.kind == "synchronous":
             self._sm = _synchronous(model, determinant)
+            self._skipped.update(self._sm.skipped)
         else:
             self._im = _induction(model, determinant)
+        w = _windowed(model) if config.windowed else "windowed = false in the configuration"
+        self._win: _Windowed | None = w if isinstance(w, _Windowed) else None
+        if isinstance(w, str):
+            self._skipped["sigma_min, sigma_window"] = w
         if config.derivatives == "model":
             self._kernels = compile_model(model)
         self._params = model.parameter_values
@@ -466,34 +719,40 @@ class ObservabilityMonitor:
 
     @property
     def indicator_name(self) -> str:
-        """The indicator the flag watches: ``omega_minus_omega_O`` or ``condition``."""
-        return "omega_minus_omega_O" if self.kind == "synchronous" else "condition"
+        """The instantaneous indicator the flag watches: ``omega_minus_omega_O``, ``condition`` or (no
+        observability vector) ``sigma_window`` alone."""
+        if self.kind == "induction":
+            return "condition"
+        return "omega_minus_omega_O" if self._sm.vector is not None else "sigma_window"
 
     def reset(self) -> None:
-        """Forget every sample (filters, RMS and flag)."""
+        """Forget every sample (filters, RMS, window and flag)."""
         if self.kind == "synchronous":
             names = ["i_sd", "i_sq"] + (["i_f"] if self._sm.wound else []) + ["omega"]
         else:
             names = ["psi_ra", "psi_rb", "omega_e", "v_sa", "v_sb"]
         self._filt = _OnlineFilter(self.filter, names)
-        self._m: float | None = None
-        self._raised = False
-        self._t_raised: float | None = None
-        self._spans: list[tuple[float, float]] = []
-        self._t_last: float | None = None
+        self._ufilt = _OnlineFilter(self.filter, list(self.model.input_names))
+        self._state = np.array([math.nan, -1.0])
+        self._ring: list[FloatArray] = []
+        self._raised = _Spans()
+        self._undefined = _Spans()
+        self._raised_now = False
 
     @property
     def flag(self) -> bool:
         """Whether "observability not guaranteed" is raised now."""
-        return self._raised
+        return self._raised_now
 
     @property
     def spans(self) -> list[tuple[float, float]]:
         """Closed spans where the flag was raised, plus the open one (ending at the last sample)."""
-        out = list(self._spans)
-        if self._raised and self._t_raised is not None and self._t_last is not None:
-            out.append((self._t_raised, self._t_last))
-        return out
+        return self._raised.spans()
+
+    @property
+    def undefined_spans(self) -> list[tuple[float, float]]:
+        """Spans where the flag was undefined (every indicator it watches undefined)."""
+        return self._undefined.spans()
 
     def update(self, t: float, x: Mapping[str, float], u: Mapping[str, float],
                y: Mapping[str, float] | None = None) -> dict[str, float]:
@@ -514,7 +773,8 @@ class ObservabilityMonitor:
         Returns
         -------
         dict
-            The indicators at ``t`` (see the module docstring), ``indicator`` (the RMS level) and ``flag``.
+            The indicators at ``t`` (see the module docstring; NaN where undefined), ``indicator`` (the RMS
+            level) and ``flag`` (1 raised, 0 lowered, NaN undefined).
         """
         try:
             xs = {s: float(x[s]) for s in self.model.state_names}
@@ -524,32 +784,48 @@ class ObservabilityMonitor:
         ys = {o: float(y[o]) if y is not None and o in y else xs.get(o, math.nan) for o in self.model.output_names}
         if self.kind == "synchronous":
             out = self._update_sm(xs, us, ys)
-            q = out["omega_minus_omega_O"]
+            q = out.get("omega_minus_omega_O", math.nan)
         else:
             out = self._update_im(xs, us)
-            q = out["condition"]
-        if not math.isfinite(q):
-            q = 0.0
-        a = self.config.rms_pole
-        self._m = q * q if self._m is None else a * self._m + (1.0 - a) * (q * q)
-        r = math.sqrt(self._m)
-        if self._t_last is None:
-            self._raised = r < self.config.threshold
-            if self._raised:
-                self._t_raised = float(t)
-        elif self._raised:
-            if r > self.config.release_level:
-                self._raised = False
-                assert self._t_raised is not None
-                self._spans.append((self._t_raised, float(t)))
-                self._t_raised = None
-        elif r < self.config.threshold:
-            self._raised = True
-            self._t_raised = float(t)
-        self._t_last = float(t)
+            q = out.get("condition", math.nan)
+        s = math.nan
+        if self._win is not None:
+            s = self._update_window(xs, us, out)
+        r, f = _flag_step(self._state, q, s, self.config.rms_pole, self.config.threshold, self.config.release_level,
+                          self.config.window_threshold, self.config.window_release_level)  # fmt: skip
+        self._raised_now = f == 1.0
+        self._raised.update(float(t), f == 1.0)
+        self._undefined.update(float(t), math.isnan(f))
         out["indicator"] = r
-        out["flag"] = 1.0 if self._raised else 0.0
+        out["flag"] = f
         return out
+
+    def _update_window(self, xs: dict[str, float], us: dict[str, float], out: dict[str, float]) -> float:
+        from .observability.measures import _run
+
+        w = self._win
+        assert w is not None
+        arr, _, _, K, rowsel, _, p = w.prepared
+        X = np.array([[xs[n] for n in self.model.state_names]])
+        UD = np.zeros((1, len(self.model.input_names), K + 1))
+        if len(self.model.input_names):
+            U = [us[n] for n in self.model.input_names]
+            UD[0, :, 0] = U
+            _, dU = self._ufilt.update(U)
+            if K >= 2:
+                UD[0, :, 1] = dU
+        if not np.all(np.isfinite(X)) or not np.all(np.isfinite(UD)):
+            raise MonitorError("monitor: the windowed measure needs finite states and inputs")
+        O, _, _ = _run(arr, X, UD, K, rowsel, np.ones(self.model.n), p, 1, store=True, svd=False)
+        C = _scaled_gram(O, w.scale)
+        out["sigma_min"] = float(_sqrt_lambda_min(C)[0])
+        self._ring.append(C[0])
+        if len(self._ring) > self.config.window_samples:
+            self._ring.pop(0)
+        G = np.sum(np.stack(self._ring), axis=0)[None] / len(self._ring)
+        s = float(_sqrt_lambda_min(G)[0])
+        out["sigma_window"] = s
+        return s
 
     def _update_sm(self, xs: dict[str, float], us: dict[str, float], ys: dict[str, float]) -> dict[str, float]:
         wound = self._sm.wound
@@ -575,9 +851,12 @@ class ObservabilityMonitor:
             sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d, "omega": omega}
             if wound:
                 sig.update(i_f=i_f, di_f=float(F[col["i_f"]]))
-        res = self._sm.vector(sig)
         out = {k: float(v) for k, v in sig.items() if k != "omega"}
-        out.update({k: float(np.asarray(v)) for k, v in res.items()})
+        if self._sm.vector is not None:
+            # numpy scalars: a vanishing Psi_O gives NaN for omega_O (undefined), as in the batch path
+            with np.errstate(all="ignore"):
+                res = self._sm.vector({k: np.float64(v) for k, v in sig.items()})
+            out.update({k: float(np.asarray(v)) for k, v in res.items()})
         if self._sm.delta is not None:
             args: list[float] = [float(np.float64(sig[a])) for a in self._sm.delta_args]
             args += [self._params[p.name] for p in self.model.parameters]
@@ -603,26 +882,49 @@ class ObservabilityMonitor:
 
     def summary(self) -> dict[str, Any]:
         """The flag's settings and spans, for ``summary.json``."""
-        return _summary(self.config, self.filter, self.indicator_name, self.spans, None)
+        return _summary(self.config, self.filter, self.indicator_name, self.spans, self.undefined_spans, None,
+                        self._skipped, self._win)  # fmt: skip
 
 
 def _summary(config: MonitorConfig, filt: DerivativeFilter, indicator: str, spans: list[tuple[float, float]],
-             duration: float | None) -> dict[str, Any]:
+             undefined: list[tuple[float, float]], duration: float | None, skipped: Mapping[str, str],
+             win: _Windowed | None, undefined_samples: int | None = None) -> dict[str, Any]:  # fmt: skip
     raised = sum(b - a for a, b in spans)
     out: dict[str, Any] = {
         "flag": "observability not guaranteed",
         "indicator": indicator,
-        "level": f"RMS of {indicator} over tau",
+        "level": f"RMS of {indicator} over tau" if indicator != "sigma_window" else "sigma_window",
+        "rule": ("raised when every defined indicator is low (RMS of the instantaneous indicator < threshold, "
+                 "sigma_window < window_threshold), lowered when one is high (> release, > window_release); "
+                 "undefined where none is defined"),
         "threshold": config.threshold,
         "release": config.release_level,
         "tau": config.tau,
         "unit": "rad/s",
         "derivatives": config.derivatives,
         "filter": filt.describe() if config.derivatives == "filter" else None,
+        "injection_frequency": config.injection_frequency,
+        "filter_bandwidth_choice": config.bandwidth_choice,
+        "windowed_measure": None if win is None else {
+            "rows": win.rows, "window_samples": config.window_samples, "window_s": config.window_samples * config.Ts,
+            "threshold": config.window_threshold, "release": config.window_release_level,
+            "meaning": "sqrt of the smallest eigenvalue of the mean of O^T O over the window (columns times the "
+                       "states' nominal values, rows of unit norm); necessary for the state to be seen",
+        },
+        "necessary_sufficient": {
+            **({indicator: "sufficient (not necessary)"} if indicator != "sigma_window" else {}),
+            "sigma_min": "sufficient (full-order rank condition)",
+            "sigma_window": "necessary (a direction invisible to every row of the window is not corrected)",
+        },
+        "skipped": dict(skipped),
         "spans": [[a, b] for a, b in spans],
         "n_spans": len(spans),
         "raised_time": raised,
-    }
+        "undefined": {"spans": [[a, b] for a, b in undefined], "n_spans": len(undefined),
+                      "time": sum(b - a for a, b in undefined)},
+    }  # fmt: skip
+    if undefined_samples is not None:
+        out["undefined"]["samples"] = undefined_samples
     if duration:
         out["raised_fraction"] = raised / duration
     return out
@@ -638,7 +940,8 @@ class MonitorResult:
     t
         Sample times, s.
     indicators
-        Name -> values (see the module docstring), plus ``indicator`` (RMS level) and ``flag`` (0/1).
+        Name -> values (see the module docstring; NaN where undefined), plus ``indicator`` (RMS level) and
+        ``flag`` (1 raised, 0 lowered, NaN undefined).
     units
         Name -> SI unit.
     spans
@@ -654,16 +957,33 @@ class MonitorResult:
     summary: dict[str, Any]
     prefix: str = "obs_"
 
-    def channels(self) -> tuple[dict[str, FloatArray], dict[str, str]]:
-        """The indicators as recording channels ``<prefix><name>`` (non-finite values become 0)."""
-        ch = {f"{self.prefix}{k}": np.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0)
-              for k, v in self.indicators.items()}  # fmt: skip
-        return ch, {f"{self.prefix}{k}": self.units.get(k, "") for k in self.indicators}
+    def channels(self) -> tuple[dict[str, FloatArray], dict[str, str], dict[str, int]]:
+        """The indicators as recording channels ``<prefix><name>``, which hold finite numbers only: the flag
+        is 1 (raised), 0 (lowered) or -1 (undefined, its third state); an indicator undefined (NaN) at some
+        samples is not made a channel (never filled with 0): it is returned in the third dict, name ->
+        number of undefined samples (:attr:`indicators` keeps it, with its NaN)."""
+        ch: dict[str, FloatArray] = {}
+        left: dict[str, int] = {}
+        for k, v in self.indicators.items():
+            a = np.asarray(v, dtype=float)
+            if k == "flag":
+                a = np.where(np.isnan(a), -1.0, a)
+            bad = int(np.count_nonzero(~np.isfinite(a)))
+            if bad:
+                left[k] = bad
+            else:
+                ch[f"{self.prefix}{k}"] = a
+        return ch, {name: self.units.get(name[len(self.prefix):], "") for name in ch}, left
 
     def apply(self, recording: Recording) -> Recording:
-        """``recording`` with the indicator channels and ``metadata["observability_flag"]`` added."""
-        ch, units = self.channels()
-        return recording.with_channels(ch, units).with_metadata(observability_flag=self.summary)
+        """``recording`` with the indicator channels and ``metadata["observability_flag"]`` added (the summary,
+        with ``not_written``: the indicators left out because they are undefined somewhere, and where)."""
+        ch, units, left = self.channels()
+        meta = dict(self.summary)
+        meta["flag_channel"] = "1 raised, 0 lowered, -1 undefined"
+        meta["not_written"] = {k: {"undefined_samples": n, "spans": [list(s) for s in flag_spans(
+            self.t, ~np.isfinite(self.indicators[k]))][:20]} for k, n in left.items()}  # fmt: skip
+        return recording.with_channels(ch, units).with_metadata(observability_flag=meta)
 
 
 def _signals(recording: Recording, model: Model, estimate: Estimate | None,
@@ -687,6 +1007,31 @@ def _signals(recording: Recording, model: Model, estimate: Estimate | None,
     y = {o: np.asarray(recording.channel(meas.get(o, o)), dtype=float) if meas.get(o, o) in recording else x[o]
          for o in model.output_names if o in x or meas.get(o, o) in recording}  # fmt: skip
     return x, u, y
+
+
+def _sliding_mean(C: FloatArray, n_w: int) -> FloatArray:
+    """Mean of ``C[k - n_w + 1 .. k]`` (fewer at the start) for every ``k``: causal sliding window."""
+    S = np.cumsum(C, axis=0)
+    G = S.copy()
+    G[n_w:] -= S[:-n_w]
+    counts = np.minimum(np.arange(1, C.shape[0] + 1), n_w).astype(float)
+    return G / counts[:, None, None]
+
+
+def _windowed_batch(win: _Windowed, model: Model, X: FloatArray, U: FloatArray, dU: FloatArray | None, n_w: int,
+                    chunk: int = 1 << 15) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """``sigma_min`` and ``sigma_window`` at every sample, in blocks of ``chunk`` samples (each block
+    re-reads the ``n_w - 1`` samples before it: bounded memory, the same windows)."""
+    N = X.shape[0]
+    s_min = np.empty(N)
+    s_win = np.empty(N)
+    for a in range(0, N, chunk):
+        b = min(a + chunk, N)
+        a0 = max(0, a - n_w + 1)  # a full window before the block (or the recording's start, where they are short)
+        C = _scaled_gram(_window_matrices(win, model, X[a0:b], U[a0:b], None if dU is None else dU[a0:b]), win.scale)
+        s_min[a:b] = _sqrt_lambda_min(C[a - a0 :])
+        s_win[a:b] = _sqrt_lambda_min(_sliding_mean(C, n_w)[a - a0 :])
+    return s_min, s_win
 
 
 def monitor_recording(
@@ -729,9 +1074,12 @@ def monitor_recording(
     x, u, y = _signals(recording, model, estimate, measured)
     params = model.parameter_values
     ind: dict[str, FloatArray] = {}
+    skipped: dict[str, str] = {}
+    nan = np.full(t.shape, math.nan)
     with np.errstate(all="ignore"):
         if kind == "synchronous":
             sm = _synchronous(model, determinant)
+            skipped.update(sm.skipped)
             theta, omega = x["theta"], x["omega"]
             i_d, i_q = park(y["i_sa"], y["i_sb"], theta)
             if cfg.derivatives == "filter":
@@ -748,14 +1096,17 @@ def monitor_recording(
                 sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d, "omega": omega}
                 if sm.wound:
                     sig.update(i_f=y["i_f"], di_f=F[:, col["i_f"]])
-            res = sm.vector(sig)
             ind.update({k: np.asarray(v_, dtype=float) for k, v_ in sig.items() if k != "omega"})
-            ind.update({k: np.broadcast_to(np.asarray(v_, dtype=float), t.shape).copy() for k, v_ in res.items()})
+            if sm.vector is not None:
+                res = sm.vector(sig)
+                ind.update({k: np.broadcast_to(np.asarray(v_, dtype=float), t.shape).copy() for k, v_ in res.items()})
+                q = ind["omega_minus_omega_O"]
+                name = "omega_minus_omega_O"
+            else:
+                q, name = nan, "sigma_window"
             if sm.delta is not None:
                 args = [sig[a] for a in sm.delta_args] + [params[p.name] for p in model.parameters]
                 ind["delta"] = np.broadcast_to(np.asarray(sm.delta(*args), dtype=float), t.shape).copy()
-            q = ind["omega_minus_omega_O"]
-            name = "omega_minus_omega_O"
         else:
             im = _induction(model, determinant)
             res = im.model_fn({**x, **u})
@@ -770,14 +1121,24 @@ def monitor_recording(
                 ind["condition"] = ind["darctan"] + ind["omega_s"]
             q = ind["condition"]
             name = "condition"
-    rms = np.empty_like(t)
-    flag = np.empty_like(t)
-    _flag_run(np.ascontiguousarray(np.nan_to_num(q, nan=0.0)), cfg.rms_pole, cfg.threshold, cfg.release_level,
-              rms, flag)
+    w = _windowed(model) if cfg.windowed else "windowed = false in the configuration"
+    win = w if isinstance(w, _Windowed) else None
+    if isinstance(w, str):
+        skipped["sigma_min, sigma_window"] = w
+    s = None
+    if win is not None:
+        X = np.stack([x[n] for n in model.state_names], axis=1)
+        U = np.stack([u[n] for n in model.input_names], axis=1) if model.input_names else np.zeros((t.size, 0))
+        dU = filt.run(U)[1] if win.order >= 2 and model.input_names else None
+        ind["sigma_min"], s = _windowed_batch(win, model, X, U, dU, cfg.window_samples)
+        ind["sigma_window"] = s
+    rms, flag = flag_levels(q, cfg, s)
     ind["indicator"] = rms
     ind["flag"] = flag
     spans = flag_spans(t, flag)
-    summary = _summary(cfg, filt, name, spans, float(t[-1] - t[0]))
+    undefined = np.isnan(flag)
+    summary = _summary(cfg, filt, name, spans, flag_spans(t, undefined), float(t[-1] - t[0]), skipped, win,
+                       int(np.count_nonzero(undefined)))  # fmt: skip
     summary["source"] = "estimate" if estimate is not None else "recording states"
     units = {k: _UNITS.get(k, "") for k in ind}
     return MonitorResult(t.copy(), ind, units, spans, summary, cfg.prefix)

@@ -1,5 +1,6 @@
 """State estimation over recorded or simulated signals: the discrete EKF of the paper's figure ``ekf``."""
 
+from .consistency import NISSummary, nis_bounds, nis_windows, output_errors, output_fit, output_residuals
 from .ekf import (
     EKF_VERSION,
     BatchEstimate,
@@ -18,7 +19,13 @@ __all__ = [
     "EKFConfig",
     "Estimate",
     "EstimationError",
+    "NISSummary",
     "ekf_module",
+    "nis_bounds",
+    "nis_windows",
+    "output_errors",
+    "output_fit",
+    "output_residuals",
     "run_ekf",
     "run_ekf_batch",
     "wrap_angle",

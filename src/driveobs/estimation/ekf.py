@@ -8,7 +8,11 @@ sample (zero-order hold), each step ``k >= 1`` does
   (``I + Ts df/dx`` for Euler, the exact RK4 derivative otherwise);
 * correction with ``y_k``: ``H = dh/dx(x_k|k-1)``, ``S = H P H^T + R``, ``K = P H^T S^-1`` (Cholesky
   solve, no matrix inverse), ``x_k|k = x_k|k-1 + K (y_k - h(x_k|k-1))`` and the Joseph form
-  ``P_k|k = (I - K H) P_k|k-1 (I - K H)^T + K R K^T``, kept exactly symmetric.
+  ``P_k|k = (I - K H) P_k|k-1 (I - K H)^T + K R K^T``, kept exactly symmetric;
+* the filter's self-check: the normalised innovation squared ``nu^T S^-1 nu = |L^-1 nu|^2`` of the
+  innovation ``nu = y_k - h(x_k|k-1)``, from the Cholesky factor ``L`` of ``S`` already at hand (a forward
+  substitution, ``p^2/2`` flops), returned as :attr:`Estimate.nis` and summarised per window against its
+  chi-square bounds by :mod:`driveobs.estimation.consistency`.
 
 Step ``k = 0`` is the correction of the prior ``(x0, P0)`` at ``t[0]`` with ``y[0]``, so ``x_hat[k]`` is the
 estimate of ``x(t[k])`` from ``y[0..k]``. ``Q`` is per sample (``q_kind="discrete"``, as in the paper's
@@ -42,7 +46,16 @@ import numpy.typing as npt
 import sympy as sp
 
 from ..errors import DriveObsError
-from ..kernels import Kernels, code_printer, compile_model, load_generated_module, source_digest
+from ..kernels import (
+    Kernels,
+    SourcePolicy,
+    code_printer,
+    compile_model,
+    load_generated_module,
+    module_doc,
+    source_digest,
+    source_policy,
+)
 from ..model import Model
 
 if TYPE_CHECKING:
@@ -57,7 +70,7 @@ QKind = Literal["discrete", "continuous"]
 Method = Literal["euler", "rk4"]
 
 #: bump when the loop's meaning changes (the text of the loop is part of the key anyway)
-EKF_VERSION = "driveobs-ekf-1"
+EKF_VERSION = "driveobs-ekf-2"
 
 _STATUS = {
     1: "the state estimate became NaN or infinite",
@@ -86,10 +99,11 @@ def chol_ok(A, L, n):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, rk4, every, x_out, Pd_out):
+def ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, rk4, every, x_out, Pd_out, nis_out):
     \"\"\"Run the EKF over y (nsteps, NY) with inputs u (nsteps, M); returns (status, step).
 
-    Stores x and diag(P) of every ``every``-th step in x_out, Pd_out; status 0 and step nsteps on success.
+    Stores x, diag(P) and the normalised innovation squared e^T S^-1 e of every ``every``-th step in x_out,
+    Pd_out, nis_out; status 0 and step nsteps on success.
     \"\"\"
     nsteps = y.shape[0]
     x = np.empty(N)
@@ -173,8 +187,15 @@ def ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, rk4, every, x_out, Pd_out):
                 for c in range(r + 1, NY):
                     s -= Ls[c, r] * K[i, c]
                 K[i, r] = s / Ls[r, r]
+        nis = 0.0
         for r in range(NY):
             e[r] = y[k, r] - hx[r]
+        for r in range(NY):  # NIS = |Ls^-1 e|^2
+            s = e[r]
+            for c in range(r):
+                s -= Ls[r, c] * z[c]
+            z[r] = s / Ls[r, r]
+            nis += z[r] * z[r]
         for i in range(N):
             s = xp[i]
             for r in range(NY):
@@ -215,44 +236,45 @@ def ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, rk4, every, x_out, Pd_out):
             for i in range(N):
                 x_out[row, i] = x[i]
                 Pd_out[row, i] = P[i, i]
+            nis_out[row] = nis
     return OK, nsteps
 
 
 @numba.njit(cache=True, error_model="numpy")
-def ekf_filter_euler(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out):
-    return ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, False, every, x_out, Pd_out)
+def ekf_filter_euler(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out, nis_out):
+    return ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, False, every, x_out, Pd_out, nis_out)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def ekf_filter_rk4(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out):
-    return ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, True, every, x_out, Pd_out)
+def ekf_filter_rk4(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out, nis_out):
+    return ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, True, every, x_out, Pd_out, nis_out)
 """
 
 _BATCH = """
 
 @numba.njit(cache=True, error_model="numpy")
-def ekf_batch_serial_{m}(u, y, x0s, P0s, Qds, Rs, ps, dt, every, x_out, Pd_out, status, where):
+def ekf_batch_serial_{m}(u, y, x0s, P0s, Qds, Rs, ps, dt, every, x_out, Pd_out, nis_out, status, where):
     \"\"\"Filters b = 0..B-1 one after the other; arguments with a leading dimension 1 are shared.\"\"\"
     for b in range(x0s.shape[0]):
         i = np.int64(b)
         st, kk = ekf_filter_{m}(
             u[min(i, u.shape[0] - 1)], y[min(i, y.shape[0] - 1)], x0s[i], P0s[min(i, P0s.shape[0] - 1)],
             Qds[min(i, Qds.shape[0] - 1)], Rs[min(i, Rs.shape[0] - 1)], ps[min(i, ps.shape[0] - 1)],
-            dt, every, x_out[i], Pd_out[i],
+            dt, every, x_out[i], Pd_out[i], nis_out[i],
         )
         status[i] = st
         where[i] = kk
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def ekf_batch_parallel_{m}(u, y, x0s, P0s, Qds, Rs, ps, dt, every, x_out, Pd_out, status, where):
+def ekf_batch_parallel_{m}(u, y, x0s, P0s, Qds, Rs, ps, dt, every, x_out, Pd_out, nis_out, status, where):
     \"\"\"As ekf_batch_serial_{m}, the filters spread over threads (numba.prange).\"\"\"
     for b in numba.prange(x0s.shape[0]):
         i = np.int64(b)
         st, kk = ekf_filter_{m}(
             u[min(i, u.shape[0] - 1)], y[min(i, y.shape[0] - 1)], x0s[i], P0s[min(i, P0s.shape[0] - 1)],
             Qds[min(i, Qds.shape[0] - 1)], Rs[min(i, Rs.shape[0] - 1)], ps[min(i, ps.shape[0] - 1)],
-            dt, every, x_out[i], Pd_out[i],
+            dt, every, x_out[i], Pd_out[i], nis_out[i],
         )
         status[i] = st
         where[i] = kk
@@ -343,6 +365,11 @@ def _cse_evaluator(
     return evaluate
 
 
+def _unrolled_doc(method: str) -> str:
+    """Docstring of a generated ``ekf_filter_<method>`` (fixed text: no name of the model enters the source)."""
+    return f"EKF (figure ekf of the paper), {method} prediction, unrolled; see driveobs/estimation/ekf.py."
+
+
 def _unrolled_filter(model: Model, method: str) -> str:
     """Source of ``ekf_filter_<method>``: the whole EKF step as straight-line scalar code for ``model``."""
     m = model.expand_derived()
@@ -411,7 +438,8 @@ def _unrolled_filter(model: Model, method: str) -> str:
     iL = [sp.Integer(0)] * ny
     for j in range(ny):
         d = em.value(S[j, j] - sum((L[j, c] ** 2 for c in range(j)), sp.Integer(0)), "d")
-        em.code(f"if not ({pr.doprint(d)} > 0.0 and {pr.doprint(d)} < math.inf):")
+        # one branch per check ("&", not "and": each short-circuit is one more block for numba to compile)
+        em.code(f"if not (({pr.doprint(d)} > 0.0) & ({pr.doprint(d)} < math.inf)):")
         em.code("    return S_NOT_PD, _k")
         iL[j] = em.value(1 / sp.sqrt(d), "iL")
         for i in range(j + 1, ny):
@@ -424,12 +452,17 @@ def _unrolled_filter(model: Model, method: str) -> str:
         for r in range(ny - 1, -1, -1):
             K[i, r] = em.value((z[r] - sum((L[c, r] * K[i, c] for c in range(r + 1, ny)), sp.Integer(0))) * iL[r], "K")
     e = em.matrix(sp.Matrix(yv) - hv, "e")
+    # normalised innovation squared e^T S^-1 e = |L^-1 e|^2 (forward substitution with the same factor)
+    wn = [sp.Integer(0)] * ny
+    for r in range(ny):
+        wn[r] = em.value((e[r] - sum((L[r, c] * wn[c] for c in range(r)), sp.Integer(0))) * iL[r], "wn")
+    em.code(f"_nis = {pr.doprint(sum((w * w for w in wn), sp.Integer(0)))}")
     xnew = em.matrix(sp.Matrix(xp) + K * e, "x")
     C = em.matrix(Pp - K * PHt.T, "C")
     D = em.matrix(C * H.T, "D")
     W = em.matrix(K * R - D, "W")
     Pnew = em.matrix(C + W * K.T, "P", symmetric=True)
-    fin = " and ".join(f"math.isfinite({pr.doprint(v)})" for v in xnew)
+    fin = " & ".join(f"math.isfinite({pr.doprint(v)})" for v in xnew)
     em.code(f"if not ({fin}):")
     em.code("    return STATE_NOT_FINITE, _k")
     # positive definiteness of P: LDL^T pivots must be positive
@@ -437,7 +470,7 @@ def _unrolled_filter(model: Model, method: str) -> str:
     Ll = sp.zeros(n, n)
     for j in range(n):
         d = em.value(Pnew[j, j] - sum((Wl[j, c] * Ll[j, c] for c in range(j)), sp.Integer(0)), "d")
-        em.code(f"if not ({pr.doprint(d)} > 0.0 and {pr.doprint(d)} < math.inf):")
+        em.code(f"if not (({pr.doprint(d)} > 0.0) & ({pr.doprint(d)} < math.inf)):")
         em.code("    return P_NOT_PD, _k")
         if j < n - 1:
             inv = em.value(1 / d, "id")
@@ -454,8 +487,9 @@ def _unrolled_filter(model: Model, method: str) -> str:
         "",
         "",
         '@numba.njit(cache=True, error_model="numpy")',
-        f"def ekf_filter_{method}(_a_u, _a_y, _a_x0, _a_P0, _a_Q, _a_R, _a_p, _dt, _a_every, _a_xout, _a_pdout):",
-        f'    """EKF (figure ekf of the paper) for {m.name!r}, {method} prediction, unrolled; see ekf.py."""',
+        f"def ekf_filter_{method}(_a_u, _a_y, _a_x0, _a_P0, _a_Q, _a_R, _a_p, _dt, _a_every, _a_xout, _a_pdout, "
+        "_a_nis):",
+        f'    """{_unrolled_doc(method)}"""',
     ]
     lines += [f"    {names[v]} = _a_p[{i}]" for i, v in enumerate(m.parameter_names)]
     lines += [f"    _Q{i}_{j} = _a_Q[{i}, {j}]" for i, j in upper]
@@ -473,64 +507,107 @@ def _unrolled_filter(model: Model, method: str) -> str:
     lines += ["        else:"]
     lines += [f"            {names[v]} = _a_u[_k - 1, {i}]" for i, v in enumerate(m.input_names)]
     lines += [f"            {line}" for line in pred]
-    fin = " and ".join(f"math.isfinite(_xp{i})" for i in range(n))
+    fin = " & ".join(f"math.isfinite(_xp{i})" for i in range(n))
     lines += [f"        if not ({fin}):", "            return STATE_NOT_FINITE, _k"]
     lines += [f"        _y{r} = _a_y[_k, {r}]" for r in range(ny)]
     lines += [f"        {line}" for line in corr]
     lines += ["        if _k % _a_every == 0:", "            _row = _k // _a_every"]
     lines += [f"            _a_xout[_row, {i}] = {names[v]}" for i, v in enumerate(m.state_names)]
     lines += [f"            _a_pdout[_row, {i}] = _P{i}_{i}" for i in range(n)]
+    lines += ["            _a_nis[_row] = _nis"]
     lines += ["    return OK, _nsteps"]
     return "\n".join(lines) + "\n"
 
 
 Implementation = Literal["auto", "unrolled", "loop"]
-_EKF_MODULES: dict[tuple[str, str], ModuleType] = {}
+_METHODS = ("euler", "rk4")
+_EKF_MODULES: dict[tuple[str, str, str], ModuleType] = {}
 _EKF_LOCK = threading.Lock()
 
 
-def ekf_module(kernels: Kernels, implementation: Implementation = "auto") -> ModuleType:
-    """The compiled EKF loop for the model of ``kernels`` (generated, cached on disk, memoised).
+class EKFModule:
+    """The compiled EKF loops of one model and implementation (see :func:`ekf_module`).
+
+    One generated module per prediction method ``m`` (``euler``, ``rk4``), generated, written to the cache
+    and imported on the first use of one of its functions ``ekf_filter_<m>``, ``ekf_batch_serial_<m>``,
+    ``ekf_batch_parallel_<m>`` (attributes of this object): a program that filters with the Euler
+    prediction never generates nor compiles the RK4 one.
+    """
+
+    def __init__(self, kernels: Kernels, implementation: str) -> None:
+        self.kernels = kernels
+        self.implementation = implementation
+
+    def method_module(self, method: str) -> ModuleType:
+        """The generated module of ``method`` (generated and imported on first use)."""
+        if method not in _METHODS:
+            raise EstimationError(f"method must be 'euler' or 'rk4', got {method!r}")
+        return _method_module(self.kernels, self.implementation, method)
+
+    def __getattr__(self, name: str) -> Any:
+        prefix, _, method = name.rpartition("_")
+        if prefix not in ("ekf_filter", "ekf_batch_serial", "ekf_batch_parallel") or method not in _METHODS:
+            raise AttributeError(name)
+        return getattr(self.method_module(method), name)
+
+
+def ekf_module(kernels: Kernels, implementation: Implementation = "auto") -> EKFModule:
+    """The compiled EKF loops for the model of ``kernels`` (generated, cached on disk, memoised).
 
     ``implementation``: ``"unrolled"`` generates the whole step as straight-line scalar code from the
     model's expressions (structural zeros of the Jacobians skipped, constant subexpressions hoisted out of
     the time loop); ``"loop"`` is one fixed loop over the kernels' in-place functions; ``"auto"`` unrolls
     up to :data:`UNROLL_MAX_STATES` states. Both give the same filter to rounding.
 
-    Functions: ``ekf_filter_<m>(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out) -> (status, step)`` and
-    ``ekf_batch_serial_<m>`` / ``ekf_batch_parallel_<m>`` (leading filter dimension, plus ``status`` and
-    ``where`` outputs) for ``m`` in ``euler``, ``rk4``.
+    Functions: ``ekf_filter_<m>(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out, nis_out) -> (status, step)``
+    and ``ekf_batch_serial_<m>`` / ``ekf_batch_parallel_<m>`` (leading filter dimension, plus ``status`` and
+    ``where`` outputs) for ``m`` in ``euler``, ``rk4``; each method's module is generated on first use
+    (:class:`EKFModule`).
     """
     impl = implementation
     if impl == "auto":
         impl = "unrolled" if kernels.n <= UNROLL_MAX_STATES else "loop"
     if impl not in ("unrolled", "loop"):
         raise EstimationError(f"implementation must be 'auto', 'unrolled' or 'loop', got {implementation!r}")
+    return EKFModule(kernels, impl)
+
+
+def _method_module(kernels: Kernels, impl: str, method: str) -> ModuleType:
+    """The generated EKF module of one model, implementation and prediction method (memoised, cached)."""
     with _EKF_LOCK:
-        module = _EKF_MODULES.get((kernels.key, impl))
+        module = _EKF_MODULES.get((kernels.key, impl, method))
         if module is None:
             key = hashlib.sha256(
-                "\n".join([kernels.key, EKF_VERSION, source_digest(__file__), impl]).encode("utf-8")
+                "\n".join([kernels.key, EKF_VERSION, source_digest(__file__), impl, method]).encode("utf-8")
             ).hexdigest()
             safe = re.sub(r"[^A-Za-z0-9_]", "_", kernels.model.name)[:30]
-            name = f"driveobs_ekf_{safe}_{impl}_{key[:20]}"
+            name = f"driveobs_ekf_{safe}_{impl}_{method}_{key[:20]}"
+            doc = module_doc(f"EKF ({impl}, {method} prediction) of one model", EKF_VERSION, key)
+            batch = _BATCH.format(m=method)
+            imported = ["N", "NY", "hj_into", "stepjac_euler_into", "stepjac_rk4_into"]
 
             def source() -> str:
-                head = (
-                    f'"""EKF ({impl}) for {kernels.module_name}, generated by driveobs.estimation.ekf '
-                    f'({EKF_VERSION}). Do not edit.\n\nkey: {key}\n"""\n'
-                    "import math\n\nimport numba\nimport numpy as np\n\n"
-                )
+                head = f'"""{doc}"""\nimport math\n\nimport numba\nimport numpy as np\n\n'
                 if impl == "loop":
-                    head += f"from {kernels.module_name} import N, NY, hj_into, stepjac_euler_into, stepjac_rk4_into\n"
+                    head += f"from {kernels.module_name} import {', '.join(imported)}\n"
                     body = _GENERIC
                 else:
-                    body = "".join(_unrolled_filter(kernels.model, meth) for meth in ("euler", "rk4"))
-                batch = "".join(_BATCH.format(m=meth) for meth in ("euler", "rk4"))
+                    body = _unrolled_filter(kernels.model, method)
                 return head + "\n" + _STATUS_CODES + body + batch
 
-            module = load_generated_module(name, source, key=key)
-            _EKF_MODULES[(kernels.key, impl)] = module
+            def policy() -> SourcePolicy:
+                """What the generated module may contain: the templates, the model's checked identifiers,
+                fixed text (built only when the module is generated)."""
+                _, names = code_printer(kernels.model.expand_derived())
+                return source_policy(
+                    [_GENERIC, _STATUS_CODES, batch],
+                    identifiers=[*names.values(), *imported, f"ekf_filter_{method}"],
+                    strings=[doc, _unrolled_doc(method)],
+                    modules=[kernels.module_name] if impl == "loop" else [],
+                )
+
+            module = load_generated_module(name, source, key=key, policy=policy)
+            _EKF_MODULES[(kernels.key, impl, method)] = module
         return module
 
 
@@ -691,6 +768,13 @@ class Estimate:
         The filter's label.
     angle
         For each state, whether it is an angle (wrapped when compared).
+    nis
+        Normalised innovation squared ``nu_k^T S_k^-1 nu_k`` ``(N,)`` of every correction, with the innovation
+        ``nu_k = y_k - h(x_k|k-1)`` and ``S_k = H P_k|k-1 H^T + R``: chi-square with ``p`` degrees of freedom
+        (``p = len(output_names)``) when the model and ``R`` fit the data (see
+        :mod:`driveobs.estimation.consistency`); empty when not computed.
+    output_names
+        The measured outputs (the innovation's components).
     """
 
     t: np.ndarray
@@ -699,6 +783,8 @@ class Estimate:
     state_names: tuple[str, ...]
     label: str = "ekf"
     angle: tuple[bool, ...] = field(default=())
+    nis: np.ndarray = field(default_factory=lambda: np.empty(0))
+    output_names: tuple[str, ...] = field(default=())
 
     def state(self, name: str) -> np.ndarray:
         """The estimate of one state."""
@@ -744,6 +830,9 @@ class BatchEstimate:
         State names.
     diverged_at
         ``(B,)``: the step at which each filter diverged, -1 if it did not.
+    nis
+        ``(B, N_s)``: normalised innovation squared at the stored samples (see :class:`Estimate`); NaN after a
+        filter diverged.
     """
 
     t: np.ndarray
@@ -751,6 +840,7 @@ class BatchEstimate:
     P_diag: np.ndarray
     state_names: tuple[str, ...]
     diverged_at: np.ndarray
+    nis: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -879,11 +969,12 @@ def run_ekf(
     n_t = tt.shape[0]
     x_out = np.empty((n_t, k.n))
     pd_out = np.empty((n_t, k.n))
+    nis = np.empty(n_t)
     fn = getattr(mod, f"ekf_filter_{config.method}")
     # writable copies: numba types read-only arrays apart (another compilation)
     status, step = fn(
         uu[0], yy[0], config.x0.copy(), config.P0.copy(), config.Q_discrete.copy(), config.R.copy(), p, config.Ts, 1,
-        x_out, pd_out,
+        x_out, pd_out, nis,
     )  # fmt: skip
     if status:
         _raise_divergence(where, int(status), int(step), tt)
@@ -894,6 +985,8 @@ def run_ekf(
         state_names=k.state_names,
         label=config.label,
         angle=tuple(v.angle for v in k.model.states),
+        nis=nis,
+        output_names=tuple(k.output_names),
     )
 
 
@@ -1009,11 +1102,12 @@ def run_ekf_batch(
     n_store = (n_t - 1) // every + 1
     x_out = np.empty((n_filters, n_store, k.n))
     pd_out = np.empty((n_filters, n_store, k.n))
+    nis = np.empty((n_filters, n_store))
     status = np.zeros(n_filters, dtype=np.int64)
     step = np.zeros(n_filters, dtype=np.int64)
     mod = ekf_module(k, implementation)
     fn = getattr(mod, f"ekf_batch_{'parallel' if parallel else 'serial'}_{config.method}")
-    fn(uu, yy, x0s, P0s, Qs, Rs, ps, config.Ts, every, x_out, pd_out, status, step)
+    fn(uu, yy, x0s, P0s, Qs, Rs, ps, config.Ts, every, x_out, pd_out, nis, status, step)
     failed = [int(b) for b in np.flatnonzero(status)]
     diverged_at = np.where(status != 0, step, -1)
     if failed and on_divergence == "raise":
@@ -1023,13 +1117,16 @@ def run_ekf_batch(
         row = (int(step[b]) + every - 1) // every
         x_out[b, row:] = np.nan
         pd_out[b, row:] = np.nan
-    return BatchEstimate(t=tt[::every], x_hat=x_out, P_diag=pd_out, state_names=k.state_names, diverged_at=diverged_at)
+        nis[b, row:] = np.nan
+    return BatchEstimate(t=tt[::every], x_hat=x_out, P_diag=pd_out, state_names=k.state_names, diverged_at=diverged_at,
+                         nis=nis)
 
 
 __all__ = [
     "EKF_VERSION",
     "BatchEstimate",
     "EKFConfig",
+    "EKFModule",
     "Estimate",
     "EstimationError",
     "ekf_module",
