@@ -5,6 +5,7 @@ and every refused input with its one-line message."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 from pathlib import Path
@@ -36,7 +37,8 @@ def wrsm_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], 
 @pytest.fixture(scope="module")
 def im_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
     out = tmp_path_factory.mktemp("im")
-    s = estimate(REC / "im_bench.csv.gz", mapping=REC / "im_bench.toml", model=get_machine("im"),
+    # the shipped IM log was simulated with the paper's torque convention (driveobs.benchlike): im_paper
+    s = estimate(REC / "im_bench.csv.gz", mapping=REC / "im_bench.toml", model=get_machine("im", torque="paper"),
                  config=EstimateConfig.load(CFG / "im-6.2.toml"), out=out)  # fmt: skip
     return s, out
 
@@ -80,9 +82,11 @@ def test_wrsm_outputs(wrsm_run: tuple[dict[str, Any], Path]) -> None:
     _s, out = wrsm_run
     figures = {p.stem for p in (out / "figures").glob("*.png")}
     assert figures == {"currents_dq", "speed", "position", "position_error", "omega_minus_omega_O", "zoom",
-                       "zoom_speed_error", "zoom_position_error", "zoom_omega_minus_omega_O"}  # fmt: skip
+                       "zoom_speed_error", "zoom_position_error", "zoom_omega_minus_omega_O",
+                       "truth_errors"}  # fmt: skip
     est = Recording.load_parquet(out / "ekf" / "estimates.parquet")
-    assert est.names == ("i_sa", "i_sb", "i_f", "omega", "theta", "P_i_sa", "P_i_sb", "P_i_f", "P_omega", "P_theta")
+    assert est.names == ("i_sa", "i_sb", "i_f", "omega", "theta", "P_i_sa", "P_i_sb", "P_i_f", "P_omega", "P_theta",
+                         "nis")
     assert est.unit("theta") == "rad" and est.unit("P_omega") == "(rad/s)^2"
     assert len(est) == 80001
     rec = Recording.load_parquet(out / "recording.parquet")
@@ -94,7 +98,7 @@ def test_wrsm_outputs(wrsm_run: tuple[dict[str, Any], Path]) -> None:
     assert summary["recording"]["max_step_deviation"] > 0.01  # the jittered time stamps ...
     assert any("regular grid" in n for n in summary["notes"])  # ... and the filters' regular grid
     stages = [st["stage"] for st in summary["stages"]]
-    assert stages == ["read", "setup", "ekf:ekf", "indicators", "write"]
+    assert stages == ["read", "setup", "ekf:ekf", "indicators", "self-checks", "write"]
     assert (out / "indicators.parquet").is_file() and (out / "ekf" / "indicators.parquet").is_file()
     assert not list(out.rglob("*.tmp"))
 
@@ -133,7 +137,9 @@ def test_im_outputs_and_window(im_run: tuple[dict[str, Any], Path]) -> None:
     assert s["window"] == [5.0, pytest.approx(12.0)]
     assert any("clipped to the recording" in n for n in s["notes"])
     figures = {p.stem for p in (out / "figures").glob("*.png")}
-    assert figures == {"voltages", "psi_ra", "psi_rb", "load_torque", "speed", "omega_s"}
+    # the bench recording carries the speed (and the measured currents): compared with the estimates
+    assert figures == {"voltages", "psi_ra", "psi_rb", "load_torque", "speed", "omega_s", "truth_errors"}
+    assert set(s["truth"]["without-speed"]) == {"i_sa", "i_sb", "omega_e"}
     for label, outputs in (("with-speed", ["i_sa", "i_sb", "omega_e"]), ("without-speed", ["i_sa", "i_sb"])):
         est = Recording.load_parquet(out / label / "estimates.parquet")
         assert est.names[:6] == ("i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e", "T_r")
@@ -147,8 +153,8 @@ def test_default_configs_are_the_example_files() -> None:
         a, b = default_config(machine), EstimateConfig.load(CFG / name)
         assert [f.describe() | {"note": ""} for f in a.filters] == [f.describe() | {"note": ""} for f in b.filters]
         assert a.analysis == b.analysis
-    with pytest.raises(EstimateError, match="no built-in configuration for the machine 'spmsm'"):
-        default_config("spmsm")
+    with pytest.raises(EstimateError, match="no built-in configuration for the machine 'pm_dc'"):
+        default_config("pm_dc")
 
 
 # ---------------------------------------------------------------------------------------------- CLI
@@ -162,7 +168,9 @@ def test_cli_runs_with_the_built_in_configuration(tmp_path: Path, capsys: pytest
     code, out, err = _cli([REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--machine", "wrsm",
                            "--out", tmp_path / "o", "--no-figures", "--zoom", "5.5", "6.5"], capsys)  # fmt: skip
     assert code == 0, err
-    assert err == ""  # no warning either
+    # the note that the library's (paper appendix) values are used, once
+    notes = [ln for ln in err.splitlines() if "library's values" in ln]
+    assert len(notes) == 1 and notes[0].startswith("driveobs: note: the library's values of every parameter of 'wrsm'")
     assert "80001 samples, 1 EKF(s), 0 figures" in out
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["zoom"] == [5.5, 6.5]
 
@@ -207,7 +215,7 @@ def test_cli_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
         # a mapping with a wrong unit for a model variable
         ([*wrsm, "--mapping", _mapping(tmp_path, "wrsm_bench.toml", 'column = "if_mA"\nunit = "mA"',
                                        'column = "if_mA"\nunit = "mV"')],
-         "channel 'i_f' is in 'V', but the output 'i_f' of model"),
+         "[signals.i_f] unit: 'mV' is a voltage (V), but channel 'i_f' is a current (A) in the model"),
         # a mapping that leaves out an input of the model
         ([*wrsm, "--mapping", _mapping(tmp_path, "wrsm_bench.toml", '[signals.v_f]\ncolumn = "vf_mV"\nunit = "mV"\n',
                                        "")],
@@ -278,7 +286,7 @@ def test_im_indicators_are_the_monitors(im_run: tuple[dict[str, Any], Path]) -> 
     _, out = im_run
     rec = Recording.load_parquet(out / "recording.parquet")
     est = Recording.load_parquet(out / "with-speed" / "estimates.parquet")
-    model = get_machine("im")
+    model = get_machine("im", torque="paper")  # the model of im_run
     x = np.column_stack([est[s] for s in model.state_names])
     e = Estimate(est.t, x, np.ones_like(x), model.state_names)
     ref = monitor_recording(rec, model, MonitorConfig(Ts=5e-5, derivatives="model"), estimate=e, determinant=False)
@@ -288,3 +296,105 @@ def test_im_indicators_are_the_monitors(im_run: tuple[dict[str, Any], Path]) -> 
     assert np.array_equal(ours["flag"], ref.indicators["flag"])
     summary = json.loads((out / "summary.json").read_text())
     assert summary["observability_flag"]["with-speed"]["spans"] == [list(s) for s in ref.spans]
+
+
+# ---------------------------------------------------------------------------------------------- self-checks
+def _im_recording(tmp: Path, scale: float) -> Path:
+    """The library IM on V/f at 5 Hz, 0.6 s at 5e-5 s, with its resistances and inductances times ``scale``
+    (``scale = 1``: the filters' own machine), saved as a driveobs Parquet file (it carries the true states)."""
+    from driveobs.simulation import PiecewiseLinear, simulate, v_over_f
+
+    m = get_machine("im")
+    names = list(m.parameter_names)
+    p = m.parameter_array().copy()
+    for n in ("R_s", "R_r", "L_s", "L_r", "M"):
+        p[names.index(n)] *= scale
+    rec = simulate(m, t_end=0.6, Ts=5e-5, x0={"T_r": 2.0}, params=p,
+                   drivers=[v_over_f(PiecewiseLinear((0.0, 0.6), (5.0, 5.0)), v_per_hz=0.2, v_boost=0.9)])  # fmt: skip
+    return write_recording(rec, tmp / f"im_x{scale:g}.parquet")
+
+
+@pytest.fixture(scope="module")
+def im_fits(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+    tmp = tmp_path_factory.mktemp("im_fits")
+    out = tmp / "out"
+    s = estimate(_im_recording(tmp, 1.0), model=get_machine("im"), config=default_config("im"), out=out,
+                 window=(0.0, 0.6))  # fmt: skip
+    return s, out
+
+
+def test_a_machine_the_filter_does_not_fit_is_flagged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A recording of a machine 20 times the library's resistances and inductances, estimated with the
+    library's (appendix) parameters: warned on stderr and in summary.json, exit 1, not a silent answer."""
+    path = _im_recording(tmp_path, 20.0)
+    out = tmp_path / "out"
+    rc = main(["estimate", str(path), "--machine", "im", "--out", str(out), "--window", "0", "0.6", "--no-figures"])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert "do not reproduce the measurements" in err and "not to be trusted" in err
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s["untrusted_filters"]) == {"with-speed", "without-speed"}
+    assert any("do not reproduce the measurements" in w for w in s["warnings"])
+    fit = s["consistency"]["without-speed"]["output_fit"]
+    assert fit["verdict"] == "does not reproduce" and fit["median"] > 1.0
+    # and the truth comparison is there, for every state the recording carries
+    assert set(s["truth"]["without-speed"]) == {"i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e", "T_r"}
+
+
+def test_the_filters_own_machine_is_not_flagged(im_fits: tuple[dict[str, Any], Path]) -> None:
+    s, out = im_fits
+    assert s["untrusted_filters"] == []
+    est = Recording.load_parquet(out / "without-speed" / "estimates.parquet")
+    assert est.unit("nis") == "1" and np.all(est["nis"] >= 0)  # the NIS of every correction is written
+    for row in s["consistency"].values():
+        assert row["output_fit"]["verdict"] == "reproduces" and row["output_fit"]["median"] < 0.01
+        assert row["output_residual"]["verdict"] == "within R"
+        # the paper's R = 1e10 is a tuning weight: the NIS is far below its chi-square bounds, said in a note
+        assert row["verdict"] == "too small" and row["mean"] < 1e-3 * row["expected_mean"]
+    assert any("conservative tuning weight" in n for n in s["notes"])
+
+
+def test_euler_bias_is_warned_with_what_rk4_changes(im_fits: tuple[dict[str, Any], Path]) -> None:
+    """At Ts = 5e-5 s the IM's fastest mode (several hundred rad/s) makes forward Euler about 1 % off per time
+    constant: warned, with RK4's figure (orders of magnitude smaller)."""
+    s, _ = im_fits
+    pred = s["prediction"]["without-speed"]
+    assert pred["method"] == "euler"
+    h = pred["rho_Ts"]
+    assert pred["euler_error_per_time_constant"] == pytest.approx(h / 2)
+    assert pred["rk4_error_per_time_constant"] < 1e-5 * pred["euler_error_per_time_constant"]
+    assert h / 2 > 0.01  # above the 1 % per time constant the warning is given at
+    warned = [w for w in s["warnings"] if "forward-Euler prediction is biased" in w]
+    assert len(warned) == 2 and all("RK4" in w and f"{pred['rho']:.4g} rad/s" in w for w in warned[1:])
+
+
+def test_an_rk4_filter_is_not_warned_for_euler(tmp_path: Path) -> None:
+    cfg = default_config("im")
+    rk4 = dataclasses.replace(cfg, filters=tuple(dataclasses.replace(f, method="rk4") for f in cfg.filters))
+    s = estimate(_im_recording(tmp_path, 1.0), model=get_machine("im"), config=rk4, out=tmp_path / "out",
+                 window=(0.0, 0.6), figures=False)  # fmt: skip
+    assert not any("forward-Euler" in w for w in s["warnings"])
+    assert all(p["method"] == "rk4" for p in s["prediction"].values())
+
+
+def test_truth_is_compared_and_drawn_and_im_indicators_come_from_the_measured_signals(
+    im_fits: tuple[dict[str, Any], Path],
+) -> None:
+    s, out = im_fits
+    truth = s["truth"]["without-speed"]
+    assert set(truth) == {"i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e", "T_r"}
+    assert truth["i_sa"]["reference"] == "the recorded (measured) output"
+    assert "reference" not in truth["psi_ra"]  # a true state, not a measurement
+    # the reference filter (speed measured) follows the true speed
+    assert s["truth"]["with-speed"]["omega_e"]["window"]["rms"] < 1.0
+    assert (out / "figures" / "truth_errors.png").is_file()
+    assert "measured" in s["observability_flag"]
+    import pyarrow.parquet as pq
+
+    ind = pq.read_table(out / "indicators.parquet").to_pandas()  # NaN where undefined (zero flux at the start)
+    assert "condition" in ind and "omega_s" in ind
+    assert np.isnan(ind["omega_s"].iloc[0])  # the flux starts at zero: omega_s undefined, not 0
+    assert any(r["source"] == "measured" and r["indicator"] == "omega_s" for r in s["undefined_indicators"])
+    # the recording's states: omega_s at 5 Hz (steady state, the last 0.2 s)
+    late = ind["t"].to_numpy() > 0.4
+    assert np.median(ind["omega_s"].to_numpy()[late]) == pytest.approx(2 * np.pi * 5, rel=0.05)

@@ -1,7 +1,10 @@
 """The ``driveobs`` command line.
 
 Every user error (bad model file, unknown machine, bad point, bad option) ends with one line
-``driveobs: error: ...`` on stderr and exit code 2; nothing is half-written.
+``driveobs: error: ...`` on stderr and exit code 2 (argparse's own errors too: :class:`_Parser`); Ctrl-C
+ends any command with one line and exit code 130. Every file is written atomically
+(:mod:`driveobs.atomic`), so nothing is half-written, and output folders are checked before anything runs
+(:mod:`driveobs.outdir`).
 """
 
 from __future__ import annotations
@@ -10,13 +13,34 @@ import argparse
 import importlib
 import json
 import math
+import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-from .errors import DriveObsError
+from .atomic import OutputError, write_text
+from .errors import AnalysisError, DriveObsError
 from .model import Model
+from .params import (
+    LIBRARY_SOURCE,
+    MODEL_FILE_SOURCE,
+    ParameterValues,
+    add_parameter_arguments,
+    apply_parameters,
+    parameter_record,
+    read_parameter_options,
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``driveobs: error: driveobs estimate: ...`` and exit code 2 (instead of
+    the usage text and ``prog: error:``); the sub-command parsers are of the same class."""
+
+    def error(self, message: str) -> NoReturn:  # type: ignore[override]
+        text = " ".join(message.split())
+        self.exit(2, f"driveobs: error: {self.prog}: {text} (see '{self.prog} --help')\n")
 
 
 def _parse_at(items: Sequence[str]) -> dict[str, float]:
@@ -38,7 +62,7 @@ def _parse_at(items: Sequence[str]) -> dict[str, float]:
     return point
 
 
-def _model(args: argparse.Namespace) -> Model:
+def _base_model(args: argparse.Namespace) -> Model:
     from .machines import get_machine
 
     if args.model_file and args.model:
@@ -48,6 +72,14 @@ def _model(args: argparse.Namespace) -> Model:
     if not args.model:
         raise DriveObsError("name a library model (see 'driveobs machines') or give --model-file FILE.toml")
     return get_machine(args.model)
+
+
+def _given(args: argparse.Namespace) -> ParameterValues:
+    return read_parameter_options(getattr(args, "param", ()), getattr(args, "params", ()))
+
+
+def _base_source(args: argparse.Namespace) -> str:
+    return MODEL_FILE_SOURCE if args.model_file else LIBRARY_SOURCE
 
 
 def cmd_machines(args: argparse.Namespace) -> int:
@@ -83,50 +115,96 @@ def cmd_machines(args: argparse.Namespace) -> int:
     return 0
 
 
+def _names_list(items: Sequence[str] | None, option: str) -> tuple[str, ...]:
+    """``NAME,NAME`` (repeatable option) -> names, each checked as an identifier."""
+    from .names import check_identifier
+
+    out: list[str] = []
+    for item in items or ():
+        for name in item.split(","):
+            name = name.strip()
+            if not name:
+                raise DriveObsError(f"{option} {item!r}: an empty name")
+            out.append(check_identifier(name, option))
+    return tuple(out)
+
+
 def cmd_analyze(args: argparse.Namespace) -> int:
     from .analyze import analyze
 
-    model = _model(args)
+    given = _given(args)
+    model = apply_parameters(_base_model(args), given)
     at = _parse_at(args.at) if args.at else None
     rows = " ".join(args.rows) if args.rows else None
     if not (0 < args.tol < 1):
         raise DriveObsError(f"--tol {args.tol}: must be between 0 and 1")
-    result = analyze(
-        model,
-        order=args.order,
-        rows=rows,
-        constant_inputs=args.constant_inputs,
-        at=at,
-        parameters=args.parameters,
-        arithmetic=args.arithmetic,
-        tol=args.tol,
-    )
+    try:
+        result = analyze(
+            model,
+            order=args.order,
+            rows=rows,
+            constant_inputs=args.constant_inputs,
+            at=at,
+            parameters=args.parameters,
+            arithmetic=args.arithmetic,
+            tol=args.tol,
+            unknown=_names_list(args.unknown, "--unknown"),
+            budget=args.budget,
+        )
+    except (ValueError, ArithmeticError) as exc:  # math domain error, 1/0, overflow: at the user's point
+        if at is None:
+            raise
+        shown = ", ".join(f"{k}={v:g}" for k, v in at.items())
+        reason = str(exc) or type(exc).__name__
+        raise AnalysisError(f"--at {shown}: the model {model.name!r} cannot be evaluated at this point ({reason}): "
+                            "choose a point inside the domain of its functions") from None  # fmt: skip
     if args.format == "json":
-        print(json.dumps(result.to_json(), indent=2))
+        data = result.to_json()
+        data["parameters"] = parameter_record(model, given, base=_base_source(args), base_file=args.model_file)
+        print(json.dumps(data, indent=2))
     elif args.format == "latex":
         print(result.to_latex())
     else:
         print(result.to_text())
+        if given:
+            print("parameters given: " + ", ".join(f"{n} = {v:g} ({src})" for n, v, src, _ in given.values))
     return 0
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    model = _model(args)
+    from .nominal import derived_nominals, parse_nominals, with_nominals
+
+    given = _given(args)
+    model = apply_parameters(_base_model(args), given)
+    chosen = parse_nominals(args.nominal, model)
+    notes: list[str] = []
+    if given or chosen:  # the scaling of the states and inputs follows the user's machine, not the library's
+        nominals = derived_nominals(model) if given else {}
+        nominals.update({k: (v, "--nominal") for k, v in chosen.items()})
+        model, notes = with_nominals(model, nominals)
     text = model.to_toml()
+    if notes:
+        text = "".join(f"# {n}\n" for n in notes) + text
     if args.out:
         out = Path(args.out)
-        tmp = out.with_suffix(out.suffix + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(out)
+        if out.is_dir():
+            raise OutputError(f"--out {out}: is a folder; give the model file to write (e.g. {out / 'model.toml'})")
+        if args.model_file and out.exists() and os.path.samefile(out, args.model_file):
+            raise OutputError(f"--out {out}: is the model file read (--model-file): write to another file")
+        for p in args.params or ():
+            if out.exists() and os.path.samefile(out, p):
+                raise OutputError(f"--out {out}: is the parameter file read (--params): write to another file")
+        write_text(out, text)
     else:
         print(text, end="")
     return 0
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
+    from .outdir import check_output_folder
     from .paper.analysis import write_report
 
-    out = Path(args.out)
+    out = check_output_folder(args.out, files=("analysis.md", "analysis.json"))
     data = write_report(out)
     results = data["results"]
     assert isinstance(results, list)
@@ -143,16 +221,18 @@ def cmd_paper(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
-    return reproduce(args.scenario, Path(args.out), progress=not args.quiet)
+    return reproduce(args.scenario, Path(args.out), progress=not args.quiet, parameters=_given(args))
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="driveobs", description="Observability of sensorless electric drives.")
+    p = _Parser(prog="driveobs", description="Observability of sensorless electric drives.")
     sub = p.add_subparsers(dest="command", required=True)
 
     m = sub.add_parser("machines", help="list the machine library with parameters and units")
     m.add_argument("--format", choices=["text", "json"], default="text")
     m.set_defaults(func=cmd_machines)
+
+    from .analyze import DEFAULT_BUDGET
 
     a = sub.add_parser("analyze", help="observability analysis of a model")
     a.add_argument("model", nargs="?", help="library model name (see 'driveobs machines')")
@@ -179,13 +259,32 @@ def build_parser() -> argparse.ArgumentParser:
         help="exact arithmetic of the generic rank: modulo 2^31-1 (default) or fractions",
     )
     a.add_argument("--tol", type=float, default=1e-9, help="relative singular-value tolerance at --at (1e-9)")
+    a.add_argument(
+        "--unknown",
+        action="append",
+        metavar="NAME,...",
+        help="parameters treated as unknown constants: which of them (or which combinations) the outputs identify",
+    )
+    a.add_argument(
+        "--budget",
+        type=float,
+        default=DEFAULT_BUDGET,
+        metavar="SECONDS",
+        help=f"time budget of the symbolic stage (Lie derivatives, determinant, singular set; default "
+        f"{DEFAULT_BUDGET:g} s, 0: skip); the generic rank and the kernel are always computed",
+    )
     a.add_argument("--format", choices=["text", "latex", "json"], default="text")
+    add_parameter_arguments(a)
     a.set_defaults(func=cmd_analyze)
 
     e = sub.add_parser("export", help="write a library model as a TOML model file")
     e.add_argument("model", nargs="?")
     e.add_argument("--model-file")
     e.add_argument("--out", help="file to write (default: standard output)")
+    add_parameter_arguments(e)
+    e.add_argument("--nominal", action="append", default=[], metavar="NAME=VALUE",
+                   help="nominal (scaling) value of a state or input, SI (default with --param: from a parameter of "
+                        "the same unit where there is one)")
     e.set_defaults(func=cmd_export)
 
     pa = sub.add_parser("paper", help="derive and check every analytic result of the paper (sections 2-4)")
@@ -196,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="scenario name or 'all'")
     r.add_argument("--out", default="results")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_parameter_arguments(r)  # applied to every model of the scenario that has the parameter
     r.set_defaults(func=cmd_reproduce)
 
     # subcommands implemented in their own modules: each module has add_arguments(parser) and run(args) -> int
@@ -216,16 +316,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return int(args.func(args))
     except DriveObsError as exc:
-        print(f"driveobs: error: {exc}", file=sys.stderr)
+        text = " ".join(str(exc).split())  # one line, whatever the message holds
+        print(f"driveobs: error: {text}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # e.g. piped into head
         return 0
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # Ctrl-C: every output is atomic, so nothing is left half-written
+        # a second Ctrl-C while the interpreter shuts down (worker processes, threads) must not turn the exit
+        # into a traceback or a death by signal
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         print("driveobs: interrupted", file=sys.stderr)
         return 130
 

@@ -13,8 +13,17 @@ than the monitor, which also evaluates ``Delta_y2``: the same numbers, tested) a
 - ``DIR/indicators.parquet`` (from the measured signals, when the recording has every state) and
   ``DIR/<label>/indicators.parquet`` (from each filter's estimates);
 - ``DIR/figures/*.png`` and ``DIR/summary.json`` (the read report, the tunings, the metrics, the stages'
-  wall times and peak memory: ``read``, ``ekf:<label>``, ``indicators``, ``write``; the Parquet files are
-  written by two threads while the figures are drawn, all within ``write``).
+  wall times and peak memory: ``read``, ``ekf:<label>``, ``indicators``, ``self-checks``, ``write``; the Parquet
+  files are written by two threads while the figures are drawn, all within ``write``).
+
+Self-checks (``summary.json``: ``consistency``, ``prediction``, ``truth``, ``warnings``, ``untrusted_filters``):
+every filter's normalised innovation squared per window against its chi-square bounds
+(:mod:`driveobs.estimation.consistency`), the posterior residual ``y - h(x_hat)`` against ``R`` and against the
+measured signal itself (independent of the tuning: the paper's ``R = 1e10 I`` makes the chi-square tests blind),
+the forward-Euler bias at the recording's sample time (``rho Ts / 2`` per time constant, with what RK4 would give),
+and, where the recording carries true states, every estimate against them (RMS and largest error, angles
+wrapped; figure ``truth_errors``). A filter whose model does not fit the recording is warned on stderr and in
+the summary, and ``driveobs estimate`` exits with 1 (the outputs are written).
 
 Synchronous machines (section 6.1, WRSM): measured versus estimated speed and position, the position error,
 ``omega - omega_O`` (the image of the determinant), and the same three on a zoom window (the paper's
@@ -33,10 +42,12 @@ mapping's tolerance (the summary says by how much). A recording whose sample tim
 refused. Errors are :class:`~driveobs.errors.DriveObsError` (the CLI prints one line, exit code 2);
 nothing is written before every filter has run, and every file is written to a temporary name first.
 
-The configuration (``--config EKF.toml``; without it the built-in section-6 configuration of the machine,
-:func:`default_config`)::
+The configuration (``--config EKF.toml``; without it the built-in configuration of the machine, shipped as
+``driveobs/configs/<machine>.toml`` and printed by ``--print-config``, :func:`default_config`; for a machine
+without one ``--print-config`` prints a template of its states and outputs, :func:`config_template`)::
 
     [analysis]
+    start = 2.5               # s: the filters start here (x0 "measured" is read here); default: the start
     window = [5.0, 15.0]      # study window, s (default: the whole recording; clipped to it, with a note)
     zoom = [5.0, 7.0]         # synchronous machines: the zoomed figures
     reference = "with-speed"  # induction machine: the filter whose flux and torque are the reference
@@ -45,7 +56,8 @@ The configuration (``--config EKF.toml``; without it the built-in section-6 conf
     core_smoothing = 0.01     # s
     core_min_duration = 0.1   # s
 
-    [monitor]                 # driveobs.monitor.MonitorConfig (derivatives, threshold, release, tau)
+    [monitor]                 # driveobs.monitor.MonitorConfig (derivatives, threshold, release, tau,
+                              # injection_frequency, window, window_threshold, window_release)
     threshold = 6.283185307179586
     tau = 0.02
 
@@ -59,9 +71,19 @@ The configuration (``--config EKF.toml``; without it the built-in section-6 conf
     R = [1.0, 1.0, 1.0]
     P0 = [1.0, 1.0, 1.0, 100.0, 10.0]
     x0 = { i_sa = "measured", i_sb = "measured", i_f = "measured", omega = 0.0, theta = 0.0 }
+    x0_offset = { theta = 1.0 }         # optional: added to x0 (the measured value plus an offset)
 
     [paper]                   # optional: the paper's own tuning, shown side by side in the summary
     note = "..."
+
+Every key is checked where it is read (type, sign, square matrices, unknown keys; a TOML date-time is
+refused with the file, the table and the key); filter labels name folders and are checked with
+:func:`driveobs.names.check_label`. The output folder is checked before the recording is read
+(:func:`driveobs.outdir.check_output_folder`: not a file, writable, and no input file among the outputs).
+The model's parameter values come from the library or the model file, ``--params FILE.toml`` and
+``--param NAME=VALUE`` (:mod:`driveobs.params`); ``summary.json`` lists every value used with its unit and
+source (``parameters``) and says when the library's (paper appendix) values are used. Where an indicator is
+undefined (NaN) is said once, in ``summary.json`` (``undefined_indicators``, with the time spans).
 """
 
 from __future__ import annotations
@@ -74,8 +96,10 @@ import itertools
 import json
 import math
 import os
+import sys
 import time
 import tomllib
+import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -85,11 +109,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .atomic import atomic_path
 from .errors import DriveObsError
 from .estimation import EKFConfig, Estimate, run_ekf, wrap_angle
 from .io import ReadReport, RecordingMapping, read_recording_report
 from .jsonfile import json_safe, write_json
 from .model import Model
+from .names import check_identifier, check_label, check_text
+from .outdir import check_output_folder
 from .recording import Recording
 
 __all__ = [
@@ -129,9 +156,11 @@ class FilterSpec:
         Diagonals (1-D) or full matrices (2-D), as lists.
     x0
         Initial estimate: state -> value, or ``"measured"`` (the first sample of the recording's channel of
-        that name).
+        that name, at ``[analysis] start``).
     note
         Free text (e.g. where the tuning comes from).
+    x0_offset
+        State -> offset added to its ``x0`` (e.g. ``"measured"`` plus a position error, to test convergence).
     """
 
     label: str
@@ -144,6 +173,7 @@ class FilterSpec:
     P0: tuple[Any, ...]
     x0: tuple[tuple[str, float | str], ...]
     note: str = ""
+    x0_offset: tuple[tuple[str, float], ...] = ()
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -156,6 +186,7 @@ class FilterSpec:
             "R": list(self.R),
             "P0": list(self.P0),
             "x0": dict(self.x0),
+            "x0_offset": dict(self.x0_offset),
             "note": self.note,
         }
 
@@ -181,6 +212,9 @@ class AnalysisSpec:
         ``core_min_duration`` s.
     monitor
         Keyword arguments of :class:`driveobs.monitor.MonitorConfig` (without ``Ts``).
+    start
+        Time at which the filters start, s (the recording before it is not used; ``x0 = "measured"`` is read
+        there), or ``None`` (the recording's start).
     """
 
     window: tuple[float, float] | None = None
@@ -191,6 +225,7 @@ class AnalysisSpec:
     core_smoothing: float = 0.01
     core_min_duration: float = 0.1
     monitor: dict[str, Any] = field(default_factory=dict)
+    start: float | None = None
 
 
 @dataclass(frozen=True)
@@ -231,22 +266,81 @@ class EstimateConfig:
         p = Path(path)
         if not p.is_file():
             raise EstimateError(f"{p}: no such configuration file")
-        return cls.from_toml(p.read_text(encoding="utf-8"), source=str(p))
+        if p.stat().st_size > _MAX_CONFIG_BYTES:
+            raise EstimateError(f"{p}: larger than {_MAX_CONFIG_BYTES} bytes; a configuration is a short file")
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise EstimateError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        except OSError as exc:
+            raise EstimateError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+        return cls.from_toml(text, source=str(p))
 
 
-def _number(source: str, where: str, value: Any, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+#: the largest configuration file read (a configuration is a few tables; full Q matrices of 100 states fit)
+_MAX_CONFIG_BYTES = 1 << 20
+
+
+def _number(source: str, where: str, value: Any, *, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise EstimateError(f"{source}: {where}: expected a number, got {_kind(value)} {_shown(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise EstimateError(f"{source}: {where}: the number is too large") from None
+    if not math.isfinite(x):
         raise EstimateError(f"{source}: {where}: expected a finite number, got {value!r}")
-    if positive and not float(value) > 0:
+    if positive and not x > 0:
         raise EstimateError(f"{source}: {where}: must be positive, got {value!r}")
-    return float(value)
+    if nonnegative and not x >= 0:
+        raise EstimateError(f"{source}: {where}: must not be negative, got {value!r}")
+    return x
+
+
+def _kind(value: Any) -> str:
+    """The TOML type of a value, for messages (a TOML date-time is a ``datetime``)."""
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "an array",
+            dict: "a table"}.get(type(value), f"a TOML {type(value).__name__}")  # fmt: skip
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _string(source: str, where: str, value: Any, *, choices: Sequence[str] = ()) -> str:
+    if not isinstance(value, str):
+        raise EstimateError(f"{source}: {where}: expected a string, got {_kind(value)} {_shown(value)}")
+    if choices and value not in choices:
+        raise EstimateError(f"{source}: {where}: one of {', '.join(repr(c) for c in choices)}, got {_shown(value)}")
+    return check_text(value, f"{source}: {where}")
+
+
+def _plain(source: str, where: str, value: Any, depth: int = 0) -> Any:
+    """``value`` if it holds only strings, numbers, booleans, arrays and tables (a TOML date-time cannot go
+    into ``summary.json``): the free ``[paper]`` table is copied into the summary."""
+    if depth > 8:
+        raise EstimateError(f"{source}: {where}: nested too deeply")
+    if isinstance(value, dict):
+        return {check_text(k, f"{source}: {where}"): _plain(source, f"{where}.{k}", v, depth + 1)
+                for k, v in value.items()}  # fmt: skip
+    if isinstance(value, list):
+        return [_plain(source, f"{where}[{i}]", v, depth + 1) for i, v in enumerate(value)]
+    if isinstance(value, str):
+        return check_text(value, f"{source}: {where}")
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)):
+        return _number(source, where, value)
+    raise EstimateError(f"{source}: {where}: {_kind(value)} is not allowed here (strings, numbers, booleans, arrays "
+                        "and tables only)")  # fmt: skip
 
 
 def _span(source: str, where: str, value: Any) -> tuple[float, float] | None:
     if value is None:
         return None
     if not (isinstance(value, list) and len(value) == 2):
-        raise EstimateError(f"{source}: {where}: expected [t0, t1] in s, got {value!r}")
+        raise EstimateError(f"{source}: {where}: expected [t0, t1] in s, got {_shown(value)}")
     a, b = (_number(source, where, v) for v in value)
     if b <= a:
         raise EstimateError(f"{source}: {where}: the end {b!r} s is not after the start {a!r} s")
@@ -256,18 +350,49 @@ def _span(source: str, where: str, value: Any) -> tuple[float, float] | None:
 def _check_keys(source: str, where: str, table: Mapping[str, Any], allowed: Sequence[str]) -> None:
     extra = sorted(set(table) - set(allowed))
     if extra:
-        raise EstimateError(f"{source}: [{where}] {extra[0]}: unknown key (allowed: {', '.join(allowed)})")
+        key = extra[0] if extra[0].isascii() and extra[0].replace("_", "a").isalnum() else _shown(extra[0])
+        raise EstimateError(f"{source}: [{where}] {key}: unknown key (allowed: {', '.join(allowed)})")
 
 
 def _matrix(source: str, where: str, value: Any) -> tuple[Any, ...]:
+    """A diagonal (list of numbers) or a square matrix (list of rows of equal length)."""
     if not isinstance(value, list) or not value:
-        raise EstimateError(f"{source}: {where}: expected a list (diagonal) or a list of rows, got {value!r}")
-    if all(isinstance(r, list) for r in value):
-        return tuple(tuple(_number(source, where, v) for v in r) for r in value)
-    return tuple(_number(source, where, v) for v in value)
+        raise EstimateError(f"{source}: {where}: expected a list (diagonal) or a list of rows, got {_shown(value)}")
+    if any(isinstance(r, list) for r in value):
+        if not all(isinstance(r, list) for r in value):
+            raise EstimateError(f"{source}: {where}: mixes numbers and rows; give a diagonal or a list of rows")
+        n = len(value)
+        for i, r in enumerate(value):
+            if len(r) != n:
+                raise EstimateError(f"{source}: {where}: row {i + 1} has {len(r)} entries; a matrix of {n} rows needs "
+                                    f"{n} in each (square)")  # fmt: skip
+        return tuple(tuple(_number(source, f"{where}[{i}][{j}]", v) for j, v in enumerate(r))
+                     for i, r in enumerate(value))  # fmt: skip
+    return tuple(_number(source, f"{where}[{i}]", v) for i, v in enumerate(value))
 
 
-_FILTER_KEYS = ("label", "outputs", "Ts", "q_kind", "method", "Q", "R", "P0", "x0", "note")
+def _state_table(source: str, where: str, value: Any, *, measured: bool) -> list[tuple[str, float | str]]:
+    """``{state = value}`` (with ``measured``, a value may be ``"measured"``); names are identifiers."""
+    if not isinstance(value, dict):
+        raise EstimateError(f"{source}: {where}: expected a table state = value, got {_kind(value)}")
+    items: list[tuple[str, float | str]] = []
+    for name, v in value.items():
+        check_identifier(name, f"{source}: {where}")
+        if measured and v == "measured":
+            items.append((name, "measured"))
+        elif isinstance(v, str):
+            alt = ' or "measured"' if measured else ""
+            raise EstimateError(f"{source}: {where}.{name}: expected a number{alt}, got {_shown(v)}")
+        else:
+            items.append((name, _number(source, f"{where}.{name}", v)))
+    return items
+
+
+_FILTER_KEYS = ("label", "outputs", "Ts", "q_kind", "method", "Q", "R", "P0", "x0", "x0_offset", "note")
+_ANALYSIS_KEYS = ("machine", "window", "zoom", "reference", "settle", "start", "core_level", "core_smoothing",
+                  "core_min_duration", "description")  # fmt: skip
+_MONITOR_NUMBERS = ("omega_c", "zeta", "threshold", "release", "tau", "injection_frequency", "window",
+                    "window_threshold", "window_release")
 
 
 def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
@@ -275,23 +400,35 @@ def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
     an = data.get("analysis", {})
     if not isinstance(an, dict):
         raise EstimateError(f"{source}: [analysis] must be a table")
-    _check_keys(source, "analysis", an, ("machine", "window", "zoom", "reference", "settle", "core_level",
-                                         "core_smoothing", "core_min_duration", "description"))
+    _check_keys(source, "analysis", an, _ANALYSIS_KEYS)
     mon = data.get("monitor", {})
     if not isinstance(mon, dict):
         raise EstimateError(f"{source}: [monitor] must be a table")
-    allowed_mon = ("derivatives", "omega_c", "zeta", "threshold", "release", "tau")
-    _check_keys(source, "monitor", mon, allowed_mon)
+    _check_keys(source, "monitor", mon, ("derivatives", *_MONITOR_NUMBERS))
+    monitor: dict[str, Any] = {}
+    for key, v in mon.items():
+        if key == "derivatives":
+            monitor[key] = _string(source, "[monitor] derivatives", v, choices=("filter", "model"))
+        else:
+            monitor[key] = _number(source, f"[monitor] {key}", v, positive=True)
+    for key in ("machine", "description"):
+        if key in an:
+            _string(source, f"[analysis] {key}", an[key])
+    reference = an.get("reference")
+    if reference is not None:
+        reference = _string(source, "[analysis] reference", reference)
+    start = an.get("start")
     analysis = AnalysisSpec(
         window=_span(source, "[analysis] window", an.get("window")),
         zoom=_span(source, "[analysis] zoom", an.get("zoom")),
-        reference=an.get("reference"),
-        settle=_number(source, "[analysis] settle", an.get("settle", 0.5)),
+        reference=reference,
+        settle=_number(source, "[analysis] settle", an.get("settle", 0.5), nonnegative=True),
         core_level=_number(source, "[analysis] core_level", an.get("core_level", 1.0), positive=True),
         core_smoothing=_number(source, "[analysis] core_smoothing", an.get("core_smoothing", 0.01), positive=True),
         core_min_duration=_number(source, "[analysis] core_min_duration", an.get("core_min_duration", 0.1),
                                   positive=True),
-        monitor=dict(mon),
+        monitor=monitor,
+        start=None if start is None else _number(source, "[analysis] start", start),
     )
     filters_data = data.get("filter")
     if not isinstance(filters_data, list) or not filters_data:
@@ -302,38 +439,35 @@ def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
         if not isinstance(f, dict):
             raise EstimateError(f"{source}: {where} must be a table")
         _check_keys(source, where, f, _FILTER_KEYS)
-        label = f.get("label")
-        if not isinstance(label, str) or not label or "/" in label or label.startswith("."):
-            raise EstimateError(f"{source}: {where} label: expected a name usable as a folder, got {label!r}")
+        if "label" not in f:
+            raise EstimateError(f"{source}: {where} label: missing (it names the results folder DIR/<label>)")
+        label = check_label(f["label"], f"{source}: {where} label")
         where = f"[[filter]] {label!r}"
-        if any(x.label == label for x in filters):
+        if any(x.label.lower() == label.lower() for x in filters):
             raise EstimateError(f"{source}: {where}: two filters have this label")
         for key in ("Ts", "Q", "R", "P0", "x0"):
             if key not in f:
                 raise EstimateError(f"{source}: {where} {key}: missing")
         outputs = f.get("outputs")
-        good = isinstance(outputs, list) and outputs and all(isinstance(o, str) for o in outputs)
-        if outputs is not None and not good:
-            raise EstimateError(f"{source}: {where} outputs: expected a list of output names, got {outputs!r}")
+        if outputs is not None:
+            if not isinstance(outputs, list) or not outputs:
+                raise EstimateError(f"{source}: {where} outputs: expected a list of output names, "
+                                    f"got {_shown(outputs)}")  # fmt: skip
+            for o in outputs:
+                check_identifier(o, f"{source}: {where} outputs")
+            if len(set(outputs)) != len(outputs):
+                raise EstimateError(f"{source}: {where} outputs: an output is listed twice")
         x0 = f["x0"]
         if isinstance(x0, list):
-            x0_items: list[tuple[str, float | str]] = [(f"#{j}", _number(source, f"{where} x0", v)) for j, v in
-                                                       enumerate(x0)]  # fmt: skip
+            x0_items: list[tuple[str, float | str]] = [(f"#{j}", _number(source, f"{where} x0[{j}]", v))
+                                                       for j, v in enumerate(x0)]  # fmt: skip
         elif isinstance(x0, dict):
-            x0_items = []
-            for name, v in x0.items():
-                if v == "measured":
-                    x0_items.append((name, "measured"))
-                else:
-                    x0_items.append((name, _number(source, f"{where} x0.{name}", v)))
+            x0_items = _state_table(source, f"{where} x0", x0, measured=True)
         else:
             raise EstimateError(f"{source}: {where} x0: expected a list (state order) or a table state = value")
-        q_kind = f.get("q_kind", "discrete")
-        method = f.get("method", "euler")
-        if q_kind not in ("discrete", "continuous"):
-            raise EstimateError(f"{source}: {where} q_kind: 'discrete' or 'continuous', got {q_kind!r}")
-        if method not in ("euler", "rk4"):
-            raise EstimateError(f"{source}: {where} method: 'euler' or 'rk4', got {method!r}")
+        offset = _state_table(source, f"{where} x0_offset", f.get("x0_offset", {}), measured=False)
+        q_kind = _string(source, f"{where} q_kind", f.get("q_kind", "discrete"), choices=("discrete", "continuous"))
+        method = _string(source, f"{where} method", f.get("method", "euler"), choices=("euler", "rk4"))
         filters.append(FilterSpec(
             label=label,
             outputs=tuple(outputs) if outputs else None,
@@ -344,7 +478,8 @@ def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
             R=_matrix(source, f"{where} R", f["R"]),
             P0=_matrix(source, f"{where} P0", f["P0"]),
             x0=tuple(x0_items),
-            note=str(f.get("note", "")),
+            note=_string(source, f"{where} note", f.get("note", "")),
+            x0_offset=tuple((n, float(v)) for n, v in offset),
         ))  # fmt: skip
     if analysis.reference is not None and analysis.reference not in [f.label for f in filters]:
         raise EstimateError(f"{source}: [analysis] reference: no filter labelled {analysis.reference!r} "
@@ -352,6 +487,7 @@ def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
     paper = data.get("paper", {})
     if not isinstance(paper, dict):
         raise EstimateError(f"{source}: [paper] must be a table")
+    paper = _plain(source, "[paper]", paper)
     machine = an.get("machine")
     return EstimateConfig(source, analysis, tuple(filters), dict(paper), machine if isinstance(machine, str) else None)
 
@@ -362,99 +498,77 @@ PAPER_WRSM = {"Ts": 1e-4, "Q": [1e10, 1e10, 0.02, 2.0, 1e-8], "R": [1e8, 1e8, 1.
 PAPER_IM = {"Ts": 5e-5, "Q": [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4], "R_with_speed": [1e10, 1e10, 1e5],
             "R_without_speed": [1e10, 1e10]}  # fmt: skip
 
-_WRSM_DEFAULT = """
-[analysis]
-machine = "wrsm"
-zoom = [5.0, 7.0]          # the paper's zoom around the standstill at t = 6 s
-settle = 0.5               # s after the start and after an unobservable span before "observable"
-core_level = 1.0           # rad/s: |omega - omega_O| (10 ms average) below it is the core of a span
-core_smoothing = 0.01
-core_min_duration = 0.1
+def _config_files() -> dict[str, Any]:
+    """Machine name -> the shipped configuration file (package data ``driveobs/configs/<machine>.toml``)."""
+    from importlib.resources import files
 
-[monitor]                  # driveobs.monitor: causal derivative filter, flag below 2 pi rad/s (RMS, 20 ms)
-derivatives = "filter"
-threshold = 6.283185307179586
-tau = 0.02
+    folder = files("driveobs") / "configs"
+    return {f.name.removesuffix(".toml"): f for f in folder.iterdir() if f.name.endswith(".toml")}
 
-[[filter]]
-label = "ekf"
-outputs = ["i_sa", "i_sb", "i_f"]
-Ts = 1e-4
-q_kind = "discrete"
-method = "euler"
-Q = [1.0, 1.0, 1.0, 200.0, 5.0]
-R = [1.0, 1.0, 1.0]
-P0 = [1.0, 1.0, 1.0, 100.0, 10.0]
-x0 = { i_sa = "measured", i_sb = "measured", i_f = "measured", omega = "measured", theta = 0.0 }
-note = "the paper's section-5.1 tuning (the section-6.1 one is in [paper] and wrsm-6.1-paper.toml)"
 
-[paper]
-section = "6.1"
-Ts = 1e-4
-Q = [1e10, 1e10, 0.02, 2.0, 1e-8]
-R = [1e8, 1e8, 1.0]
-note = "the paper's section-6.1 tuning; in SI units its Q/R ratios leave the speed and position almost uncorrected"
-"""
+def builtin_machines() -> tuple[str, ...]:
+    """The library machines with a built-in configuration (variants with the same states share one)."""
+    return tuple(sorted(_config_files()))
 
-_IM_DEFAULT = """
-[analysis]
-machine = "im"
-window = [5.0, 15.0]
-reference = "with-speed"
-settle = 0.75              # s after the start and after a zero-frequency span before "observable"
-core_level = 1.0           # rad/s: |d/dt arctan(tau_r omega_e) + omega_s| (50 ms average) below it is a core
-core_smoothing = 0.05
-core_min_duration = 0.1
 
-[monitor]                  # driveobs.monitor: derivatives from the model (the EKF's states), flag below 2 pi
-derivatives = "model"
-threshold = 6.283185307179586
-tau = 0.02
-
-[[filter]]
-label = "with-speed"
-outputs = ["i_sa", "i_sb", "omega_e"]
-Ts = 5e-5
-q_kind = "discrete"
-method = "euler"
-Q = [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4]
-R = [1e10, 1e10, 1e5]
-P0 = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]
-x0 = [0.0, 0.0, -0.02, -0.02, 50.0, 5.0]
-note = "the paper's section-6.2 tuning; x0 and P0 of section 5.2"
-
-[[filter]]
-label = "without-speed"
-outputs = ["i_sa", "i_sb"]
-Ts = 5e-5
-q_kind = "discrete"
-method = "euler"
-Q = [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4]
-R = [1e10, 1e10]
-P0 = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]
-x0 = [0.0, 0.0, -0.02, -0.02, 50.0, 5.0]
-note = "the paper's section-6.2 tuning; x0 and P0 of section 5.2"
-
-[paper]
-section = "6.2"
-note = "the tuning above is the paper's, verbatim"
-"""
+def _config_key(machine: str) -> str | None:
+    key = machine.strip().lower().replace("-", "_")
+    have = _config_files()
+    for k in (key, key.removesuffix("_paper"), key.removesuffix("_paper").removesuffix("_speed")):
+        if k in have:
+            return k
+    return None
 
 
 def default_config(machine: str) -> EstimateConfig:
-    """The built-in configuration of ``driveobs estimate --machine wrsm|im`` without ``--config``.
+    """The built-in configuration of ``driveobs estimate --machine NAME`` without ``--config``.
 
-    WRSM: the paper's section-5.1 tuning of the same EKF at the section-6.1 sample time (the section-6.1
-    matrices are kept in ``[paper]``; ``examples/configs/wrsm-6.1-paper.toml`` runs them). IM: the paper's
-    section-6.2 tuning and study window.
+    Read from the shipped file ``driveobs/configs/<machine>.toml`` (``--print-config`` prints it). WRSM: the
+    paper's section-5.1 tuning of the same EKF at the section-6.1 sample time (the section-6.1 matrices are
+    kept in ``[paper]``; ``examples/configs/wrsm-6.1-paper.toml`` runs them). IM (also ``im_speed``): the
+    paper's section-6.2 tuning and study window. HESM, IPMSM, SPMSM, SyRM: the WRSM's tuning per state, a
+    starting point. Variants ``*_paper`` use their machine's file. Other machines: a clear error with the
+    form of the file to write (:func:`config_template`).
     """
-    key = machine.strip().lower().replace("-", "_")
-    if key in ("wrsm",):
-        return EstimateConfig.from_toml(_WRSM_DEFAULT, source="built-in configuration for wrsm")
-    if key in ("im", "im_speed"):
-        return EstimateConfig.from_toml(_IM_DEFAULT, source="built-in configuration for im")
-    raise EstimateError(f"no built-in configuration for the machine {machine!r} (there is one for wrsm and im): "
-                        "give --config EKF.toml")  # fmt: skip
+    key = _config_key(machine)
+    if key is None:
+        raise EstimateError(f"no built-in configuration for the machine {machine!r} (there is one for "
+                            f"{', '.join(builtin_machines())}): write one and give --config EKF.toml; "
+                            f"'driveobs estimate --machine {machine} --print-config' prints a template for its "
+                            "states and outputs")  # fmt: skip
+    text = _config_files()[key].read_text(encoding="utf-8")
+    return EstimateConfig.from_toml(text, source=f"built-in configuration for {key}")
+
+
+def config_template(model: Model) -> str:
+    """The form of a configuration file for ``model``: its states and outputs in order, every value to be
+    chosen (``Q``, ``R``, ``P0`` are written as ``nan``, which the parser refuses, so that the file cannot run
+    before the user has tuned it)."""
+    n, ny = len(model.state_names), len(model.output_names)
+    units = {v.name: v.unit for v in model.states}
+    states = ", ".join(f"{s} ({units[s] or '1'})" for s in model.state_names)
+    x0 = ", ".join(f'{s} = "measured"' for s in model.state_names)
+    return "\n".join([
+        f"# driveobs estimate: configuration for the model {model.name!r} -- replace every nan before running",
+        f"# states, in the order of Q and P0: {states}",
+        f"# outputs, in the order of R: {', '.join(model.output_names)}",
+        "[analysis]",
+        "settle = 0.5              # s after the start and after each unobservable span before \"observable\"",
+        "# start = 0.0             # s: the filters start here (x0 \"measured\" is read here)",
+        "",
+        "[[filter]]",
+        'label = "ekf"',
+        f"outputs = [{', '.join(repr(o).replace(chr(39), chr(34)) for o in model.output_names)}]",
+        "Ts = nan                  # s: the recording's sample time",
+        'q_kind = "discrete"       # Q per sample, or "continuous" (a spectral density, Q_d = Q Ts)',
+        'method = "euler"          # or "rk4"',
+        f"Q = [{', '.join(['nan'] * n)}]",
+        f"R = [{', '.join(['nan'] * ny)}]",
+        f"P0 = [{', '.join(['nan'] * n)}]",
+        f"x0 = {{ {x0} }}   # a number where the recording has no such channel",
+        "# x0_offset = { theta = 0.5 }   # added to x0 (e.g. a position error to test convergence)",
+        "",
+    ])
 
 
 # ---------------------------------------------------------------------------------------------- stages
@@ -515,34 +629,45 @@ def _filter_model(base: Model, spec: FilterSpec, source: str) -> Model:
                                 f"of model {base.name!r} (outputs {', '.join(base.output_names)}; states "
                                 f"{', '.join(base.state_names)})")  # fmt: skip
     exprs = {o: next((str(x.expr) for x in base.outputs if x.name == o), o) for o in spec.outputs}
-    return base.with_outputs(exprs, replace_all=True, name=f"{base.name}[{','.join(spec.outputs)}]")
+    # the variant's name is an identifier (it reaches generated code): the base name and the outputs
+    name = f"{base.name}_y_{'_'.join(spec.outputs)}"
+    if len(name) > 64:
+        name = f"{base.name[:40]}_y{len(spec.outputs)}_{zlib.crc32(','.join(spec.outputs).encode()):08x}"
+    return base.with_outputs(exprs, replace_all=True, name=name)
 
 
 def _x0(spec: FilterSpec, model: Model, rec: Recording, source: str) -> list[float]:
+    """The initial estimate: ``x0`` (numbers, or ``"measured"``: the recording's first sample, i.e. at
+    ``[analysis] start``) plus ``x0_offset``."""
     names = model.state_names
+    where = f"{source}: [[filter]] {spec.label!r}"
     items = dict(spec.x0)
+    for k, _ in spec.x0_offset:
+        if k not in names:
+            raise EstimateError(f"{where} x0_offset: {k!r} is not a state of {model.name!r} ({', '.join(names)})")
+    offset = dict(spec.x0_offset)
     if all(k.startswith("#") for k in items):
         if len(items) != len(names):
-            raise EstimateError(f"{source}: [[filter]] {spec.label!r} x0: {len(items)} values, the model has "
-                                f"{len(names)} states ({', '.join(names)})")  # fmt: skip
-        return [float(v) for v in items.values()]  # type: ignore[arg-type]
+            raise EstimateError(f"{where} x0: {len(items)} values, the model has {len(names)} states "
+                                f"({', '.join(names)})")  # fmt: skip
+        return [float(v) + offset.get(n, 0.0) for n, v in zip(names, items.values(), strict=True)]  # type: ignore[arg-type]
     unknown = [k for k in items if k not in names]
     if unknown:
-        raise EstimateError(f"{source}: [[filter]] {spec.label!r} x0: {unknown[0]!r} is not a state of "
-                            f"{model.name!r} ({', '.join(names)})")  # fmt: skip
+        raise EstimateError(f"{where} x0: {unknown[0]!r} is not a state of {model.name!r} ({', '.join(names)})")
     missing = [n for n in names if n not in items]
     if missing:
-        raise EstimateError(f"{source}: [[filter]] {spec.label!r} x0: no value for the state {missing[0]!r}")
+        raise EstimateError(f"{where} x0: no value for the state {missing[0]!r}")
     out = []
     for n in names:
         v = items[n]
         if v == "measured":
             if n not in rec:
-                raise EstimateError(f"{source}: [[filter]] {spec.label!r} x0.{n} = \"measured\", but the recording "
-                                    f"has no channel {n!r} (it has {', '.join(rec.names)})")  # fmt: skip
-            out.append(float(rec[n][0]))
+                raise EstimateError(f"{where} x0.{n} = \"measured\", but the recording has no channel {n!r} (it has "
+                                    f"{', '.join(rec.names)}): give a number")  # fmt: skip
+            value = float(rec[n][0])
         else:
-            out.append(float(v))
+            value = float(v)
+        out.append(value + offset.get(n, 0.0))
     return out
 
 
@@ -658,7 +783,13 @@ def _cores(t: FloatArray, q: FloatArray, spec: AnalysisSpec, window: tuple[float
 
     Ts = float(t[1] - t[0])
     size = 2 * max(0, round(spec.core_smoothing / Ts / 2)) + 1
-    mean = uniform_filter1d(np.nan_to_num(np.asarray(q, dtype=np.float64), nan=0.0), size, mode="nearest")
+    # the mean of the defined samples only: an undefined indicator is not a zero one (NaN where none is defined)
+    qq = np.asarray(q, dtype=np.float64)
+    ok = np.isfinite(qq)
+    total = uniform_filter1d(np.where(ok, qq, 0.0), size, mode="nearest")
+    count = uniform_filter1d(ok.astype(np.float64), size, mode="nearest")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0.5 / size, total / count, np.nan)
     below = (np.abs(mean) < spec.core_level) & (t >= window[0]) & (t <= window[1])
     edges = np.diff(np.concatenate([[0], below.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
@@ -686,15 +817,13 @@ def _write_parquet(path: Path, t: FloatArray, columns: Mapping[str, FloatArray],
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .io.base import atomic_target
-
     names = ["t", *columns, *(n for block_names, _ in blocks for n in block_names)]
     schema = pa.schema([(n, pa.float64()) for n in names]).with_metadata({
         b"driveobs.format": b"driveobs.recording/1",
         b"driveobs.units": json.dumps({"t": "s", **{k: units.get(k, "") for k in names[1:]}}).encode(),
         b"driveobs.metadata": json.dumps(json_safe(metadata), allow_nan=False).encode(),
     })  # fmt: skip
-    with atomic_target(path) as tmp:
+    with atomic_path(path) as tmp:
         writer = pq.ParquetWriter(str(tmp), schema, compression="lz4", use_dictionary=False)
         try:
             for r0 in range(0, t.shape[0], chunk):
@@ -760,8 +889,6 @@ def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]
     from matplotlib.collections import PolyCollection
     from matplotlib.figure import Figure
 
-    from .io.base import atomic_target
-
     n = len(panels)
     height = 1.2 + 2.6 * n
     fig = Figure(figsize=(12.5, height), dpi=100)
@@ -788,7 +915,7 @@ def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]
         ax.grid(True, linewidth=0.4, alpha=0.6)
         ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, framealpha=0.9, borderaxespad=0.0)
     fig.suptitle(title, fontsize=11)
-    with atomic_target(path) as tmp:
+    with atomic_path(path) as tmp:
         fig.savefig(str(tmp), format="png", pil_kwargs={"compress_level": 1})
     return path
 
@@ -1012,6 +1139,16 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
         run.indicators[f.spec.label] = ind
         if flag is not None:
             run.flags[f.spec.label] = flag
+    # from the measured signals too, as for the synchronous machines, when the recording carries every state
+    # (simulated data, a bench with sensors): the "measured" indicators and their flag
+    base = next(f.model for f in run.filters if f.spec.label == ref)
+    if all(s in rec for s in base.state_names):
+        truth = Estimate(t=t, x_hat=np.stack([rec[s] for s in base.state_names], axis=1),
+                         P_diag=np.zeros((t.size, base.n)), state_names=base.state_names, label="measured")  # fmt: skip
+        ind, flag = _im_indicators(base, truth, rec, mcfg, voltage=True, flag=True)
+        run.indicators["measured"] = ind
+        if flag is not None:
+            run.flags["measured"] = {**flag, "source": "recording states"}
     run.indicator_units.update({k: ("1" if k == "flag" else "rad/s") for k in run.indicators[ref]})
     spans = _spans_in(run.flags[ref]["spans"], window)
     cores = _cores(t, run.indicators[ref]["condition"], config.analysis, window)
@@ -1118,31 +1255,19 @@ def _im_condition_functions(model: Model) -> dict[str, Callable[..., Any]]:
     return {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
 
 
-def _flag_kernel() -> Callable[..., None]:
-    """The monitor's compiled hysteresis loop (one implementation for the monitor and for ``estimate``)."""
-    from .monitor import _flag_run
-
-    return _flag_run  # type: ignore[no-any-return]
-
-
 def _flag(q: FloatArray, mcfg: Any) -> tuple[FloatArray, FloatArray]:
-    """The monitor's level and flag (:mod:`driveobs.monitor`): ``m_0 = q_0^2``,
-    ``m_k = a m_{k-1} + (1 - a) q_k^2`` (first-order RMS, ``a = exp(-Ts/tau)``), level ``r = sqrt(m)``; the
-    flag is raised where ``r < threshold`` and lowered where ``r > release``, and keeps its state between.
-    The same numbers as :func:`driveobs.monitor.monitor_recording` (tested)."""
-    qq = np.ascontiguousarray(np.nan_to_num(q, nan=0.0))
-    r = np.empty_like(qq)
-    flag = np.empty_like(qq)
-    _flag_kernel()(qq, float(mcfg.rms_pole), float(mcfg.threshold), float(mcfg.release_level), r, flag)
-    return r, flag
+    """The monitor's level and flag (:func:`driveobs.monitor.flag_levels`, its one hysteresis loop): the RMS
+    level of ``q``, the flag 1 where raised, 0 where lowered, NaN where ``q`` is undefined (never read as 0)."""
+    from .monitor import flag_levels
+
+    return flag_levels(q, mcfg)
 
 
 def _spans_of(t: FloatArray, flag: FloatArray) -> list[tuple[float, float]]:
-    """``(t_raise, t_lower)`` where a 0/1 flag is 1 (as :func:`driveobs.monitor.flag_spans`, vectorised)."""
-    f = np.concatenate([[0], (flag > 0.5).astype(np.int8), [0]])
-    edges = np.diff(f)
-    up, down = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    return [(float(t[a]), float(t[b]) if b < t.size else float(t[-1])) for a, b in zip(up, down, strict=True)]
+    """``(t_raise, t_lower)`` where a 0/1 flag is 1 (:func:`driveobs.monitor.flag_spans`, its one definition)."""
+    from .monitor import flag_spans
+
+    return flag_spans(t, flag)
 
 
 def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, voltage: bool, flag: bool = True,
@@ -1172,6 +1297,8 @@ def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, volt
         return out, None
     out["indicator"], out["flag"] = _flag(out["condition"], mcfg)
     spans = _spans_of(e.t, out["flag"])
+    undefined = np.isnan(out["flag"])
+    undefined_spans = _spans_of(e.t, undefined.astype(np.float64))
     raised = sum(b - a for a, b in spans)
     duration = float(e.t[-1] - e.t[0])
     summary = {"flag": "observability not guaranteed", "indicator": "condition",
@@ -1179,8 +1306,185 @@ def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, volt
                "tau": mcfg.tau, "unit": "rad/s", "derivatives": "model", "filter": None,
                "spans": [[a, b] for a, b in spans], "n_spans": len(spans), "raised_time": raised,
                "raised_fraction": raised / duration if duration else None,
+               "undefined": {"samples": int(np.count_nonzero(undefined)), "spans": [list(u) for u in undefined_spans],
+                             "n_spans": len(undefined_spans), "time": sum(b - a for a, b in undefined_spans),
+                             "reason": "the condition is undefined where the rotor flux vanishes"},
+               "windowed_measure": None,
+               "skipped": {"sigma_min, sigma_window": "estimate evaluates the IM's condition (eq. cond_obsv_im) of the "
+                                                      "sensorless machine along the estimates; the windowed measure "
+                                                      "of a filter's own model is driveobs.monitor's"},
                "source": "estimate", "computed_by": "driveobs.estimate (the monitor's definitions)"}  # fmt: skip
     return out, summary
+
+
+# ---------------------------------------------------------------------------------------------- self-checks
+#: the Euler prediction is called biased when its relative error over one time constant, rho Ts / 2, exceeds this
+EULER_TOLERANCE = 0.01
+#: a filter's NIS is called too large when more than this share of its windows is above the upper bound
+NIS_TOLERANCE = 0.1
+
+
+def _consistency(run: _Run, window_s: float) -> dict[str, Any]:
+    """NIS of every filter per window (:mod:`driveobs.estimation.consistency`) and the warnings it implies."""
+    from .estimation import nis_windows, output_errors, output_fit, output_residuals
+
+    out: dict[str, Any] = {}
+    for f in run.filters:
+        e = run.estimates[f.spec.label]
+        p = len(f.model.output_names)
+        s = nis_windows(e.t, e.nis, p, window=window_s)
+        row = s.to_json(NIS_TOLERANCE)
+        y = _stack(run.rec, f.model.output_names)
+        res = output_residuals(f.model, e.x_hat, y, f.config.R)
+        rj = nis_windows(e.t, res, p, window=window_s).to_json(NIS_TOLERANCE)
+        fit = output_fit(e.t, output_errors(f.model, e.x_hat, y), y, window=window_s, tolerance=NIS_TOLERANCE)
+        row["output_fit"] = fit
+        if fit["verdict"] == "does not reproduce":
+            run.summary["warnings"].append(
+                f"filter {f.spec.label!r}: the estimates do not reproduce the measurements: y - h(x_hat) is more "
+                f"than {100 * fit['level']:.0f} % of the measured signal in {fit['windows_above']} of "
+                f"{fit['windows']} windows (median {100 * fit['median']:.3g} %), whatever R says: the model's "
+                "parameters do not fit this recording (give your machine's with --param / --params), and its "
+                "estimates are not to be trusted")  # fmt: skip
+        row["output_residual"] = {
+            "statistic": "mean over a window of r^T R^-1 r, r = y - h(x_k|k) (at most p for a filter that fits)",
+            **{k: rj[k] for k in ("bounds", "windows", "windows_above", "mean", "median_window_mean",
+                                  "max_window_mean", "spans_above")},
+            "verdict": "too large" if rj["verdict"] == "too large" else "within R",
+        }  # fmt: skip
+        out[f.spec.label] = row
+        if row["output_residual"]["verdict"] == "too large":
+            run.summary["warnings"].append(
+                f"filter {f.spec.label!r}: the estimates do not reproduce the measurements within R: the mean of "
+                f"r^T R^-1 r (r = y - h(x_hat)) is above {rj['bounds'][1]:.3g} in {rj['windows_above']} of "
+                f"{rj['windows']} windows (median {rj['median_window_mean']:.3g}, at most {p} for a filter that "
+                "fits): the model's parameters do not fit this recording, and its estimates are not to be "
+                "trusted")  # fmt: skip
+        if row["verdict"] == "too large":
+            run.summary["warnings"].append(
+                f"filter {f.spec.label!r}: the innovations are inconsistent with R: the mean normalised innovation "
+                f"squared is above its 95 % chi-square bound ({row['bounds'][1]:.3g} for {p} outputs over "
+                f"{row['window_samples']} samples) in {row['windows_above']} of {row['windows']} windows "
+                f"(median {row['median_window_mean']:.3g}, expected {p}): the model's parameters, R or Q do not fit "
+                "this recording, and its estimates are not to be trusted")  # fmt: skip
+        elif row["verdict"] == "too small":
+            run.summary["notes"].append(
+                f"filter {f.spec.label!r}: the innovations are smaller than R and P say (mean NIS "
+                f"{row['mean']:.3g} for an expected {p}; below the chi-square bound in {row['windows_below']} of "
+                f"{row['windows']} windows): R or Q is a conservative tuning weight, and this test cannot tell "
+                "whether the model fits the data; set R to the measurement noise's variance to make it "
+                "tell")  # fmt: skip
+    return out
+
+
+def _prediction(run: _Run, samples: int = 400) -> dict[str, Any]:
+    """How accurate each filter's discretised prediction is at the recording's sample time.
+
+    ``rho`` is the largest ``|lambda|`` of ``df/dx`` along the estimate (at ``samples`` evenly spread samples):
+    forward Euler's local error is ``(rho Ts)^2 / 2`` per step (for a rotation at ``omega``: an amplitude
+    growth of ``(omega Ts)^2 / 2`` and a phase lag of ``(omega Ts)^3 / 3`` per step), about ``rho Ts / 2``
+    relative over one time constant (or one radian); RK4's, ``(rho Ts)^5 / 120`` per step, ``(rho Ts)^4 / 120``
+    over one time constant."""
+    from .kernels import compile_model
+
+    out: dict[str, Any] = {}
+    for f in run.filters:
+        e = run.estimates[f.spec.label]
+        k = compile_model(f.model)
+        idx = np.unique(np.linspace(0, e.t.size - 1, min(samples, e.t.size)).astype(np.int64))
+        U = _stack(run.rec, f.model.input_names) if f.model.input_names else np.zeros((e.t.size, 0))
+        rho = 0.0
+        for i in idx:
+            A = k.dfdx(e.x_hat[i], U[i], k.params)
+            if np.all(np.isfinite(A)):
+                rho = max(rho, float(np.max(np.abs(np.linalg.eigvals(A)))))
+        h = rho * f.config.Ts
+        row = {"method": f.config.method, "rho": rho, "rho_Ts": h, "samples": int(idx.size),
+               "meaning": "rho = max |eigenvalue of df/dx| along the estimate",
+               "euler_error_per_step": h * h / 2, "euler_error_per_time_constant": h / 2,
+               "rk4_error_per_step": h**5 / 120, "rk4_error_per_time_constant": h**4 / 120,
+               "tolerance_per_time_constant": EULER_TOLERANCE}  # fmt: skip
+        out[f.spec.label] = row
+        if f.config.method == "euler" and h / 2 > EULER_TOLERANCE:
+            run.summary["warnings"].append(
+                f"filter {f.spec.label!r}: the forward-Euler prediction is biased at Ts = {f.config.Ts:g} s: the "
+                f"fastest mode of the model along the estimate is {rho:.4g} rad/s (rho Ts = {h:.3g}), so Euler is "
+                f"off by about {100 * h / 2:.2g} % per time constant ((rho Ts)^2/2 = {h * h / 2:.2g} per step; for a "
+                f"rotation an amplitude growth of (omega Ts)^2/2 per step); RK4 (method = \"rk4\") would make it "
+                f"{h**4 / 120:.2g} ({h**5 / 120:.2g} per step)")  # fmt: skip
+    return out
+
+
+def _truth(run: _Run, window: tuple[float, float], spans: Sequence[tuple[float, float]], settle: float,
+           zoom: tuple[float, float] | None) -> dict[str, Any]:  # fmt: skip
+    """Every estimated state that the recording also carries (simulated data, a bench with sensors), compared
+    with it: RMS and largest error (angles wrapped) on the study window, where observable, in each span of
+    the flag and on the zoom; and a figure of the errors."""
+    rec, t = run.rec, run.rec.t
+    out: dict[str, Any] = {}
+    inw = (t >= window[0]) & (t <= window[1])
+    obs = _observable_mask(t, spans, settle, window)
+    panels: dict[str, list[_Line]] = {}
+    colours = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
+    for k, f in enumerate(run.filters):
+        e = run.estimates[f.spec.label]
+        rows: dict[str, Any] = {}
+        for j, v in enumerate(f.model.states):
+            if v.name not in rec:
+                continue
+            err = e.x_hat[:, j] - rec[v.name]
+            if v.angle:
+                err = wrap_angle(err)
+            row: dict[str, Any] = {
+                "unit": v.unit, "angle": bool(v.angle),
+                "window": {"rms": _rms(err[inw]), "max": _max_abs(err[inw])},
+                "observable": {"rms": _rms(err[obs]), "max": _max_abs(err[obs]) if obs.any() else None,
+                               "samples": int(obs.sum())},
+                "flag_spans": [{"t": [a, b], "rms": _rms(err[_span_slice(t, a, b)]),
+                                "max": _max_abs(err[_span_slice(t, a, b)])} for a, b in spans],
+            }  # fmt: skip
+            if zoom is not None:
+                zm = (t >= zoom[0]) & (t <= zoom[1])
+                row["zoom"] = {"rms": _rms(err[zm]), "max": _max_abs(err[zm])}
+            if v.name in f.model.output_names:
+                row["reference"] = "the recorded (measured) output"
+            rows[v.name] = row
+            unit = f" ({v.unit})" if v.unit else ""
+            panels.setdefault(f"{v.name} error{unit}", []).append(
+                _Line(t, err, f"{v.name}: estimate - truth ({f.spec.label})", colours[k % 4]))
+        if rows:
+            out[f.spec.label] = rows
+    if panels:
+        run.figures.append(("truth_errors", functools.partial(
+            _draw, title="Estimation errors against the recording's true states (angles wrapped to (-pi, pi])",
+            panels=list(panels.items()), span=window, shade=list(spans),
+            shade_label="observability not guaranteed (flag)")))  # fmt: skip
+    return out
+
+
+def _flag_spans(run: _Run, window: tuple[float, float]) -> list[tuple[float, float]]:
+    """The flag's spans the metrics use (synchronous: ``unobservable_spans``; IM: ``zero_frequency_spans``)."""
+    m = run.summary.get("metrics", {})
+    spans = m.get("unobservable_spans", m.get("zero_frequency_spans", []))
+    return _spans_in(spans, window)
+
+
+def _self_checks(run: _Run, config: EstimateConfig, window: tuple[float, float], zoom: tuple[float, float] | None,
+                 spans: Sequence[tuple[float, float]]) -> None:  # fmt: skip
+    """What the filters say about themselves (NIS, prediction accuracy) and, where the recording carries the
+    true states, how far they are from them: ``summary["consistency"]``, ``["prediction"]``, ``["truth"]``
+    and ``["warnings"]``."""
+    run.summary.setdefault("warnings", [])
+    duration = float(run.rec.t[-1] - run.rec.t[0])
+    window_s = max(config.analysis.monitor.get("tau", 0.02) * 5, duration / 200) if duration > 0 else 0.1
+    run.summary["consistency"] = _consistency(run, window_s)
+    run.summary["untrusted_filters"] = [
+        label for label, row in run.summary["consistency"].items()
+        if row["verdict"] == "too large" or row["output_residual"]["verdict"] == "too large"
+        or row["output_fit"]["verdict"] == "does not reproduce"
+    ]  # fmt: skip
+    run.summary["prediction"] = _prediction(run)
+    run.summary["truth"] = _truth(run, window, spans, config.analysis.settle, zoom)
 
 
 def estimate(
@@ -1194,6 +1498,9 @@ def estimate(
     zoom: tuple[float, float] | None = None,
     write_recording: bool = True,
     figures: bool = True,
+    inputs: Mapping[str, str | os.PathLike[str] | None] | None = None,
+    parameters: Sequence[Mapping[str, Any]] | None = None,
+    parameter_note: str | None = None,
 ) -> dict[str, Any]:
     """Run the analysis (see the module docstring) and write its outputs into ``out``.
 
@@ -1215,6 +1522,15 @@ def estimate(
         Also write ``out/recording.parquet``.
     figures
         Draw the figures.
+    inputs
+        Further files the run reads (model file, parameter files): none of them may be an output
+        (:func:`driveobs.outdir.check_output_folder`; the recording, the mapping and the configuration are
+        checked anyway).
+    parameters
+        Every parameter value of the model with its unit and source (:func:`driveobs.params.parameter_record`),
+        copied into the summary; default: the model's values, source ``"model"``.
+    parameter_note
+        A note on the parameters (e.g. that the library's values are used), put into the summary's notes.
 
     Returns
     -------
@@ -1224,16 +1540,29 @@ def estimate(
     Raises
     ------
     DriveObsError
-        Bad configuration, mapping, recording, or a filter that diverged; nothing is written then.
+        Bad configuration, mapping, recording, output folder (checked first: a file, not writable, or one of
+        the inputs would be overwritten), or a filter that diverged; nothing is written then.
     """
     stages = _Stages()
     t_start = time.perf_counter()
-    notes: list[str] = []
+    notes: list[str] = [parameter_note] if parameter_note else []
+    planned, folders = _outputs(config, write_recording)
+    read: dict[str, Any] = {
+        "the recording": None if isinstance(recording, Recording) else recording,
+        "the mapping": mapping if isinstance(mapping, (str, os.PathLike)) else None,
+        "the configuration": config.source if Path(config.source).is_file() else None,
+        **(inputs or {}),
+    }
+    target = check_output_folder(out, files=planned, folders=folders, inputs=read)
     with stages("read"):
         if isinstance(recording, Recording):
             rec, report = recording, None
         else:
-            rec, report = read_recording_report(recording, mapping)
+            units = {v.name: v.unit for v in (*model.states, *model.inputs)}
+            units.update({o.name: o.unit for o in model.outputs})
+            rec, report = read_recording_report(recording, mapping, expected_units=units)
+    if config.analysis.start is not None:
+        rec = _start(rec, config.analysis.start, config.source, notes)
     if len(rec) < 2:
         raise EstimateError("the recording has fewer than two samples")
     kind = _machine_kind(model)
@@ -1285,6 +1614,9 @@ def estimate(
         "recording": report.to_json() if report else {"samples": len(rec)},
         "model": {"name": model.name, "states": list(model.state_names), "inputs": list(model.input_names),
                   "outputs": list(model.output_names), "parameters": model.parameter_values},
+        "parameters": [dict(r) for r in parameters] if parameters is not None else
+                      [{"name": p.name, "value": p.value, "unit": p.unit, "source": "model"} for p in model.parameters],
+        "start": config.analysis.start,
         "config": config.source,
         "kind": kind,
         "Ts": Ts,
@@ -1302,18 +1634,15 @@ def estimate(
         elif kind == "induction":
             _induction(run, config, win, Ts, mcfg)
     summary["observability_flag"] = run.flags
-    for label, ind in run.indicators.items():  # say where an indicator is undefined (never a silent NaN)
-        for name, values in ind.items():
-            bad = int(np.count_nonzero(~np.isfinite(values)))
-            if bad:
-                notes.append(f"indicator {name!r} from the {label} signals is undefined (NaN) at {bad} of "
-                             f"{values.size} samples (where the vector it is the angle of vanishes)")  # fmt: skip
+    # where an indicator is undefined (never a silent NaN): said once, in the summary, with the time spans
+    summary["undefined_indicators"] = _undefined(run.indicators, grid.t)
+    with stages("self-checks"):  # NIS, prediction accuracy, truth; their warnings
+        _self_checks(run, config, win, zm, _flag_spans(run, win))
     # ------------------------------------------------------------------ writing: everything has run
+    json.dumps(json_safe(summary), allow_nan=False)  # the summary can be written: fails before any file is
     # The Parquet files are written by two threads (pyarrow releases the GIL) while the figures are drawn.
     from concurrent.futures import ThreadPoolExecutor
 
-    target = Path(out)
-    target.mkdir(parents=True, exist_ok=True)
     written: list[str] = []
     jobs: list[dict[str, Any]] = []
     if write_recording:
@@ -1322,9 +1651,12 @@ def estimate(
     for f in filters:
         e = estimates[f.spec.label]
         units = {v.name: v.unit for v in f.model.states}
-        ch_units = {**units, **{f"P_{s}": f"({units[s]})^2" if units[s] else "" for s in e.state_names}}
-        meta = {"filter": f.spec.describe(), "model": f.model.name, "Ts": Ts}
-        blocks = [(list(e.state_names), e.x_hat), ([f"P_{s}" for s in e.state_names], e.P_diag)]
+        ch_units = {**units, **{f"P_{s}": f"({units[s]})^2" if units[s] else "" for s in e.state_names}, "nis": "1"}
+        meta = {"filter": f.spec.describe(), "model": f.model.name, "Ts": Ts,
+                "nis": "normalised innovation squared nu^T S^-1 nu of each correction (chi-square, "
+                       f"{len(f.model.output_names)} degrees of freedom, for a filter that fits)"}  # fmt: skip
+        blocks = [(list(e.state_names), e.x_hat), ([f"P_{s}" for s in e.state_names], e.P_diag),
+                  (["nis"], e.nis[:, None])]
         jobs.append({"path": target / f.spec.label / "estimates.parquet", "t": e.t, "columns": {}, "units": ch_units,
                      "metadata": meta, "blocks": blocks})  # fmt: skip
     for label, ind in run.indicators.items():
@@ -1347,17 +1679,65 @@ def estimate(
     return summary
 
 
+def _outputs(config: EstimateConfig, write_recording: bool) -> tuple[list[str], list[str]]:
+    """The files and folders :func:`estimate` writes, relative to its output folder."""
+    files = ["summary.json", "indicators.parquet", *(["recording.parquet"] if write_recording else [])]
+    for f in config.filters:
+        files += [f"{f.label}/estimates.parquet", f"{f.label}/indicators.parquet"]
+    return files, ["figures"]
+
+
+def _start(rec: Recording, start: float, source: str, notes: list[str]) -> Recording:
+    """The recording from ``start`` s on (``[analysis] start``)."""
+    t0, t1 = float(rec.t[0]), float(rec.t[-1])
+    if not t0 <= start < t1:
+        raise EstimateError(f"{source}: [analysis] start = {start:g} s: the recording spans [{t0:g}, {t1:g}] s")
+    if start > t0:
+        notes.append(f"the filters start at {start:g} s ([analysis] start); the recording starts at {t0:g} s")
+    return rec.window(start, t1)
+
+
+def _undefined(indicators: Mapping[str, Mapping[str, FloatArray]], t: FloatArray) -> list[dict[str, Any]]:
+    """Where each indicator is NaN: source, name, count, and the spans ``[t_first, t_last]`` of the runs of
+    undefined samples (at most 20, the longest kept)."""
+    rows = []
+    for label, ind in indicators.items():
+        for name, values in ind.items():
+            bad = ~np.isfinite(values)
+            n_bad = int(np.count_nonzero(bad))
+            if not n_bad:
+                continue
+            edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+            starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+            order = np.argsort(starts - ends, kind="stable")[:20]  # the longest runs first
+            spans = sorted((float(t[starts[k]]), float(t[ends[k]])) for k in order)
+            rows.append({"source": label, "indicator": name, "samples": n_bad, "of": int(values.size),
+                         "spans": [list(sp) for sp in spans], "n_spans": int(starts.size),
+                         "reason": "a quantity it divides by or takes the angle of vanishes there (e.g. zero flux at "
+                                   "the start)"})  # fmt: skip
+    return rows
+
+
 # ---------------------------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``driveobs estimate``."""
-    parser.add_argument("recording", help="the recorded file: CSV (or .csv.gz), Parquet, MAT (v5 or v7.3) or HDF5")
+    from .params import add_parameter_arguments
+
+    parser.add_argument("recording", nargs="?",
+                        help="the recorded file: CSV (or .csv.gz), Parquet, MAT (v5 or v7.3) or HDF5")  # fmt: skip
     parser.add_argument("--mapping", help="TOML mapping file: which column is which signal, units, time "
                                           "(not needed for files written by driveobs)")  # fmt: skip
-    parser.add_argument("--machine", help="library model of the filters (wrsm or im; see 'driveobs machines')")
-    parser.add_argument("--model-file", help="a TOML model file instead of --machine")
-    parser.add_argument("--config", help="EKF configuration (TOML); default: the built-in one of --machine "
-                                         "(section 6 of the paper)")  # fmt: skip
-    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--machine", help="library model of the filters (any machine of 'driveobs machines'; "
+                                          f"built-in configurations for {', '.join(builtin_machines())}, the "
+                                          "others need --config)")  # fmt: skip
+    parser.add_argument("--model-file", help="a TOML model file instead of --machine (needs --config)")
+    parser.add_argument("--config", help="EKF configuration (TOML); default: the built-in one of --machine; "
+                                         "--print-config prints it, or a template for any model")  # fmt: skip
+    parser.add_argument("--print-config", action="store_true",
+                        help="print the built-in configuration of --machine (or a template for the model's states "
+                             "and outputs) and exit")  # fmt: skip
+    add_parameter_arguments(parser)
+    parser.add_argument("--out", help="output folder (required unless --print-config)")
     parser.add_argument("--window", nargs=2, type=float, metavar=("T0", "T1"), help="study window, s")
     parser.add_argument("--zoom", nargs=2, type=float, metavar=("T0", "T1"), help="zoom window, s (synchronous)")
     parser.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -1374,20 +1754,54 @@ def _span_arg(value: Sequence[float] | None, name: str) -> tuple[float, float] |
 
 
 def run(args: argparse.Namespace) -> int:
-    """``driveobs estimate``: prints one line per output group; returns 0."""
+    """``driveobs estimate``: prints one line per output group; returns 0, or 1 when a filter's self-check says
+    that its model does not fit the recording (``summary["untrusted_filters"]``; the warnings on stderr)."""
     from .machines import get_machine
+    from .params import (
+        LIBRARY_SOURCE,
+        MODEL_FILE_SOURCE,
+        apply_parameters,
+        library_note,
+        parameter_record,
+        read_parameter_options,
+    )
 
     if bool(args.machine) == bool(args.model_file):
-        raise EstimateError("give the filters' model: --machine NAME (wrsm, im, ...) or --model-file M.toml")
-    model = Model.load(args.model_file) if args.model_file else get_machine(args.machine)
+        raise EstimateError("give the filters' model: --machine NAME (see 'driveobs machines') or --model-file M.toml")
+    base = Model.load(args.model_file) if args.model_file else get_machine(args.machine)
+    given = read_parameter_options(args.param, args.params)
+    model = apply_parameters(base, given)
+    if args.print_config:
+        if args.config:
+            raise EstimateError("--print-config prints the built-in configuration: do not give --config")
+        if args.machine and _config_key(args.machine) is not None:
+            print(_config_files()[_config_key(args.machine)].read_text(encoding="utf-8"), end="")  # type: ignore[index]
+        else:
+            print(config_template(model), end="")
+        return 0
+    if not args.recording:
+        raise EstimateError("name the recording: driveobs estimate RECORDING --machine NAME --out DIR")
+    if not args.out:
+        raise EstimateError("--out DIR is required: the output folder")
     if args.config:
         config = EstimateConfig.load(args.config)
     elif args.machine:
         config = default_config(args.machine)
     else:
-        raise EstimateError("--model-file needs --config EKF.toml (there is no built-in tuning for a model file)")
-    if config.machine and args.machine and config.machine.replace("-", "_") != args.machine.replace("-", "_"):
-        raise EstimateError(f"{config.source} is written for the machine {config.machine!r}, not {args.machine!r}")
+        raise EstimateError("--model-file needs --config EKF.toml (there is no built-in tuning for a model file; "
+                            "--print-config prints a template for the model)")  # fmt: skip
+    if config.machine and args.machine:
+        try:
+            written_for = get_machine(config.machine)
+        except DriveObsError:
+            raise EstimateError(f"{config.source}: [analysis] machine: {config.machine!r} is not a library "
+                                "machine") from None  # fmt: skip
+        if written_for.state_names != model.state_names:
+            raise EstimateError(f"{config.source} is written for the machine {config.machine!r}, not {args.machine!r} "
+                                f"(states {', '.join(written_for.state_names)} against "
+                                f"{', '.join(model.state_names)})")  # fmt: skip
+    note = library_note(model, given) if args.machine else None
+    base_source = MODEL_FILE_SOURCE if args.model_file else LIBRARY_SOURCE
     summary = estimate(
         args.recording,
         model=model,
@@ -1398,10 +1812,20 @@ def run(args: argparse.Namespace) -> int:
         zoom=_span_arg(args.zoom, "zoom"),
         write_recording=not args.no_recording,
         figures=not args.no_figures,
+        inputs={"the model file": args.model_file, **given.files()},
+        parameters=parameter_record(model, given, base=base_source, base_file=args.model_file),
+        parameter_note=note,
     )
     n_fig = sum(1 for p in summary["outputs"] if p.endswith(".png"))
     print(f"{args.recording}: {summary['recording'].get('samples')} samples, {len(summary['filters'])} EKF(s), "
           f"{n_fig} figures -> {args.out} ({summary['total_wall_s']:.1f} s)")  # fmt: skip
-    for note in summary["notes"]:
-        print(f"note: {note}")
-    return 0
+    for text in summary["notes"]:
+        if text != note:  # said on stderr below
+            print(f"note: {text}")
+    if note:  # after the run, so that an error stays the only line on stderr
+        print(f"driveobs: note: {note}", file=sys.stderr)
+    for text in summary.get("warnings", []):  # the filters' self-checks (NIS, prediction accuracy)
+        print(f"driveobs: warning: {text}", file=sys.stderr)
+    if summary.get("untrusted_filters"):  # the outputs are written, but the estimates do not fit the data
+        return 1
+    return 0  # where an indicator is undefined is said once, in summary.json (undefined_indicators)

@@ -39,7 +39,6 @@ import argparse
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -51,8 +50,18 @@ import numpy as np
 import sympy as sp
 from numpy.typing import NDArray
 
+from .atomic import atomic_path
 from .errors import DriveObsError
 from .model import Model
+from .outdir import check_output_folder
+from .params import (
+    LIBRARY_SOURCE,
+    MODEL_FILE_SOURCE,
+    add_parameter_arguments,
+    apply_parameters,
+    parameter_record,
+    read_parameter_options,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -234,14 +243,9 @@ def _json_default(o: Any) -> Any:
 
 
 def _atomic(path: Path, write: Callable[[str], Any]) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Call ``write(tmp)`` on a temporary name, then put it in place (:func:`driveobs.atomic.atomic_path`)."""
+    with atomic_path(path) as tmp:
+        write(str(tmp))
     return path
 
 
@@ -455,7 +459,7 @@ def im_operating_map(
     info = {
         "psi_rd": psi,
         "unobservability_line": {
-            "equation": "omega_e = -(R_r/p) T_m / psi_rd^2",
+            "equation": f"omega_e = {sp.sstr(_im_conditions(m)[1].slope)}*T_m",  # the model's own torque
             "slope": slope,
             "unit": "rad/s per N m",
         },
@@ -1114,6 +1118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true", help="write no PNG")
     parser.add_argument("--threads", type=int, help="worker threads of the numeric measures")
     parser.add_argument("--out", required=True, help="output directory")
+    add_parameter_arguments(parser)
 
 
 def _parse_envelope(items: Sequence[str], allowed: Mapping[str, str], points: int | None,
@@ -1178,6 +1183,11 @@ def run(args: argparse.Namespace) -> int:
         model = get_machine(args.machine)
     else:
         raise MapError("name a machine (e.g. 'driveobs map im --out DIR') or give --model-file")
+    given = read_parameter_options(args.param, args.params)
+    model = apply_parameters(model, given)
+    # the output folder is checked before anything is computed (map.png, map_omega_*.png: the figures)
+    check_output_folder(args.out, files=("map.parquet", "map.json", "map.png"),
+                        inputs={"the model file": args.model_file, **given.files()})  # fmt: skip
     if args.points is not None and not (2 <= args.points <= 4001):
         raise MapError(f"--points: expected 2..4001 points per axis, got {args.points}")
     if args.threads is not None and args.threads < 1:
@@ -1231,6 +1241,8 @@ def run(args: argparse.Namespace) -> int:
         mp = sm_injection_map(model, amplitude=env["I_HF"], frequency=env["f_HF"], axes=args.axis,
                               speeds=tuple(args.speed) if args.speed else (0.0,), i_sd=at.get("i_sd"),
                               i_sq=at.get("i_sq"), i_f=at.get("i_f"))  # fmt: skip
+    base = MODEL_FILE_SOURCE if args.model_file else LIBRARY_SOURCE
+    mp.info["parameters"] = parameter_record(model, given, base=base, base_file=args.model_file)
     written = mp.write(args.out, figures=not args.no_figures)
     secs = mp.info.get("seconds", 0.0)
     print(f"{mp.kind} map of {mp.model}: {len(mp)} points in {secs:.2f} s -> " + ", ".join(str(p) for p in written))

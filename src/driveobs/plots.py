@@ -6,15 +6,13 @@ the same axes), estimation errors (angles wrapped to (-pi, pi]) or observability
 signals and from each EKF's estimates). A panel may instead draw the IM unobservability line of section 4.4
 (figure ``obsv_line_im``) with the operating point's trajectory in the ``(T_m, omega_e)`` plane.
 
-Files are written atomically (temporary file in the target folder, then :func:`os.replace`), so a reader
-never sees a half-written PNG.
+Files are written atomically (:func:`driveobs.atomic.atomic_path`), so a reader never sees a half-written
+PNG.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +23,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from .atomic import atomic_path
 from .errors import DriveObsError
 from .metrics import wrap_angle
 from .scenario import FigureSpec, PanelSpec
@@ -317,13 +316,6 @@ def render_figure(spec: FigureSpec, data: PlotData, path: Path) -> Path:
             ax.set_xlabel("")
     title = spec.title + (f"  (paper: {spec.paper})" if spec.paper else "")
     fig.suptitle(title, fontsize=11)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path

@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -337,7 +336,7 @@ class Recording:
 
     # ------------------------------------------------------------------ parquet
     def save_parquet(self, path: str | os.PathLike[str]) -> Path:
-        """Write the recording to a Parquet file, atomically (temporary file, then ``os.replace``).
+        """Write the recording to a Parquet file, atomically (:func:`driveobs.atomic.atomic_path`).
 
         Returns
         -------
@@ -358,14 +357,10 @@ class Recording:
             _METADATA_KEY: json.dumps(self.metadata, allow_nan=False).encode(),
         }
         table = pa.Table.from_arrays(arrays, names=names).replace_schema_metadata(meta)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        os.close(fd)
-        try:
+        from .atomic import atomic_path
+
+        with atomic_path(target) as tmp:
             pq.write_table(table, tmp)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
         return target
 
     @classmethod

@@ -30,15 +30,14 @@ Output layout (fixed, so that others can read it)::
                                    mean and RMS of every indicator, wall times
     DIR/figures/*.png              the figures of the paper's section 5
 
-Every file is written atomically (temporary name, then :func:`os.replace`).
+Every file is written atomically (:func:`driveobs.atomic.atomic_path`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -52,8 +51,9 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from . import __version__
+from .atomic import atomic_path
 from .errors import DriveObsError
-from .estimation import Estimate, run_ekf
+from .estimation import Estimate, nis_windows, run_ekf
 from .frames import park
 from .jsonfile import json_safe, write_json
 from .kernels import compile_model
@@ -61,6 +61,8 @@ from .metrics import error_metrics, indicator_metrics, window_mask
 from .model import Model
 from .monitor import monitor_recording
 from .observability.conditions import induction_conditions, observability_vector, unobservability_line
+from .outdir import check_output_folder
+from .params import ParameterError, ParameterValues, apply_parameters, parameter_record, unused_names
 from .plots import PlotData, render_figure
 from .recording import Recording
 from .scenario import Scenario, ScenarioError, list_scenarios, load_scenario, scenario_summary
@@ -396,6 +398,9 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
         "units": units,
         "windows": per_window,
         "observability_flag": flags,
+        # each filter's self-check: its normalised innovation squared per window against the chi-square bounds
+        "consistency": {label: nis_windows(est.t, est.nis, len(est.output_names)).to_json()
+                        for label, est in estimates.items()},
     }  # fmt: skip
     timings["run_total"] = time.perf_counter() - t_start
     summary["timings_s"] = timings
@@ -428,14 +433,8 @@ def _save_indicators(path: Path, t: FloatArray, values: Mapping[str, FloatArray]
     table = pa.Table.from_arrays(arrays, names=names).replace_schema_metadata(
         {b"driveobs.units": json.dumps(units).encode(), b"driveobs.metadata": json.dumps(json_safe(meta)).encode()}
     )
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 
@@ -473,8 +472,58 @@ def write_run(run: Run, out: Path, *, started: float | None = None) -> list[Path
     return written
 
 
-def reproduce(scenario: str, out: Path, *, progress: bool = True) -> int:
+def _outputs(sc: Scenario) -> tuple[list[str], list[str]]:
+    """The files and folders :func:`write_run` writes for ``sc``, relative to its output folder."""
+    files = ["recording.parquet", "indicators.parquet", "summary.json"]
+    for e in sc.ekfs:
+        files += [f"{e.label}/estimates.parquet", f"{e.label}/indicators.parquet"]
+    return files, ["figures"]
+
+
+def with_parameters(sc: Scenario, given: ParameterValues) -> Scenario:
+    """``sc`` with the user's parameter values applied to every model of the scenario that has the
+    parameter (the plant's, each EKF's, the indicators'); a name that none of them has is refused."""
+    if not given:
+        return sc
+    models = [sc.plant.model, *(e.model for e in sc.ekfs), *([sc.indicators.model] if sc.indicators else [])]
+    unused = unused_names(given, models)
+    if unused:
+        known = sorted({n for m in models for n in m.parameter_names})
+        raise ParameterError(f"{given.sources()[unused[0]]}: {unused[0]!r} is not a parameter of any model of the "
+                             f"scenario {sc.name!r} (their parameters: {', '.join(known)})")  # fmt: skip
+
+    def put(m: Model) -> Model:
+        return apply_parameters(m, given, require_all=False)
+
+    plant = dataclasses.replace(sc.plant, model=put(sc.plant.model))
+    ekfs = tuple(dataclasses.replace(e, model=put(e.model)) for e in sc.ekfs)
+    ind = dataclasses.replace(sc.indicators, model=put(sc.indicators.model)) if sc.indicators else None
+    return dataclasses.replace(sc, plant=plant, ekfs=ekfs, indicators=ind)
+
+
+def _parameter_summary(sc: Scenario, given: ParameterValues) -> dict[str, Any]:
+    models = {"plant": sc.plant.model, **{f"ekf.{e.label}": e.model for e in sc.ekfs}}
+    if sc.indicators is not None:
+        models["indicators"] = sc.indicators.model
+    return {k: {"model": m.name, "values": parameter_record(m, given, base="scenario", base_file=sc.source)}
+            for k, m in models.items()}  # fmt: skip
+
+
+def reproduce(scenario: str, out: Path, *, progress: bool = True, parameters: ParameterValues | None = None) -> int:
     """Run a scenario (by name or file) into ``out``, or every scenario (``"all"``) into ``out/<name>/``.
+
+    Parameters
+    ----------
+    scenario
+        A scenario name, a scenario file or ``"all"``.
+    out
+        The output folder (checked before anything runs, see :mod:`driveobs.outdir`).
+    progress
+        Show the progress bar.
+    parameters
+        The user's parameter values (``--param``/``--params``), applied to every model of the scenario that
+        has the parameter (plant, filters, indicators: the machine changes, not only the plant); the summary
+        records every value used (``parameters``) with its source.
 
     Returns
     -------
@@ -486,6 +535,7 @@ def reproduce(scenario: str, out: Path, *, progress: bool = True) -> int:
     ScenarioError
         For an unknown scenario or a bad scenario file (the message names the file and the field).
     """
+    given = parameters or ParameterValues()
     out = Path(out)
     if scenario == "all":
         names = list_scenarios()
@@ -494,9 +544,15 @@ def reproduce(scenario: str, out: Path, *, progress: bool = True) -> int:
         jobs = [(load_scenario(n), out / n) for n in names]
     else:
         jobs = [(load_scenario(scenario), out)]
-    for sc, target in jobs:  # all files are loaded and checked before anything runs
+    jobs = [(with_parameters(sc, given), target) for sc, target in jobs]
+    for sc, target in jobs:  # all files are loaded and checked, and every output folder, before anything runs
+        planned, folders = _outputs(sc)
+        inputs: dict[str, Any] = {"the scenario file": sc.source, **given.files()}
+        check_output_folder(target, files=planned, folders=folders, inputs=inputs)
+    for sc, target in jobs:
         t0 = time.perf_counter()
         run = run_scenario(sc, progress=progress)
+        run.summary["parameters"] = _parameter_summary(sc, given)
         files = write_run(run, target, started=t0)
         n_fig = sum(1 for f in files if f.suffix == ".png")
         print(f"{sc.name}: {len(run.recording)} samples, {len(sc.ekfs)} EKF(s), {n_fig} figures -> {target} "

@@ -50,6 +50,7 @@ from .estimation import EKFConfig
 from .machines import get_machine
 from .metrics import Window
 from .model import Model
+from .names import check_label, check_text
 from .recording import Recording
 from .simulation import (
     Constant,
@@ -548,6 +549,22 @@ class _Loader:
             raise self.error(where, key, f"must be positive, got {x!r}")
         return x
 
+    def label(self, tab: _Table, key: str, value: str) -> str:
+        """``value`` if it may name a file or folder of the output (:func:`driveobs.names.check_label`)."""
+        try:
+            return check_label(value, "label")
+        except DriveObsError as exc:
+            raise tab.error(key, str(exc).removeprefix("label: ")) from None
+
+    def text(self, tab: _Table, key: str, value: str) -> str:
+        """``value`` if it is printable text (:func:`driveobs.names.check_text`; line breaks allowed)."""
+        try:
+            for line in value.split("\n"):
+                check_text(line, "text")
+        except DriveObsError as exc:
+            raise tab.error(key, str(exc).removeprefix("text: ")) from None
+        return value
+
     def wrap(self, where: str, key: str | None, build: Any) -> Any:
         """Call ``build()``; a DriveObsError from the library becomes a ScenarioError naming the field."""
         try:
@@ -667,17 +684,22 @@ class _Loader:
     # -------------------------------------------------------------- sections
     def scenario(self, data: dict[str, Any], tuning: str | None) -> Scenario:
         top = _Table(data, "", self)
+        try:  # the scenario's name is its file's stem: ``reproduce all`` writes DIR/<name>
+            check_label(self.path.stem, f"{self.path}: the scenario name (the file name)")
+        except DriveObsError as exc:
+            raise ScenarioError(str(exc)) from None
         head = top.table("scenario")
         assert head is not None
-        title = head.string("title")
-        paper = head.string("paper", "")
-        description = head.string("description", "")
+        title = self.text(head, "title", head.string("title"))
+        paper = self.text(head, "paper", head.string("paper", ""))
+        description = self.text(head, "description", head.string("description", ""))
         head.done()
         plant = self.plant(top)
         ekfs: list[EKFSpec] = []
         ekf_tab = top.table("ekf", None)
         if ekf_tab is not None:
             for label in list(ekf_tab.data):
+                self.label(ekf_tab, label, label)  # the EKF's results folder DIR/<label>
                 sub = ekf_tab.table(label)
                 assert sub is not None
                 ekfs.append(self.ekf(label, sub, tuning))
@@ -690,11 +712,11 @@ class _Loader:
             ind.done()
         windows = []
         for w in top.tables("windows"):
-            name = w.string("name")
+            name = self.text(w, "name", w.string("name"))
             span = w.numbers("t", 2)
             if len(span) != 2:
                 raise w.error("t", "expected [t0, t1] in s")
-            desc = w.string("description", "")
+            desc = self.text(w, "description", w.string("description", ""))
             windows.append(self.wrap(w.where, "t", lambda name=name, span=span, desc=desc:
                                      Window(name, span[0], span[1], desc)))  # fmt: skip
             w.done()
@@ -884,9 +906,7 @@ class _Loader:
                        tuple(meas))  # fmt: skip
 
     def figure(self, tab: _Table, labels: set[str]) -> FigureSpec:
-        file = tab.string("file")
-        if not file or any(c in file for c in "/\\") or file.startswith("."):
-            raise tab.error("file", f"expected a plain file stem (no folders), got {file!r}")
+        file = self.label(tab, "file", tab.string("file"))
         title = tab.string("title")
         paper = tab.string("paper", "")
         t = tab.numbers("t", 2)

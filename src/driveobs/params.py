@@ -1,0 +1,250 @@
+"""A user's parameter values: ``--param NAME=VALUE`` and ``--params FILE.toml`` of the command line.
+
+The values of a model's parameters come from, in increasing precedence,
+
+1. the model itself: the library's values (the paper's appendix) or the model file's ``[parameters]``;
+2. ``--params FILE.toml`` (repeatable, later files win): a ``[parameters]`` table in the form of model
+   files, ``NAME = value`` or ``NAME = { value = ..., unit = "...", description = "..." }``; a ``unit``
+   given must be the model's unit of that parameter (no conversion is guessed);
+3. ``--param NAME=VALUE`` (repeatable; one name at most once).
+
+Every name must be a parameter of the model (the message lists the model's parameters) and every value
+must meet the parameter's constraint (positive, non-negative, ...); both are checked before anything runs.
+:func:`parameter_record` lists every value used with its unit and its source, for ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import DriveObsError, ModelError
+from .model import Model
+from .names import check_identifier
+
+__all__ = [
+    "LIBRARY_SOURCE",
+    "ParameterError",
+    "ParameterValues",
+    "add_parameter_arguments",
+    "apply_parameters",
+    "library_note",
+    "parameter_record",
+    "read_parameter_options",
+    "unused_names",
+]
+
+#: the source of a library machine's own values
+LIBRARY_SOURCE = "library"
+#: the source of a model file's own values
+MODEL_FILE_SOURCE = "model file"
+
+_MAX_PARAMS_FILE = 1 << 20  # bytes: a parameter file is a short table
+
+
+class ParameterError(DriveObsError):
+    """A ``--param`` or ``--params`` value is malformed, unknown to the model or violates its constraint."""
+
+
+@dataclass(frozen=True)
+class ParameterValues:
+    """Values given by the user: name -> (value, source, unit or ``""``), in the order given."""
+
+    values: tuple[tuple[str, float, str, str], ...] = ()
+
+    def __bool__(self) -> bool:
+        return bool(self.values)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(v[0] for v in self.values)
+
+    def as_dict(self) -> dict[str, float]:
+        return {name: value for name, value, _, _ in self.values}
+
+    def sources(self) -> dict[str, str]:
+        return {name: source for name, _, source, _ in self.values}
+
+    def files(self) -> dict[str, str]:
+        """The ``--params`` files the values come from, as inputs for :func:`driveobs.outdir.check_output_folder`."""
+        paths = sorted({src.removeprefix("--params ") for _, _, src, _ in self.values if src.startswith("--params ")})
+        return {f"the parameter file {p}": p for p in paths}
+
+
+def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--param NAME=VALUE`` and ``--params FILE.toml`` to a sub-command."""
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="a parameter value of the model, SI units (repeatable; wins over --params)")  # fmt: skip
+    parser.add_argument("--params", action="append", default=[], metavar="FILE.toml",
+                        help="a [parameters] table as in model files: NAME = value or NAME = { value = ..., "
+                             "unit = \"...\" } (repeatable)")  # fmt: skip
+
+
+def _finite(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{where}: expected a number, got {type(value).__name__} {value!r}"[:300])
+    try:
+        x = float(value)
+    except OverflowError:
+        raise ParameterError(f"{where}: the number is too large for a float") from None
+    if not math.isfinite(x):
+        raise ParameterError(f"{where}: the value must be finite, got {x!r}")
+    return x
+
+
+def _read_file(path: str) -> list[tuple[str, float, str, str]]:
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"--params {p}: no such file")
+    if p.stat().st_size > _MAX_PARAMS_FILE:
+        raise ParameterError(f"--params {p}: larger than {_MAX_PARAMS_FILE} bytes; a parameter file is a short table")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{p}: not valid TOML ({exc})") from None
+    extra = sorted(set(data) - {"parameters"})
+    if extra:
+        raise ParameterError(f"{p}: [{extra[0]}]: unknown table (a parameter file holds a [parameters] table)")
+    table = data.get("parameters")
+    if not isinstance(table, dict):
+        raise ParameterError(f"{p}: no [parameters] table")
+    out = []
+    for name, spec in table.items():
+        where = f"{p}: [parameters] {name}"
+        check_identifier(name, f"{p}: [parameters]")
+        unit = ""
+        if isinstance(spec, dict):
+            unknown = sorted(set(spec) - {"value", "unit", "description", "constraint"})
+            if unknown:
+                raise ParameterError(f"{where}: unknown key {unknown[0]!r} (allowed: value, unit, description, "
+                                     "constraint)")  # fmt: skip
+            if "value" not in spec:
+                raise ParameterError(f"{where}: missing 'value'")
+            unit = spec.get("unit", "")
+            if not isinstance(unit, str):
+                raise ParameterError(f"{where} unit: expected a string, got {type(unit).__name__}")
+            value = _finite(spec["value"], f"{where} value")
+        else:
+            value = _finite(spec, where)
+        out.append((name, value, f"--params {p}", unit))
+    return out
+
+
+def _read_option(item: str) -> tuple[str, float, str, str]:
+    name, sep, text = item.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise ParameterError(f"--param {item!r}: expected NAME=VALUE")
+    check_identifier(name, f"--param {item!r}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise ParameterError(f"--param {item!r}: {text.strip()!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ParameterError(f"--param {item!r}: the value must be finite")
+    return name, value, "--param", ""
+
+
+def read_parameter_options(params: Sequence[str] | None = (), files: Sequence[str] | None = ()) -> ParameterValues:
+    """Read ``--params`` files then ``--param`` items (later wins; one ``--param`` name at most once)."""
+    merged: dict[str, tuple[str, float, str, str]] = {}
+    for path in files or ():
+        for entry in _read_file(path):
+            merged[entry[0]] = entry
+    seen: set[str] = set()
+    for item in params or ():
+        entry = _read_option(item)
+        if entry[0] in seen:
+            raise ParameterError(f"--param: {entry[0]!r} is given twice")
+        seen.add(entry[0])
+        merged[entry[0]] = entry
+    return ParameterValues(tuple(merged.values()))
+
+
+def _check_known(model: Model, given: ParameterValues) -> None:
+    known = model.parameter_names
+    for name, _, source, unit in given.values:
+        if name not in known:
+            raise ParameterError(f"{source}: {name!r} is not a parameter of the model {model.name!r} (its parameters: "
+                                 f"{', '.join(known) or 'none'})")  # fmt: skip
+        want = model.parameter(name).unit
+        if unit and unit != want:
+            raise ParameterError(f"{source}: {name} is given in {unit!r}, but the model {model.name!r} has it in "
+                                 f"{want!r}: give the value in {want!r}")  # fmt: skip
+
+
+def apply_parameters(model: Model, given: ParameterValues, *, require_all: bool = True) -> Model:
+    """``model`` with the user's values (checked: known names, units, constraints).
+
+    ``require_all`` (the default) refuses a name the model does not have; with ``False`` such names are
+    skipped (a scenario applies the same values to each of its models; the caller checks that every name is
+    used by one of them).
+    """
+    if not given:
+        return model
+    if require_all:
+        _check_known(model, given)
+    else:
+        given = ParameterValues(tuple(v for v in given.values if v[0] in model.parameter_names))
+        _check_known(model, given)
+    values = given.as_dict()
+    try:
+        return model.with_parameters(**values)
+    except ModelError as exc:
+        sources = given.sources()
+        name = next((n for n in values if f"{n!r}" in str(exc)), None)
+        where = f"{sources[name]} {name}={values[name]!r}" if name else "--param/--params"
+        raise ParameterError(f"{where}: {exc} (model {model.name!r})") from None
+
+
+def parameter_record(model: Model, given: ParameterValues, *, base: str, base_file: str | os.PathLike[str] | None = None
+                     ) -> list[dict[str, Any]]:  # fmt: skip
+    """Every parameter value of ``model`` with its unit and its source, for a summary.
+
+    ``base`` is the source of the values the user did not give (:data:`LIBRARY_SOURCE` or
+    :data:`MODEL_FILE_SOURCE`); ``base_file`` the model file, if any.
+    """
+    sources = given.sources()
+    out = []
+    for p in model.parameters:
+        row: dict[str, Any] = {"name": p.name, "value": p.value, "unit": p.unit}
+        src = sources.get(p.name)
+        if src is None:
+            row["source"] = base
+            if base_file is not None:
+                row["file"] = str(base_file)
+        elif src.startswith("--params "):
+            row["source"], row["file"] = "--params", src.removeprefix("--params ")
+        else:
+            row["source"] = src
+        out.append(row)
+    return out
+
+
+def unused_names(given: ParameterValues, models: Iterable[Model]) -> list[str]:
+    """The names of ``given`` that none of ``models`` has."""
+    have: set[str] = set()
+    for m in models:
+        have.update(m.parameter_names)
+    return [n for n in given.names if n not in have]
+
+
+def library_note(model: Model, given: ParameterValues) -> str | None:
+    """The sentence saying that the library's values are used, or ``None`` if the user gave every one."""
+    missing = [p.name for p in model.parameters if p.name not in set(given.names)]
+    if not missing:
+        return None
+    ref = f" ({model.reference})" if model.reference else ""
+    n = len(missing)
+    what = "every parameter" if n == len(model.parameters) else f"{n} parameters ({', '.join(missing)})"
+    return (f"the library's values of {what} of {model.name!r} are used{ref}, i.e. the paper's appendix machine: "
+            "give your machine's with --param NAME=VALUE or --params FILE.toml")  # fmt: skip
+
