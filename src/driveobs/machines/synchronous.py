@@ -34,6 +34,7 @@ import sympy as sp
 
 from ..flux import SynchronousFlux, rotor_frame_symbol
 from ..model import Model, Parameter, Variable, make_symbol, symbols
+from .mechanics import LOAD_TORQUE, with_mechanics
 
 Rotor = Literal["wound", "hybrid", "pm", "reluctance"]
 Torque = Literal["physical", "paper"]
@@ -115,7 +116,7 @@ def synchronous_machine(
     """
     wound = rotor in ("wound", "hybrid")
     magnets = rotor in ("hybrid", "pm")
-    i_sa, i_sb, i_f, omega, theta, T_l = symbols("i_sa i_sb i_f omega theta T_l")
+    i_sa, i_sb, i_f, omega, theta = symbols("i_sa i_sb i_f omega theta")
     v_sa, v_sb, v_f = symbols("v_sa v_sb v_f")
     P = {n: make_symbol(n, _constraint(n)) for n in _PARAM_INFO}
     if salient:
@@ -152,57 +153,19 @@ def synchronous_machine(
         current = sp.Matrix([i_sa, i_sb])
         voltage = sp.Matrix([v_sa, v_sb])
         resistance = sp.diag(P["R_s"], P["R_s"])
-    psi_m = T * psi0  # magnet flux in the stator frame (zero for the WRSM and the SyRM)
-    # Work in the rotor frame, where the inductances are constant: with T^T dL/dtheta T (theta-free,
-    # found by trigsimp, not typed in) the stator-frame equation keeps a compact nested form.
-    inductance = T * L_dq * T.T
-    Tt = T.T
-    G = (Tt * inductance.diff(theta) * T).applyfunc(sp.trigsimp)
-    R_rot = (Tt * resistance * T).applyfunc(sp.trigsimp)
-    psi_rot = (Tt * psi_m).applyfunc(sp.trigsimp)
-    dpsi_rot = (Tt * psi_m.diff(theta)).applyfunc(sp.trigsimp)
-    i_rot = Tt * current
-    didt_rot = L_dq.inv() * (Tt * voltage - (R_rot + omega * G) * i_rot - omega * dpsi_rot)
-    didt = T * didt_rot
-    states = [
-        Variable("i_sa", "A", "stator current, alpha axis", nominal=10.0),
-        Variable("i_sb", "A", "stator current, beta axis", nominal=10.0),
-    ]
-    inputs = [
-        Variable("v_sa", "V", "stator voltage, alpha axis", nominal=10.0),
-        Variable("v_sb", "V", "stator voltage, beta axis", nominal=10.0),
-    ]
+    didt, i_rot, psi_rot = _current_derivative(T, L_dq, psi0, resistance, current, voltage, theta, omega)
+    states, inputs, outputs = _variables(wound)
     dynamics: dict[str, sp.Expr] = {"i_sa": didt[0], "i_sb": didt[1]}
-    outputs = ["i_sa", "i_sb"]
     if wound:
-        states.append(Variable("i_f", "A", "field current (rotor frame)", nominal=4.0))
-        inputs.append(Variable("v_f", "V", "field voltage", nominal=25.0))
         dynamics["i_f"] = didt[2]
-        outputs.append("i_f")
-    states += [
-        Variable("omega", "rad/s", "electrical rotor speed", nominal=100.0),
-        Variable("theta", "rad", "electrical rotor position", nominal=1.0, angle=True),
-    ]
     dynamics["theta"] = omega
-    if mechanics:
-        flux_rot = L_dq * i_rot + psi_rot
-        T_e = factor * P["p"] * (flux_rot[0] * i_rot[1] - flux_rot[1] * i_rot[0])
-        dynamics["omega"] = P["p"] / P["J"] * (T_e - T_l) - P["f_v"] / P["J"] * omega
-        states.append(Variable("T_l", "N m", "load torque (constant)", nominal=10.0))
-        dynamics["T_l"] = sp.Integer(0)
-    else:
-        dynamics["omega"] = sp.Integer(0)
+    dynamics["omega"] = sp.Integer(0)  # constant speed; the mechanics are composed below
 
     used: set[str] = set()
     for e in dynamics.values():
         used |= {str(s) for s in sp.sympify(e).free_symbols}
-    params = []
-    for pname, (unit, desc) in _PARAM_INFO.items():
-        if pname in used:
-            if pname not in values:
-                raise KeyError(f"{name}: no value for parameter {pname}")
-            params.append(Parameter(pname, values[pname], unit, desc, constraint=_constraint(pname)))
-    return Model.build(
+    params = [_parameter(name, pname, values) for pname in _PARAM_INFO if pname in used]
+    electrical = Model.build(
         name,
         states=states,
         inputs=inputs,
@@ -213,6 +176,69 @@ def synchronous_machine(
         reference=reference,
         flux=flux,
     )
+    if not mechanics:
+        return electrical
+    flux_rot = L_dq * i_rot + psi_rot
+    T_e = factor * P["p"] * (flux_rot[0] * i_rot[1] - flux_rot[1] * i_rot[0])
+    J, p, f_v = (_parameter(name, pname, values) for pname in ("J", "p", "f_v"))
+    return with_mechanics(electrical, T_e, J=J, f_v=f_v, pole_pairs=p, speed="omega", load=LOAD_TORQUE, name=name)
+
+
+def _current_derivative(
+    T: sp.Matrix,
+    L_dq: sp.Matrix,
+    psi0: sp.Matrix,
+    resistance: sp.Matrix,
+    current: sp.Matrix,
+    voltage: sp.Matrix,
+    theta: sp.Symbol,
+    omega: sp.Symbol,
+) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+    """``dI/dt`` of eq. ``ss_sm`` in the stator frame, with the rotor-frame currents ``T^T I`` and magnet flux.
+
+    Work in the rotor frame, where the inductances are constant: with ``T^T dL/dtheta T`` (theta-free, found
+    by trigsimp, not typed in) the stator-frame equation keeps a compact nested form.
+    """
+    psi_m = T * psi0  # magnet flux in the stator frame (zero for the WRSM and the SyRM)
+    inductance = T * L_dq * T.T
+    Tt = T.T
+    G = (Tt * inductance.diff(theta) * T).applyfunc(sp.trigsimp)
+    R_rot = (Tt * resistance * T).applyfunc(sp.trigsimp)
+    psi_rot = (Tt * psi_m).applyfunc(sp.trigsimp)
+    dpsi_rot = (Tt * psi_m.diff(theta)).applyfunc(sp.trigsimp)
+    i_rot = Tt * current
+    didt_rot = L_dq.inv() * (Tt * voltage - (R_rot + omega * G) * i_rot - omega * dpsi_rot)
+    return T * didt_rot, i_rot, psi_rot
+
+
+def _variables(wound: bool) -> tuple[list[Variable], list[Variable], list[str]]:
+    """States, inputs and measured outputs of a synchronous machine (the field's with a wound rotor)."""
+    states = [
+        Variable("i_sa", "A", "stator current, alpha axis", nominal=10.0),
+        Variable("i_sb", "A", "stator current, beta axis", nominal=10.0),
+    ]
+    inputs = [
+        Variable("v_sa", "V", "stator voltage, alpha axis", nominal=10.0),
+        Variable("v_sb", "V", "stator voltage, beta axis", nominal=10.0),
+    ]
+    outputs = ["i_sa", "i_sb"]
+    if wound:
+        states.append(Variable("i_f", "A", "field current (rotor frame)", nominal=4.0))
+        inputs.append(Variable("v_f", "V", "field voltage", nominal=25.0))
+        outputs.append("i_f")
+    states += [
+        Variable("omega", "rad/s", "electrical rotor speed", nominal=100.0),
+        Variable("theta", "rad", "electrical rotor position", nominal=1.0, angle=True),
+    ]
+    return states, inputs, outputs
+
+
+def _parameter(model: str, pname: str, values: dict[str, float]) -> Parameter:
+    """The library parameter ``pname`` with its value from ``values``."""
+    if pname not in values:
+        raise KeyError(f"{model}: no value for parameter {pname}")
+    unit, desc = _PARAM_INFO[pname]
+    return Parameter(pname, values[pname], unit, desc, constraint=_constraint(pname))
 
 
 _MECH_DEFAULTS = {"f_v": 1e-4}

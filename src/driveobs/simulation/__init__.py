@@ -1,9 +1,12 @@
 """Simulation of a model with drivers, controllers, injection and measurement noise (compiled loop).
 
-See :func:`simulate`; the building blocks are in :mod:`.profiles`, :mod:`.control`, :mod:`.noise` and
-:mod:`.integrate`.
+See :func:`simulate`. Every driver, controller, injection and noise is a piece that follows one protocol
+(:class:`Piece`: ``role``, ``bind(assembly, who)``, ``describe()``, in :mod:`.assembly`); a controller adds a
+compiled :class:`LoopStep` that the loop of :mod:`.loop` calls directly. The library's pieces are in
+:mod:`.profiles`, :mod:`.control` and :mod:`.noise`; :mod:`.integrate` binds them and runs the loop.
 """
 
+from .assembly import Assembly, LoopStep, Piece
 from .control import (
     AntiWindup,
     Controller,
@@ -25,6 +28,7 @@ from .profiles import Constant, PiecewiseLinear, Profile, ProfileLike, Simulatio
 
 __all__ = [
     "AntiWindup",
+    "Assembly",
     "Constant",
     "Controller",
     "CurrentPI",
@@ -34,7 +38,9 @@ __all__ = [
     "ImposedState",
     "Injection",
     "InputProfile",
+    "LoopStep",
     "MeasurementNoise",
+    "Piece",
     "PiecewiseLinear",
     "Profile",
     "ProfileLike",

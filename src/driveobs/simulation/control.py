@@ -26,18 +26,25 @@ sample):
 set-point (``i_d_ref``, ``i_q_ref``, ``i_f_ref``) or to an open-loop input.
 
 Controller gains and parameters are the scenario's, never read from the model's equations.
+
+Every class here follows the piece protocol of :mod:`.assembly` (``role``, ``bind``, ``describe``); the
+controllers' compiled laws :func:`current_pi_step` and :func:`field_pi_step` have the fixed step signature
+of :class:`~.assembly.LoopStep`, so another controller (e.g. one fed by an observer's estimate) is another
+class with its own step, not a branch of the loop.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, Union
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from ..frames import park
+from .assembly import Assembly, Channel, LoopStep, Piece, Role
 from .profiles import Profile, ProfileLike, SimulationError, Sinusoid, _finite, as_profile
 
 __all__ = [
@@ -52,6 +59,8 @@ __all__ = [
     "InputProfile",
     "VfAmplitude",
     "VoltageSource",
+    "current_pi_step",
+    "field_pi_step",
     "imc_gains",
     "v_over_f",
 ]
@@ -123,11 +132,17 @@ class ImposedState:
         Values in the state's unit.
     """
 
+    role: ClassVar[Role] = "driver"
     state: str
     profile: ProfileLike
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "profile", as_profile(self.profile, f"{type(self).__name__}.profile"))
+
+    def bind(self, asm: Assembly, who: str) -> None:
+        """Impose the state on ``asm`` (see :meth:`.Assembly.impose`)."""
+        assert isinstance(self.profile, Profile)
+        asm.impose(asm.state(self.state, f"{who}.state"), self.profile, who)
 
     def describe(self) -> dict[str, Any]:
         assert isinstance(self.profile, Profile)
@@ -161,11 +176,18 @@ class InputProfile:
         Values in the input's unit.
     """
 
+    role: ClassVar[Role] = "driver"
     input: str
     profile: ProfileLike
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "profile", as_profile(self.profile, f"InputProfile({self.input!r}).profile"))
+
+    def bind(self, asm: Assembly, who: str) -> None:
+        """Drive the input with the profile on the control grid."""
+        i = asm.claim(self.input, who)
+        assert isinstance(self.profile, Profile)
+        asm.U_open[:, i] = self.profile(asm.t)
 
     def describe(self) -> dict[str, Any]:
         assert isinstance(self.profile, Profile)
@@ -238,6 +260,7 @@ class VoltageSource:
         Names of the alpha and beta voltage inputs.
     """
 
+    role: ClassVar[Role] = "driver"
     amplitude: ProfileLike
     frequency: ProfileLike
     phase: float = 0.0
@@ -260,6 +283,14 @@ class VoltageSource:
         if t.size > 1:
             phi[1:] = self.phase + np.cumsum(0.5 * (omega_s[1:] + omega_s[:-1]) * np.diff(t))
         return amp * np.cos(phi), amp * np.sin(phi), omega_s, phi
+
+    def bind(self, asm: Assembly, who: str) -> None:
+        """Drive both voltage inputs; record ``omega_s`` (rad/s) and ``phi_s`` (rad)."""
+        ia, ib = asm.claim(self.inputs[0], who), asm.claim(self.inputs[1], who)
+        v_a, v_b, omega_s, phi = self.evaluate(asm.t)
+        asm.U_open[:, ia], asm.U_open[:, ib] = v_a, v_b
+        asm.add_source_channel("omega_s", omega_s, "rad/s", who)
+        asm.add_source_channel("phi_s", phi, "rad", who)
 
     def describe(self) -> dict[str, Any]:
         assert isinstance(self.amplitude, Profile) and isinstance(self.frequency, Profile)
@@ -302,7 +333,9 @@ def v_over_f(
     return VoltageSource(VfAmplitude(f, v_per_hz, v_boost, v_max), f, phase, inputs)
 
 
-Driver = Union[ImposedState, InputProfile, VoltageSource]
+#: a driver, controller or injection: anything that follows the :class:`~.assembly.Piece` protocol
+Driver = Piece
+Controller = Piece
 
 
 # ---------------------------------------------------------------------------------------------- controllers
@@ -346,6 +379,7 @@ class CurrentPI:
         Initial integrator values (v_d, v_q), V.
     """
 
+    role: ClassVar[Role] = "controller"
     i_d_ref: ProfileLike
     i_q_ref: ProfileLike
     kp_d: float
@@ -422,6 +456,37 @@ class CurrentPI:
         assert isinstance(self.i_d_ref, Profile) and isinstance(self.i_q_ref, Profile)
         return {"i_d_ref": self.i_d_ref, "i_q_ref": self.i_q_ref}
 
+    def bind(self, asm: Assembly, who: str) -> None:
+        """Take the voltage inputs, register the set-points, the compiled :func:`current_pi_step` and the
+        recorded ``i_d``, ``i_q``, ``v_d``, ``v_q``."""
+        idx = np.full(7, -1, dtype=np.int64)
+        idx[PI_IA] = asm.state(self.currents[0], f"{who}.currents")
+        idx[PI_IB] = asm.state(self.currents[1], f"{who}.currents")
+        idx[PI_TH] = asm.state(self.angle, f"{who}.angle")
+        if self.decoupling:
+            idx[PI_W] = asm.state(self.speed, f"{who}.speed")
+            if self.M_f != 0.0:
+                idx[PI_IF] = asm.state(self.field, f"{who}.field")
+        idx[PI_VA] = asm.claim(self.voltages[0], who)
+        idx[PI_VB] = asm.claim(self.voltages[1], who)
+        for name, prof in self.setpoints.items():
+            asm.add_setpoint(name, prof(asm.t), who)
+        mem = np.array(self.v_init, dtype=np.float64)
+        asm.add_step(LoopStep(current_pi_step, idx, dq_pi_parameters(self), tuple(self.setpoints), mem))
+
+        def dq_channels(X: FloatArray, U: FloatArray, Y: FloatArray) -> list[Channel]:
+            th = X[:, idx[PI_TH]]
+            i_d, i_q = park(X[:, idx[PI_IA]], X[:, idx[PI_IB]], th)
+            v_d, v_q = park(U[:, idx[PI_VA]], U[:, idx[PI_VB]], th)
+            return [
+                ("i_d", i_d, "A", "dq current"),
+                ("i_q", i_q, "A", "dq current"),
+                ("v_d", v_d, "V", "dq voltage"),
+                ("v_q", v_q, "V", "dq voltage"),
+            ]
+
+        asm.add_recorder("controller", dq_channels)
+
     def describe(self) -> dict[str, Any]:
         out: dict[str, Any] = {"type": "current_pi"}
         for name in (
@@ -457,6 +522,7 @@ class FieldPI:
         Initial integrator value, V (e.g. ``R_f i_f0`` to start in steady state).
     """
 
+    role: ClassVar[Role] = "controller"
     i_ref: ProfileLike
     kp: float
     ki: float
@@ -493,6 +559,16 @@ class FieldPI:
         assert isinstance(self.i_ref, Profile)
         return {f"{self.current}_ref": self.i_ref}
 
+    def bind(self, asm: Assembly, who: str) -> None:
+        """Take the voltage input, register the set-point and the compiled :func:`field_pi_step`."""
+        j = asm.state(self.current, f"{who}.current")
+        i = asm.claim(self.voltage, who)
+        for name, prof in self.setpoints.items():
+            asm.add_setpoint(name, prof(asm.t), who)
+        idx = np.array([j, i], dtype=np.int64)
+        mem = np.array([self.v_init], dtype=np.float64)
+        asm.add_step(LoopStep(field_pi_step, idx, field_pi_parameters(self), tuple(self.setpoints), mem))
+
     def describe(self) -> dict[str, Any]:
         assert isinstance(self.i_ref, Profile)
         return {
@@ -509,7 +585,6 @@ class FieldPI:
         }
 
 
-Controller = Union[CurrentPI, FieldPI]
 
 
 @dataclass(frozen=True)
@@ -530,6 +605,7 @@ class Injection:
         Injection.sine("i_f_ref", 0.5, 1000.0, windows=((1.0, 1.5), (4.5, 5.0)))
     """
 
+    role: ClassVar[Role] = "injection"
     target: str
     signal: Profile
 
@@ -551,6 +627,19 @@ class Injection:
         """``amplitude sin(2 pi frequency t + phase)`` on ``windows`` added to ``target``."""
         return cls(target, Sinusoid(amplitude, frequency, phase, windows))
 
+    def bind(self, asm: Assembly, who: str) -> None:
+        """Add the signal to the set-point or the open-loop input called ``target``."""
+        if self.target in asm.setpoints:
+            asm.setpoints[self.target] = asm.setpoints[self.target] + self.signal(asm.t)
+        elif asm.is_open_loop(self.target):
+            asm.U_open[:, asm.inputs.index(self.target)] += self.signal(asm.t)
+        else:
+            open_inputs = [nm for nm in asm.inputs if asm.is_open_loop(nm)]
+            raise SimulationError(
+                f"{who}.target: {self.target!r} is neither a set-point ({', '.join(asm.setpoints) or 'none'}) nor "
+                f"an open-loop input ({', '.join(open_inputs) or 'none'})"
+            )
+
     def describe(self) -> dict[str, Any]:
         return {"type": "injection", "target": self.target, "signal": self.signal.describe()}
 
@@ -558,8 +647,10 @@ class Injection:
 # ---------------------------------------------------------------------------------------------- compiled laws
 #: layout of the float parameter vector of the dq controller (see :func:`dq_pi_parameters`)
 DQ_KP_D, DQ_KI_D, DQ_KP_Q, DQ_KI_Q, DQ_VMAX, DQ_KAW_D, DQ_KAW_Q, DQ_AW, DQ_DEC, DQ_LD, DQ_LQ, DQ_MF, DQ_PSI = range(13)
-#: layout of the float parameter rows of the scalar controllers
+#: layout of the float parameter vector of the field controller (see :func:`field_pi_parameters`)
 SC_KP, SC_KI, SC_VMIN, SC_VMAX, SC_KAW, SC_AW = range(6)
+#: layout of the index vector of :func:`current_pi_step` (-1: unused)
+PI_IA, PI_IB, PI_TH, PI_W, PI_VA, PI_VB, PI_IF = range(7)
 
 
 def _kaw(k_aw: float | None, kp: float, ki: float) -> float:
@@ -584,8 +675,8 @@ def dq_pi_parameters(c: CurrentPI) -> NDArray[np.float64]:
     return par
 
 
-def scalar_pi_parameters(c: FieldPI) -> NDArray[np.float64]:
-    """The float parameter row of :func:`scalar_pi_step` for ``c``."""
+def field_pi_parameters(c: FieldPI) -> NDArray[np.float64]:
+    """The float parameter vector of :func:`field_pi_step` for ``c``."""
     return np.array([c.kp, c.ki, c.lower, c.v_max, _kaw(c.k_aw, c.kp, c.ki), _AW_CODES[c.anti_windup]])
 
 
@@ -599,7 +690,7 @@ def _integrate_axis(integ: float, e: float, v_unlim: float, v_lim: float, ki: fl
     return integ + Ts * (ki * e + kaw * (v_lim - v_unlim))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def dq_pi_step(i_a: float, i_b: float, theta: float, omega: float, i_f: float, ref_d: float, ref_q: float,
                integ: NDArray[np.float64], par: NDArray[np.float64], Ts: float) -> tuple[float, float]:
     """One sample of the dq current controller; updates ``integ`` (length 2) and returns ``(v_a, v_b)``."""
@@ -627,12 +718,27 @@ def dq_pi_step(i_a: float, i_b: float, theta: float, omega: float, i_f: float, r
     return c * vl_d - s * vl_q, s * vl_d + c * vl_q
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def current_pi_step(k: int, x: FloatArray, xm: FloatArray, u: FloatArray, Ts: float, idx: NDArray[np.int64],
+                    par: FloatArray, ref: FloatArray, mem: FloatArray) -> None:  # pragma: no cover - compiled
+    """The loop step of :class:`CurrentPI` (signature of :class:`~.assembly.LoopStep`): measured currents,
+    true angle and speed, the measured field current in the decoupling; writes ``u[idx[PI_VA]]``,
+    ``u[idx[PI_VB]]``; ``mem`` holds the two integrators."""
+    i_f = xm[idx[PI_IF]] if idx[PI_IF] >= 0 else 0.0
+    omega = x[idx[PI_W]] if idx[PI_W] >= 0 else 0.0
+    v_a, v_b = dq_pi_step(xm[idx[PI_IA]], xm[idx[PI_IB]], x[idx[PI_TH]], omega, i_f, ref[0, k], ref[1, k], mem, par,
+                          Ts)
+    u[idx[PI_VA]] = v_a
+    u[idx[PI_VB]] = v_b
+
+
 @njit(cache=True, error_model="numpy")
-def scalar_pi_step(i: float, ref: float, integ: NDArray[np.float64], j: int, par: NDArray[np.float64],
-                   Ts: float) -> float:
-    """One sample of scalar controller ``j`` (row ``par[j]``, integrator ``integ[j]``); returns the voltage."""
-    e = ref - i
-    v = par[j, SC_KP] * e + integ[j]
-    vl = min(max(v, par[j, SC_VMIN]), par[j, SC_VMAX])
-    integ[j] = _integrate_axis(integ[j], e, v, vl, par[j, SC_KI], par[j, SC_KAW], par[j, SC_AW], Ts)
-    return vl
+def field_pi_step(k: int, x: FloatArray, xm: FloatArray, u: FloatArray, Ts: float, idx: NDArray[np.int64],
+                  par: FloatArray, ref: FloatArray, mem: FloatArray) -> None:  # pragma: no cover - compiled
+    """The loop step of :class:`FieldPI`: PI on the measured current ``xm[idx[0]]``, writes ``u[idx[1]]``;
+    ``mem[0]`` is the integrator."""
+    e = ref[0, k] - xm[idx[0]]
+    v = par[SC_KP] * e + mem[0]
+    vl = min(max(v, par[SC_VMIN]), par[SC_VMAX])
+    mem[0] = _integrate_axis(mem[0], e, v, vl, par[SC_KI], par[SC_KAW], par[SC_AW], Ts)
+    u[idx[1]] = vl

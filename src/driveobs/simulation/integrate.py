@@ -7,314 +7,32 @@ compute the inputs ``u_k``, and ``u_k`` is held while the state is integrated fr
 with ``substeps`` RK4 steps of ``dt = Ts / substeps``. The recording holds ``x(t_k)`` and ``u_k`` for every
 sample, including the last (whose input is computed but never applied).
 
-The vector field is the in-place kernel ``f_into(x, u, p, out)`` generated from the symbolic model by
-:func:`driveobs.kernels.compile_model`; no machine's equations are written here. The loop itself is written
-once, as plain-Python templates below, and compiled per model inside a small generated module placed next to
-the kernel modules (``driveobs_loop_<model>_<hash>.py``) that imports the model's kernel by name: the
-kernel call is direct (inlined by numba) and numba caches the compiled loop on disk, so a second process
-loads it instead of compiling it (a few seconds) again.
+:func:`simulate` knows no driver or controller by type: every piece follows the protocol of
+:mod:`.assembly` (``bind`` to an :class:`~.assembly.Assembly`); the pieces' compiled steps run in the loop of
+:mod:`.loop`, generated per model from the kernel ``f_into(x, u, p, out)`` of
+:func:`driveobs.kernels.compile_model` (no machine's equations are written here).
 """
 
 from __future__ import annotations
 
-import hashlib
-import inspect
 import math
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
-from types import SimpleNamespace
-from typing import Any, Protocol, cast
+from typing import Any
 
 import numpy as np
 import sympy as sp
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from ..frames import park
 from ..model import Model
 from ..recording import Recording
-from .control import (
-    Controller,
-    CurrentPI,
-    Driver,
-    FieldPI,
-    ImposedState,
-    Injection,
-    InputProfile,
-    VoltageSource,
-    dq_pi_parameters,
-    dq_pi_step,
-    scalar_pi_parameters,
-    scalar_pi_step,
-)
-from .noise import MeasurementNoise
-from .profiles import Profile, SimulationError
+from .assembly import Assembly, Channel, Piece, Role
+from .loop import Loop, loop_for_field, loop_for_model
+from .profiles import SimulationError
 
 __all__ = ["rk4_integrate", "rk4_step", "simulate"]
 
 FloatArray = NDArray[np.float64]
 VectorField = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]
-InPlaceField = Callable[[FloatArray, FloatArray, FloatArray, FloatArray], None]
-
-#: layout of the integer index vector of the dq controller
-_DQ_ON, _DQ_IA, _DQ_IB, _DQ_TH, _DQ_W, _DQ_VA, _DQ_VB, _DQ_IF = range(8)
-
-
-# ---------------------------------------------------------------------------------------------- loop templates
-# The functions of this section are templates: plain Python, compiled by numba once per model inside a small
-# generated module (see :func:`_loop_for_model`) in which ``f_into`` is the model's compiled kernel. The call
-# is then direct (numba inlines it) and the generated module is cached on disk by numba, so a second process
-# loads the compiled loop instead of compiling it again.
-
-
-def f_into(x: FloatArray, u: FloatArray, p: FloatArray, out: FloatArray) -> None:
-    """Placeholder for the model's in-place vector field ``out = f(x, u, p)`` in the loop templates."""
-    raise SimulationError("f_into is a placeholder: the loop templates run only inside a generated loop module")
-
-
-def _rk4_substep(x: FloatArray, u: FloatArray, p: FloatArray, dt: float, imp: NDArray[np.int64], w_half: FloatArray,
-                 w_end: FloatArray, i: int, wk: FloatArray) -> None:  # pragma: no cover - compiled
-    """Integration step ``i``: one classical RK4 step of ``dx/dt = f(x, u, p)`` in place on ``x``; ``wk`` is a
-    ``(5, n)`` work array.
-
-    The states ``x[imp[j]]`` are imposed (every stage sees the imposed values): ``w_half[j, 2 i]`` and
-    ``w_half[j, 2 i + 1]`` at the start and the middle of the step, and the left limit ``w_end[j, i + 1]`` at
-    its end.
-    """
-    b = 2 * i
-    n = x.size
-    n_imp = imp.size
-    h2 = 0.5 * dt
-    xs = wk[0]
-    k1 = wk[1]
-    k2 = wk[2]
-    k3 = wk[3]
-    k4 = wk[4]
-    for j in range(n_imp):
-        x[imp[j]] = w_half[j, b]
-    f_into(x, u, p, k1)
-    for j in range(n):
-        xs[j] = x[j] + h2 * k1[j]
-    for j in range(n_imp):
-        xs[imp[j]] = w_half[j, b + 1]
-    f_into(xs, u, p, k2)
-    for j in range(n):
-        xs[j] = x[j] + h2 * k2[j]
-    for j in range(n_imp):
-        xs[imp[j]] = w_half[j, b + 1]
-    f_into(xs, u, p, k3)
-    for j in range(n):
-        xs[j] = x[j] + dt * k3[j]
-    for j in range(n_imp):
-        xs[imp[j]] = w_end[j, i + 1]
-    f_into(xs, u, p, k4)
-    h6 = dt / 6.0
-    for j in range(n):
-        x[j] += h6 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
-    for j in range(n_imp):
-        x[imp[j]] = w_end[j, i + 1]
-
-
-def _rk4_trajectory(x0: FloatArray, u: FloatArray, p: FloatArray, dt: float,
-                    n_steps: int) -> FloatArray:  # pragma: no cover - compiled
-    out = np.empty((n_steps + 1, x0.size))
-    x = x0.copy()
-    wk = np.empty((5, x.size))
-    imp = np.empty(0, dtype=np.int64)
-    w_none = np.empty((0, 1))
-    out[0] = x
-    for k in range(n_steps):
-        _rk4_substep(x, u, p, dt, imp, w_none, w_none, 0, wk)
-        out[k + 1] = x
-    return out
-
-
-def _simulate_loop(
-    p: FloatArray,
-    x0: FloatArray,
-    Ts: float,
-    S: int,
-    U_open: FloatArray,
-    imp: NDArray[np.int64],
-    w_half: FloatArray,
-    w_end: FloatArray,
-    dq_i: NDArray[np.int64],
-    dq_p: FloatArray,
-    dq_ref: FloatArray,
-    dq_init: FloatArray,
-    sc_i: NDArray[np.int64],
-    sc_p: FloatArray,
-    sc_ref: FloatArray,
-    sc_init: FloatArray,
-    fb_on: bool,
-    fb_noise: FloatArray,
-    fb_q: FloatArray,
-    X: FloatArray,
-    U: FloatArray,
-) -> int:  # pragma: no cover - compiled
-    """Run the whole time loop; fill ``X`` (states) and ``U`` (inputs) at the control samples.
-
-    Returns -1 on success, or the sample ``k`` after whose integration the state became non-finite (the
-    non-finite state is then in ``X[k + 1]``).
-    """
-    n = x0.size
-    m = U_open.shape[1]
-    n_samples = X.shape[0]
-    n_sc = sc_i.shape[0]
-    dt = Ts / S
-    x = x0.copy()
-    xm = np.empty(n)
-    wk = np.empty((5, n))
-    u = np.empty(m)
-    dq_int = dq_init.copy()
-    sc_int = sc_init.copy()
-    dq_on = dq_i[_DQ_ON] != 0
-    for k in range(n_samples):
-        for j in range(imp.size):
-            x[imp[j]] = w_half[j, 2 * k * S]
-        # what the controllers see
-        for j in range(n):
-            xm[j] = x[j]
-        if fb_on:
-            for j in range(n):
-                v = x[j] + fb_noise[k, j]
-                q = fb_q[j]
-                if q > 0.0:
-                    v = np.rint(v / q) * q
-                xm[j] = v
-        for i in range(m):
-            u[i] = U_open[k, i]
-        if dq_on:
-            i_f = xm[dq_i[_DQ_IF]] if dq_i[_DQ_IF] >= 0 else 0.0
-            omega = x[dq_i[_DQ_W]] if dq_i[_DQ_W] >= 0 else 0.0
-            v_a, v_b = dq_pi_step(xm[dq_i[_DQ_IA]], xm[dq_i[_DQ_IB]], x[dq_i[_DQ_TH]], omega, i_f,
-                                  dq_ref[0, k], dq_ref[1, k], dq_int, dq_p, Ts)
-            u[dq_i[_DQ_VA]] = v_a
-            u[dq_i[_DQ_VB]] = v_b
-        for j in range(n_sc):
-            u[sc_i[j, 1]] = scalar_pi_step(xm[sc_i[j, 0]], sc_ref[j, k], sc_int, j, sc_p, Ts)
-        for j in range(n):
-            X[k, j] = x[j]
-        for i in range(m):
-            U[k, i] = u[i]
-        if k == n_samples - 1:
-            break
-        for s in range(S):
-            _rk4_substep(x, u, p, dt, imp, w_half, w_end, k * S + s, wk)
-        for j in range(n):
-            if not math.isfinite(x[j]):
-                for jj in range(n):
-                    X[k + 1, jj] = x[jj]
-                return k
-    return -1
-
-
-#: fixed head of a generated loop module (the templates follow it)
-_LOOP_HEADER = """from __future__ import annotations
-
-import math
-
-import numba
-import numpy as np
-
-from driveobs.simulation.control import dq_pi_step, scalar_pi_step
-from driveobs.simulation.integrate import _DQ_IA, _DQ_IB, _DQ_IF, _DQ_ON, _DQ_TH, _DQ_VA, _DQ_VB, _DQ_W
-"""
-_LOOP_TEMPLATES = (_rk4_substep, _rk4_trajectory, _simulate_loop)
-_LOOP_VERSION = "driveobs-simulation-loop-1"
-
-
-def _template_source(cache: bool) -> str:
-    decorator = f'@numba.njit(cache={cache}, error_model="numpy")\n'
-    return "\n\n".join(decorator + inspect.getsource(fn) for fn in _LOOP_TEMPLATES)
-
-
-class _Loop(Protocol):
-    """A compiled loop module: the templates bound to one vector field."""
-
-    def _simulate_loop(self, *args: Any) -> int: ...
-
-    def _rk4_trajectory(self, x0: FloatArray, u: FloatArray, p: FloatArray, dt: float, n_steps: int) -> FloatArray:
-        ...
-
-
-_MODEL_LOOPS: dict[Model, Any] = {}
-_FIELD_LOOPS: dict[int, tuple[Any, Any]] = {}
-
-
-def _loop_for_model(model: Model) -> _Loop:
-    """The loop bound to the kernels of ``model`` (:func:`driveobs.kernels.compile_model`), from a generated
-    module next to the kernel modules; memoised per model and cached on disk per model structure.
-
-    The module's key covers the kernels' key, the numba version and the source of this module and of
-    :mod:`.control` (whose compiled functions numba embeds in the cached loop), so that any change compiles
-    the loop again.
-    """
-    hit = _MODEL_LOOPS.get(model)
-    if hit is not None:
-        return cast(_Loop, hit)
-    import numba
-
-    from .. import kernels
-    from . import control
-
-    k = kernels.compile_model(model)
-    body = _LOOP_HEADER + f"from {k.module_name} import f_into\n\n\n" + _template_source(cache=True)
-    digest = hashlib.sha256()
-    for part in (_LOOP_VERSION, numba.__version__, k.key, body):
-        digest.update(part.encode())
-    for module_file in (__file__, control.__file__):
-        digest.update(Path(module_file).read_bytes())
-    key = digest.hexdigest()
-    name = f"driveobs_loop_{k.module_name.removeprefix('driveobs_kernels_')}_{key[:12]}"
-    doc = kernels.module_doc("Simulation loop of one model", _LOOP_VERSION, key)
-    modules = [k.module_name, "__future__", "driveobs.simulation.control", "driveobs.simulation.integrate"]
-    module = kernels.load_generated_module(
-        name,
-        f'"""{doc}"""\n' + body,
-        key=key,
-        policy=lambda: kernels.source_policy([_LOOP_HEADER, _template_source(cache=True)], identifiers=["f_into"],
-                                             strings=[doc], modules=modules),
-    )  # fmt: skip
-    _MODEL_LOOPS[model] = module
-    return cast(_Loop, module)
-
-
-def _loop_for_field(f: VectorField) -> _Loop:
-    """The loop bound to a user's compiled vector field ``f(x, u, p)`` (compiled in-process, not cached)."""
-    field_hit = _FIELD_LOOPS.get(id(f))
-    if field_hit is not None and field_hit[0] is f:
-        return cast(_Loop, field_hit[1])
-    namespace: dict[str, Any] = {"__name__": "driveobs_loop_user", "f_into": _in_place(f)}
-    source = _LOOP_HEADER + "\n\n" + _template_source(cache=False)
-    exec(compile(source, "<driveobs simulation loop>", "exec"), namespace)
-    loop = SimpleNamespace(**namespace)
-    _FIELD_LOOPS[id(f)] = (f, loop)
-    return cast(_Loop, loop)
-
-
-_IN_PLACE: dict[int, tuple[Any, Any]] = {}
-
-
-def _in_place(f: VectorField) -> InPlaceField:
-    """An in-place form ``f_into(x, u, p, out)`` of a compiled vector field ``f(x, u, p) -> dx/dt``.
-
-    Memoised per ``f``, so that the compiled loop is not compiled again for the same field.
-    """
-    hit = _IN_PLACE.get(id(f))
-    if hit is not None and hit[0] is f:
-        return cast(InPlaceField, hit[1])
-    if not hasattr(f, "py_func"):
-        raise SimulationError(f"f: expected a numba-compiled function f(x, u, p), got {type(f).__name__}")
-
-    @njit
-    def wrapped(x: FloatArray, u: FloatArray, p: FloatArray, out: FloatArray) -> None:  # pragma: no cover
-        r = f(x, u, p)
-        for j in range(out.size):
-            out[j] = r[j]
-
-    _IN_PLACE[id(f)] = (f, wrapped)
-    return cast(InPlaceField, wrapped)
 
 
 def _vector(where: str, value: ArrayLike, size: int | None = None) -> FloatArray:
@@ -350,10 +68,13 @@ def rk4_integrate(f: VectorField, x0: ArrayLike, u: ArrayLike, p: ArrayLike, dt:
     if not (math.isfinite(dt) and dt > 0):
         raise SimulationError(f"dt: expected a positive step in s, got {dt!r}")
     return np.asarray(
-        _loop_for_field(f)._rk4_trajectory(_vector("x0", x0), _vector("u", u), _vector("p", p), float(dt), int(n_steps))
+        loop_for_field(f)._rk4_trajectory(_vector("x0", x0), _vector("u", u), _vector("p", p), float(dt), int(n_steps))
     )
 
 
+
+
+# ---------------------------------------------------------------------------------------------- set-up
 # ---------------------------------------------------------------------------------------------- set-up
 def _time_grid(t_end: float, Ts: float, substeps: int) -> int:
     for name, value in (("t_end", t_end), ("Ts", Ts)):
@@ -369,13 +90,6 @@ def _time_grid(t_end: float, Ts: float, substeps: int) -> int:
     return int(n)
 
 
-def _index(names: Sequence[str], name: str, kind: str, where: str) -> int:
-    if name not in names:
-        raise SimulationError(f"{where}: {name!r} is not a{'n' if kind[0] in 'aeiou' else ''} {kind} of the model "
-                              f"({kind}s: {', '.join(names) or '(none)'})")
-    return list(names).index(name)
-
-
 def _initial_state(model: Model, x0: Mapping[str, float] | ArrayLike | None) -> FloatArray:
     names = model.state_names
     if x0 is None:
@@ -383,7 +97,7 @@ def _initial_state(model: Model, x0: Mapping[str, float] | ArrayLike | None) -> 
     if isinstance(x0, Mapping):
         out = np.zeros(len(names))
         for name, value in x0.items():
-            j = _index(names, name, "state", "x0")
+            j = Assembly.index(names, name, "state", "x0")
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise SimulationError(f"x0[{name!r}]: expected a number, got {value!r}")
             out[j] = float(value)
@@ -422,10 +136,10 @@ def simulate(
     Ts: float,
     substeps: int = 1,
     x0: Mapping[str, float] | ArrayLike | None = None,
-    drivers: Sequence[Driver] = (),
-    controllers: Sequence[Controller] = (),
-    injections: Sequence[Injection] = (),
-    noise: MeasurementNoise | None = None,
+    drivers: Sequence[Piece] = (),
+    controllers: Sequence[Piece] = (),
+    injections: Sequence[Piece] = (),
+    noise: Piece | None = None,
     seed: int | None = None,
     rng: np.random.Generator | None = None,
     f: VectorField | None = None,
@@ -448,13 +162,16 @@ def simulate(
         Initial state: an array in state order, or a mapping name -> value (missing states start at 0).
     drivers
         :class:`ImposedSpeed` / :class:`ImposedState`, :class:`InputProfile`, :class:`VoltageSource` (see
-        :mod:`driveobs.simulation.control`); each input is driven by exactly one driver or controller.
+        :mod:`driveobs.simulation.control`), or any :class:`~.assembly.Piece` of role ``"driver"``; each
+        input is driven by exactly one driver or controller.
     controllers
-        :class:`CurrentPI` (at most one) and :class:`FieldPI` controllers.
+        :class:`CurrentPI` and :class:`FieldPI` controllers, or any piece of role ``"controller"`` (its
+        compiled step runs in the loop at every sample, in list order).
     injections
-        Signals added to set-points or open-loop inputs.
+        Signals added to set-points or open-loop inputs (pieces of role ``"injection"``).
     noise
-        Measurement noise and quantisation of the outputs (needs ``seed`` or ``rng``).
+        Measurement noise and quantisation of the outputs (needs ``seed`` or ``rng``); a piece of role
+        ``"noise"``.
     seed, rng
         Source of the noise: a seed for :func:`numpy.random.default_rng`, or a generator.
     f
@@ -484,236 +201,23 @@ def simulate(
     if not isinstance(model, Model):
         raise SimulationError(f"model: expected a driveobs Model, got {type(model).__name__}")
     n_steps = _time_grid(t_end, Ts, substeps)
-    Ts = float(Ts)
-    S = int(substeps)
-    states, inputs, outputs = model.state_names, model.input_names, model.output_names
-    n, m = len(states), len(inputs)
-    x_init = _initial_state(model, x0)
-    t = np.arange(n_steps + 1, dtype=np.float64) * Ts
-
-    loop = _loop_for_model(model) if f is None else _loop_for_field(f)
-
+    asm = Assembly(model, n_steps, float(Ts), int(substeps), _initial_state(model, x0), seed=seed, rng=rng)
     p = _vector("params", model.parameter_array() if params is None else params, len(model.parameters))
-
-    owner: dict[str, str] = {}
-
-    def claim(name: str, who: str) -> int:
-        i = _index(inputs, name, "input", who)
-        if name in owner:
-            raise SimulationError(f"{who}: input {name!r} is already driven by {owner[name]}")
-        owner[name] = who
-        return i
-
-    U_open = np.zeros((n_steps + 1, m))
-    extra: dict[str, FloatArray] = {}
-    extra_units: dict[str, str] = {}
-    imposed: dict[int, tuple[FloatArray, FloatArray]] = {}
-    t_half: FloatArray | None = None
-    for d_i, drv in enumerate(drivers):
-        who = f"drivers[{d_i}] ({type(drv).__name__})"
-        if isinstance(drv, ImposedState):
-            j = _index(states, drv.state, "state", f"{who}.state")
-            if j in imposed:
-                raise SimulationError(f"{who}: state {drv.state!r} is already imposed by another driver")
-            if t_half is None:  # the integration grid and its mid-points
-                t_half = np.arange(2 * n_steps * S + 1, dtype=np.float64) * (0.5 * Ts / S)
-            assert isinstance(drv.profile, Profile)
-            values, ends = drv.profile(t_half), drv.profile.left(t_half[::2])
-            if not (np.isfinite(values).all() and np.isfinite(ends).all()):
-                raise SimulationError(f"{who}.profile: non-finite values")
-            imposed[j] = (values, ends)
-            x_init[j] = values[0]
-        elif isinstance(drv, InputProfile):
-            i = claim(drv.input, who)
-            assert callable(drv.profile)
-            U_open[:, i] = drv.profile(t)
-        elif isinstance(drv, VoltageSource):
-            ia, ib = claim(drv.inputs[0], who), claim(drv.inputs[1], who)
-            v_a, v_b, omega_s, phi = drv.evaluate(t)
-            U_open[:, ia], U_open[:, ib] = v_a, v_b
-            if "omega_s" in extra:
-                raise SimulationError(f"{who}: only one VoltageSource can record omega_s and phi_s")
-            extra["omega_s"], extra["phi_s"] = omega_s, phi
-            extra_units.update(omega_s="rad/s", phi_s="rad")
-        else:
-            raise SimulationError(f"{who}: not a driver (ImposedSpeed, ImposedState, InputProfile or VoltageSource)")
-    imp = np.array(list(imposed), dtype=np.int64)
-    w_half = np.ascontiguousarray(np.stack([v for v, _ in imposed.values()])) if imposed else np.zeros((0, 1))
-    w_end = np.ascontiguousarray(np.stack([e for _, e in imposed.values()])) if imposed else np.zeros((0, 1))
-
-    setpoints: dict[str, FloatArray] = {}
-    dq_i = np.full(8, -1, dtype=np.int64)
-    dq_i[_DQ_ON] = 0
-    dq_p = np.zeros(13)
-    dq_init = np.zeros(2)
-    dq_ref = np.zeros((2, n_steps + 1))
-    current_pi: CurrentPI | None = None
-    scalars: list[FieldPI] = []
-    for c_i, ctl in enumerate(controllers):
-        who = f"controllers[{c_i}] ({type(ctl).__name__})"
-        if isinstance(ctl, CurrentPI):
-            if current_pi is not None:
-                raise SimulationError(f"{who}: only one CurrentPI per simulation")
-            current_pi = ctl
-            dq_i[_DQ_ON] = 1
-            dq_i[_DQ_IA] = _index(states, ctl.currents[0], "state", f"{who}.currents")
-            dq_i[_DQ_IB] = _index(states, ctl.currents[1], "state", f"{who}.currents")
-            dq_i[_DQ_TH] = _index(states, ctl.angle, "state", f"{who}.angle")
-            if ctl.decoupling:
-                dq_i[_DQ_W] = _index(states, ctl.speed, "state", f"{who}.speed")
-                if ctl.M_f != 0.0:
-                    dq_i[_DQ_IF] = _index(states, ctl.field, "state", f"{who}.field")
-            dq_i[_DQ_VA] = claim(ctl.voltages[0], who)
-            dq_i[_DQ_VB] = claim(ctl.voltages[1], who)
-            dq_p = dq_pi_parameters(ctl)
-            dq_init = np.array(ctl.v_init, dtype=np.float64)
-            for name, prof in ctl.setpoints.items():
-                if name in setpoints:
-                    raise SimulationError(f"{who}: set-point {name!r} is already used by another controller")
-                setpoints[name] = prof(t)
-        elif isinstance(ctl, FieldPI):
-            _index(states, ctl.current, "state", f"{who}.current")
-            claim(ctl.voltage, who)
-            for name, prof in ctl.setpoints.items():
-                if name in setpoints:
-                    raise SimulationError(f"{who}: set-point {name!r} is already used by another controller")
-                setpoints[name] = prof(t)
-            scalars.append(ctl)
-        else:
-            raise SimulationError(f"{who}: not a controller (CurrentPI or FieldPI)")
-
-    undriven = [name for name in inputs if name not in owner]
-    if undriven:
-        raise SimulationError(
-            f"input {undriven[0]!r} is not driven; add a driver or controller for it "
-            f"(e.g. InputProfile({undriven[0]!r}, 0.0))"
-        )
-
-    for j_i, inj in enumerate(injections):
-        who = f"injections[{j_i}]"
-        if not isinstance(inj, Injection):
-            raise SimulationError(f"{who}: expected an Injection, got {type(inj).__name__}")
-        if inj.target in setpoints:
-            setpoints[inj.target] = setpoints[inj.target] + inj.signal(t)
-        elif inj.target in owner and owner[inj.target].startswith("drivers"):
-            i = inputs.index(inj.target)
-            U_open[:, i] += inj.signal(t)
-        else:
-            open_inputs = [nm for nm in inputs if owner.get(nm, "").startswith("drivers")]
-            raise SimulationError(
-                f"{who}.target: {inj.target!r} is neither a set-point ({', '.join(setpoints) or 'none'}) nor an "
-                f"open-loop input ({', '.join(open_inputs) or 'none'})"
-            )
-    for name, values in setpoints.items():
-        if not np.isfinite(values).all():
-            raise SimulationError(f"set-point {name!r}: non-finite values")
-    if current_pi is not None:
-        dq_ref[0] = setpoints["i_d_ref"]
-        dq_ref[1] = setpoints["i_q_ref"]
-    sc_i = np.zeros((len(scalars), 2), dtype=np.int64)
-    sc_p = np.zeros((len(scalars), 6))
-    sc_ref = np.zeros((len(scalars), n_steps + 1))
-    sc_init = np.zeros(len(scalars))
-    for j, ctl in enumerate(scalars):
-        sc_i[j, 0] = states.index(ctl.current)
-        sc_i[j, 1] = inputs.index(ctl.voltage)
-        sc_p[j] = scalar_pi_parameters(ctl)
-        sc_ref[j] = setpoints[f"{ctl.current}_ref"]
-        sc_init[j] = ctl.v_init
-
-    # measurement noise
-    noise_y = np.zeros((1, len(outputs)))
-    fb_on = False
-    fb_noise = np.zeros((1, n))
-    fb_q = np.zeros(n)
-    if noise is not None:
-        if not isinstance(noise, MeasurementNoise):
-            raise SimulationError(f"noise: expected a MeasurementNoise, got {type(noise).__name__}")
-        noise.check(outputs)
-        if rng is None:
-            if seed is None:
-                raise SimulationError("seed: measurement noise needs a seed (or rng) so that the run is reproducible")
-            rng = np.random.default_rng(seed)
-        elif not isinstance(rng, np.random.Generator):
-            raise SimulationError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
-        noise_y = noise.draw(rng, n_steps + 1, outputs)
-        if noise.in_feedback:
-            fb_on = True
-            fb_noise = np.zeros((n_steps + 1, n))
-            _, q_y = noise.vectors(outputs)
-            state_of = {s: j for j, s in enumerate(model.x)}
-            for i, out in enumerate(model.outputs):
-                if out.expr in state_of:
-                    j = state_of[out.expr]
-                    fb_noise[:, j] = noise_y[:, i]
-                    fb_q[j] = q_y[i]
-
-    X = np.empty((n_steps + 1, n))
-    U = np.empty((n_steps + 1, m))
-    status = loop._simulate_loop(
-        p, np.ascontiguousarray(x_init), Ts, S, U_open, imp, w_half, w_end, dq_i, dq_p, dq_ref, dq_init,
-        sc_i, sc_p, sc_ref, sc_init, fb_on, fb_noise, fb_q, X, U,
-    )
-    if status >= 0:
-        bad = [states[j] for j in range(n) if not math.isfinite(X[status + 1, j])]
-        raise SimulationError(
-            f"state {bad[0]!r} became non-finite between t = {t[status]:.6g} s and t = {t[status + 1]:.6g} s "
-            f"(sample {status}); check the step (Ts/substeps = {Ts / S:g} s), the gains and the limits"
-        )
-
-    # ------------------------------------------------------------------ the recording
-    channels: dict[str, FloatArray] = {}
-    units: dict[str, str] = {}
-
-    def add(name: str, values: FloatArray, unit: str, what: str) -> None:
-        if name in channels:
-            raise SimulationError(f"channel {name!r} ({what}) clashes with a channel of the same name")
-        channels[name] = values
-        units[name] = unit
-
-    for j, v in enumerate(model.states):
-        add(v.name, X[:, j], v.unit, "state")
-    for i, v in enumerate(model.inputs):
-        add(v.name, U[:, i], v.unit, "input")
-    Y = _output_values(model, X, p)
-    measurements: list[str] = []
-    state_set = set(states)
-    for i, out in enumerate(model.outputs):
-        if out.name in state_set:
-            if str(out.expr) != out.name:
-                raise SimulationError(f"output {out.name!r} has the name of a state but another expression")
-        else:
-            add(out.name, Y[:, i], out.unit, "output")
-    if noise is not None:
-        Ym = noise.apply(Y, noise_y, outputs)
-        for i, out in enumerate(model.outputs):
-            add(f"{out.name}_meas", Ym[:, i], out.unit, "measured output")
-            measurements.append(f"{out.name}_meas")
-    else:
-        measurements = list(outputs)
-    for name, values in setpoints.items():
-        add(name, values, "A", "set-point")
-    if current_pi is not None:
-        th = X[:, dq_i[_DQ_TH]]
-        i_d, i_q = park(X[:, dq_i[_DQ_IA]], X[:, dq_i[_DQ_IB]], th)
-        v_d, v_q = park(U[:, dq_i[_DQ_VA]], U[:, dq_i[_DQ_VB]], th)
-        add("i_d", i_d, "A", "dq current")
-        add("i_q", i_q, "A", "dq current")
-        add("v_d", v_d, "V", "dq voltage")
-        add("v_q", v_q, "V", "dq voltage")
-    for name, values in extra.items():
-        add(name, values, extra_units[name], "source signal")
-
+    _bind_all(asm, drivers, controllers, injections, noise)
+    steps = [s.step for s in asm.steps]
+    loop = loop_for_model(model, steps) if f is None else loop_for_field(f, steps)
+    X, U = _run(asm, loop, p)
+    channels = _channels(asm, X, U, p)
     meta: dict[str, Any] = {
         "model": model.name,
         "t_end": float(t_end),
-        "Ts": Ts,
-        "substeps": S,
+        "Ts": asm.Ts,
+        "substeps": asm.substeps,
         "integrator": "rk4",
-        "states": list(states),
-        "inputs": list(inputs),
-        "outputs": list(outputs),
-        "measurements": measurements,
+        "states": list(asm.states),
+        "inputs": list(asm.inputs),
+        "outputs": list(asm.outputs),
+        "measurements": asm.measurements if asm.measurements is not None else list(asm.outputs),
         "drivers": [d.describe() for d in drivers],
         "controllers": [c.describe() for c in controllers],
         "injections": [j.describe() for j in injections],
@@ -721,4 +225,100 @@ def simulate(
         "seed": seed,
     }
     meta.update(metadata or {})
-    return Recording(t, channels, units, meta)
+    return Recording(asm.t, {c[0]: c[1] for c in channels}, {c[0]: c[2] for c in channels}, meta)
+
+
+def _check_piece(piece: object, role: Role, who: str) -> Piece:
+    """``piece`` follows the :class:`~.assembly.Piece` protocol and belongs in the argument ``role``."""
+    if not isinstance(piece, Piece):
+        raise SimulationError(f"{who}: not a simulation piece (it needs role, bind and describe)")
+    if piece.role != role:
+        raise SimulationError(f"{who}: a {piece.role}, not a{'n' if role[0] in 'aeiou' else ''} {role}")
+    return piece
+
+
+def _bind_all(
+    asm: Assembly,
+    drivers: Sequence[Piece],
+    controllers: Sequence[Piece],
+    injections: Sequence[Piece],
+    noise: Piece | None,
+) -> None:
+    """Bind every piece to ``asm``: drivers, controllers, (every input driven), injections, noise."""
+    groups: tuple[tuple[str, Role, Sequence[Piece]], ...] = (
+        ("drivers", "driver", drivers),
+        ("controllers", "controller", controllers),
+    )
+    for label, role, pieces in groups:
+        for i, piece in enumerate(pieces):
+            who = f"{label}[{i}] ({type(piece).__name__})"
+            _check_piece(piece, role, who).bind(asm, who)
+    asm.check_driven()
+    for i, piece in enumerate(injections):
+        who = f"injections[{i}]"
+        _check_piece(piece, "injection", who).bind(asm, who)
+    asm.check_setpoints()
+    if noise is not None:
+        _check_piece(noise, "noise", "noise").bind(asm, "noise")
+
+
+def _run(asm: Assembly, loop: Loop, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Run the compiled loop; the states and inputs at every sample, or an error naming the state and time."""
+    n, m, N = len(asm.states), len(asm.inputs), asm.n_steps + 1
+    imposed = list(asm.imposed.values())
+    imp = np.array(list(asm.imposed), dtype=np.int64)
+    w_half = np.ascontiguousarray(np.stack([v for v, _ in imposed])) if imposed else np.zeros((0, 1))
+    w_end = np.ascontiguousarray(np.stack([e for _, e in imposed])) if imposed else np.zeros((0, 1))
+    fb_noise, fb_q = asm.feedback if asm.feedback is not None else (np.zeros((1, n)), np.zeros(n))
+    steps = asm.steps
+    # one entry per step (a dummy when there is none, so that the tuples have one type)
+    c_idx = tuple(s.idx for s in steps) or (np.zeros(0, dtype=np.int64),)
+    c_par = tuple(s.par for s in steps) or (np.zeros(0),)
+    c_ref = tuple(asm.references(s) for s in steps) or (np.zeros((0, N)),)
+    c_mem = tuple(s.mem.copy() for s in steps) or (np.zeros(0),)
+    X = np.empty((N, n))
+    U = np.empty((N, m))
+    status = loop._simulate_loop(
+        p, np.ascontiguousarray(asm.x0), asm.Ts, asm.substeps, asm.U_open, imp, w_half, w_end,
+        asm.feedback is not None, fb_noise, fb_q, c_idx, c_par, c_ref, c_mem, X, U,
+    )  # fmt: skip
+    if status >= 0:
+        t = asm.t
+        bad = [asm.states[j] for j in range(n) if not math.isfinite(X[status + 1, j])]
+        raise SimulationError(
+            f"state {bad[0]!r} became non-finite between t = {t[status]:.6g} s and t = {t[status + 1]:.6g} s "
+            f"(sample {status}); check the step (Ts/substeps = {asm.Ts / asm.substeps:g} s), the gains and the "
+            "limits"
+        )
+    return X, U
+
+
+def _channels(asm: Assembly, X: FloatArray, U: FloatArray, p: FloatArray) -> list[Channel]:
+    """The recording's channels: states, inputs, outputs (an output equal to a state is the state's channel),
+    measured outputs, set-points, the controllers' channels and the sources' signals; names unique."""
+    model = asm.model
+    out: list[Channel] = [(v.name, X[:, j], v.unit, "state") for j, v in enumerate(model.states)]
+    out += [(v.name, U[:, i], v.unit, "input") for i, v in enumerate(model.inputs)]
+    Y = _output_values(model, X, p)
+    state_set = set(asm.states)
+    for i, o in enumerate(model.outputs):
+        if o.name in state_set:
+            if str(o.expr) != o.name:
+                raise SimulationError(f"output {o.name!r} has the name of a state but another expression")
+        else:
+            out.append((o.name, Y[:, i], o.unit, "output"))
+    recorders = sorted(asm.recorders, key=lambda r: r[0])
+    for group, recorder in recorders:
+        if group == 0:
+            out += recorder(X, U, Y)
+    out += [(name, values, "A", "set-point") for name, values in asm.setpoints.items()]
+    for group, recorder in recorders:
+        if group != 0:
+            out += recorder(X, U, Y)
+    out += [(name, values, unit, "source signal") for name, (values, unit) in asm.source_channels.items()]
+    seen: set[str] = set()
+    for name, _, _, what in out:
+        if name in seen:
+            raise SimulationError(f"channel {name!r} ({what}) clashes with a channel of the same name")
+        seen.add(name)
+    return out

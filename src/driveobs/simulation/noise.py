@@ -12,11 +12,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .assembly import Assembly, Channel, Role
 from .profiles import SimulationError
 
 __all__ = ["MeasurementNoise", "quantise"]
@@ -48,6 +49,7 @@ class MeasurementNoise:
         (the same samples that are recorded); otherwise they see the true state.
     """
 
+    role: ClassVar[Role] = "noise"
     std: Mapping[str, float] = field(default_factory=dict)
     quantum: Mapping[str, float] = field(default_factory=dict)
     in_feedback: bool = False
@@ -92,6 +94,32 @@ class MeasurementNoise:
         """``quantise(y + noise, quantum)`` for ``y`` of shape ``(N, len(outputs))``."""
         _, q = self.vectors(outputs)
         return quantise(y + noise, q)
+
+    def bind(self, asm: Assembly, who: str) -> None:
+        """Draw the noise of the run from ``asm.generator()``; with ``in_feedback``, the steps see the measured
+        value of every output that is a state; record ``<output>_meas`` for every output."""
+        outputs = asm.outputs
+        self.check(outputs)
+        noise_y = self.draw(asm.generator(), asm.n_steps + 1, outputs)
+        model = asm.model
+        if self.in_feedback:
+            fb_noise = np.zeros((asm.n_steps + 1, model.n))
+            fb_q = np.zeros(model.n)
+            _, q_y = self.vectors(outputs)
+            state_of = {s: j for j, s in enumerate(model.x)}
+            for i, out in enumerate(model.outputs):
+                if out.expr in state_of:
+                    j = state_of[out.expr]
+                    fb_noise[:, j] = noise_y[:, i]
+                    fb_q[j] = q_y[i]
+            asm.set_feedback(fb_noise, fb_q)
+        asm.measurements = [f"{name}_meas" for name in outputs]
+
+        def measured(X: FloatArray, U: FloatArray, Y: FloatArray) -> list[Channel]:
+            Ym = self.apply(Y, noise_y, outputs)
+            return [(f"{out.name}_meas", Ym[:, i], out.unit, "measured output") for i, out in enumerate(model.outputs)]
+
+        asm.add_recorder("measured", measured)
 
     def describe(self) -> dict[str, Any]:
         return {"std": dict(self.std), "quantum": dict(self.quantum), "in_feedback": self.in_feedback}
