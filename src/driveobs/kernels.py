@@ -504,13 +504,15 @@ def jac_rk4(x, u, p, dt):
 '''
 
 
-def _structure_text(model: Model) -> str:
-    """Canonical text of what the generated code depends on: the expanded model without parameter values.
+def structure_text(model: Model, *, expand: bool = True) -> str:
+    """Canonical text of a model without its parameter values: what the generated code depends on.
 
     Names, the parameters' sign assumptions (they steer sympy's simplifications) and the exact expressions
     (:func:`sympy.srepr`, symbols with their assumptions); values, units and descriptions are left out.
+    ``expand`` (the kernels' view): derived quantities expanded; without it they are kept as atoms and
+    their definitions are part of the text (the symbolic results' view, :mod:`driveobs.structure`).
     """
-    m = model.expand_derived()
+    m = model.expand_derived() if expand else model
     lines = [
         f"name {m.name!r}",
         f"states {m.state_names!r}",
@@ -518,6 +520,7 @@ def _structure_text(model: Model) -> str:
         f"parameters {[(p.name, p.constraint) for p in m.parameters]!r}",
         f"outputs {m.output_names!r}",
     ]
+    lines += [f"derived {d.name!r} {sp.srepr(d.expr)}" for d in m.derived]  # none when expanded
     lines += [f"f {sp.srepr(e)}" for e in m.dynamics]
     lines += [f"h {sp.srepr(o.expr)}" for o in m.outputs]
     return "\n".join(lines)
@@ -531,7 +534,7 @@ def source_digest(path: str) -> str:
 
 def model_key(model: Model) -> str:
     """sha256 cache key of the code generated for ``model`` (independent of parameter values)."""
-    text = "\n".join([GENERATOR_VERSION, f"sympy {sp.__version__}", source_digest(__file__), _structure_text(model)])
+    text = "\n".join([GENERATOR_VERSION, f"sympy {sp.__version__}", source_digest(__file__), structure_text(model)])
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
@@ -1012,4 +1015,5 @@ __all__ = [
     "module_doc",
     "source_digest",
     "source_policy",
+    "structure_text",
 ]

@@ -36,13 +36,22 @@ library machines, a user's model and saturated flux linkages.
 Induction machine: ``d/dt arctan(tau_r omega_e) + omega_s != 0`` (eq. ``cond_obsv_im``), with the flux angle
 speed ``omega_s``, ``tau_r`` and the speed derivative taken from the model's own dynamics and the torque
 from its declared roles, and the unobservability line ``omega_e = slope * T_m`` derived from them.
+
+Caches: every result here depends on the model's structure only (parameters stay symbols), so
+:func:`observability_vector`, :func:`induction_conditions` and :func:`unobservability_line` are cached on
+:func:`~driveobs.structure.structure_key` (at most :data:`CACHE_SIZE` entries each). A model that differs
+only in parameter values gets the cached derivation bound to itself (``with_model``): its symbolic parts,
+and the functions of ``numeric()``, lambdified once with the parameters as arguments, are shared; the
+numbers follow the model's own parameter values, given at evaluation.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any, Generic, TypeVar, overload
 
 import numpy as np
 import sympy as sp
@@ -50,6 +59,7 @@ import sympy as sp
 from ..errors import AnalysisError
 from ..flux import ROTOR_FRAME_CURRENTS, InductionRoles, SynchronousFlux, derivative_name, rotor_frame_symbol
 from ..model import Model, make_symbol
+from ..structure import StructureCache, structure_key
 
 Signals = Mapping[str, np.ndarray | float]
 
@@ -63,6 +73,58 @@ NO_ROLES_REASON = (
     "currents, rotor fluxes, speed and torque, see driveobs.flux); without it the determinant and the numeric "
     "measure are used instead"
 )
+
+
+R = TypeVar("R")
+
+#: most derivations kept per kind (vectors, induction conditions, lines), least recently used dropped first
+CACHE_SIZE = 32
+
+
+class _SharedProperty(Generic[R]):
+    """Like :func:`functools.cached_property`, but kept in the instance's ``_memo`` dictionary, which the
+    copies made by ``with_model`` share: a value derived for one parameter variant serves all of them."""
+
+    def __init__(self, fn: Callable[[Any], R]) -> None:
+        self.fn = fn
+        self.name = fn.__name__
+        self.__doc__ = fn.__doc__
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> _SharedProperty[R]: ...
+
+    @overload
+    def __get__(self, obj: Any, owner: type | None = None) -> R: ...
+
+    def __get__(self, obj: Any, owner: type | None = None) -> _SharedProperty[R] | R:
+        if obj is None:
+            return self
+        memo: dict[str, Any] = obj._memo
+        if self.name not in memo:
+            memo[self.name] = self.fn(obj)
+        return memo[self.name]  # type: ignore[no-any-return]
+
+
+def _same_structure(old: Model, new: Model) -> None:
+    if new is not old and structure_key(new) != structure_key(old):
+        raise AnalysisError(
+            f"model {new.name!r} does not have the structure of model {old.name!r} (names, expressions, "
+            "roles): a derivation is rebound only to parameter variants"
+        )
+
+
+D = TypeVar("D", "ObservabilityVector", "InductionConditions")
+
+
+def _rebound(obj: D, model: Model) -> D:
+    """``obj`` for ``model`` (same structure), sharing its ``_memo``; ``dataclasses.replace`` of any other
+    field starts a fresh memo (``init=False``), so a changed expression never reads another's parts."""
+    if model is obj.model:
+        return obj
+    _same_structure(obj.model, model)
+    new = dataclasses.replace(obj, model=model)
+    object.__setattr__(new, "_memo", obj._memo)
+    return new
 
 
 def _lambdify(args: list[sp.Symbol], expr: sp.Expr) -> Callable[..., np.ndarray]:
@@ -168,6 +230,13 @@ class ObservabilityVector:
     psi_Od_c: sp.Expr
     psi_Oq_c: sp.Expr
     inductance_det: sp.Expr
+    #: derived parts, shared with the copies of :meth:`with_model` (structural: no parameter values)
+    _memo: dict[str, Any] = field(default_factory=dict, init=False, compare=False, repr=False)
+
+    def with_model(self, model: Model) -> ObservabilityVector:
+        """The same vector for a model of the same structure (another parameter variant); the derived parts
+        and the lambdified functions are shared, the numbers follow ``model``'s parameter values."""
+        return _rebound(self, model)
 
     @property
     def flux(self) -> SynchronousFlux:
@@ -178,7 +247,7 @@ class ObservabilityVector:
         """True if the machine has rotor circuits (their currents are states)."""
         return bool(self.flux.rotor)
 
-    @cached_property
+    @_SharedProperty
     def symbols(self) -> dict[str, sp.Symbol]:
         """Rotor-frame signals by name: ``i_sd, i_sq, di_sd, di_sq`` and each rotor current and derivative."""
         names = [*ROTOR_FRAME_CURRENTS, *(derivative_name(n) for n in ROTOR_FRAME_CURRENTS)]
@@ -186,12 +255,12 @@ class ObservabilityVector:
             names += [n, derivative_name(n)]
         return {n: rotor_frame_symbol(n) for n in names}
 
-    @cached_property
+    @_SharedProperty
     def currents(self) -> list[sp.Symbol]:
         d = self.symbols
         return [d[n] for n in (*ROTOR_FRAME_CURRENTS, *self.flux.rotor_currents)]
 
-    @cached_property
+    @_SharedProperty
     def current_derivatives(self) -> list[sp.Symbol]:
         d = self.symbols
         return [d[derivative_name(n)] for n in (*ROTOR_FRAME_CURRENTS, *self.flux.rotor_currents)]
@@ -200,27 +269,27 @@ class ObservabilityVector:
         """``de/dt`` for an expression of the rotor-frame currents (parameters constant)."""
         return sum((sp.diff(e, i) * di for i, di in zip(self.currents, self.current_derivatives)), sp.Integer(0))
 
-    @cached_property
+    @_SharedProperty
     def theta_O(self) -> sp.Expr:
         """Angle of ``Psi_O`` in the rotor frame."""
         return sp.atan2(self.psi_Oq, self.psi_Od)
 
-    @cached_property
+    @_SharedProperty
     def magnitude2(self) -> sp.Expr:
         """``|Psi_O|^2``."""
         return self.psi_Od**2 + self.psi_Oq**2
 
-    @cached_property
+    @_SharedProperty
     def cross_rate(self) -> sp.Expr:
         """``Psi_Od dPsi_Oq/dt - Psi_Oq dPsi_Od/dt`` (``|Psi_O|^2 omega_O``)."""
         return self.psi_Od * self.time_derivative(self.psi_Oq) - self.psi_Oq * self.time_derivative(self.psi_Od)
 
-    @cached_property
+    @_SharedProperty
     def omega_O(self) -> sp.Expr:
         """``d theta_O / dt = (Psi_Od dPsi_Oq - Psi_Oq dPsi_Od) / |Psi_O|^2``."""
         return self.cross_rate / self.magnitude2
 
-    @cached_property
+    @_SharedProperty
     def D_N(self) -> tuple[sp.Expr, sp.Expr]:
         """``Delta = D omega + N`` from the flux linkages (:func:`flux_determinant`)."""
         # affine in omega by construction (omega enters the second column linearly, nothing else)
@@ -228,7 +297,7 @@ class ObservabilityVector:
         det = self.determinant
         return sp.cancel(sp.diff(det, omega)), sp.cancel(det.xreplace({omega: 0}))
 
-    @cached_property
+    @_SharedProperty
     def approximation_factor(self) -> sp.Expr:
         """``k = -N / (D omega_O)``: ``Delta = 0`` exactly where ``omega = k omega_O`` (eq. ``approx_wrsm``)."""
         D, N = self.D_N
@@ -238,15 +307,15 @@ class ObservabilityVector:
             raise AnalysisError(f"model {self.model.name!r}: omega_O = 0 identically; the factor k is undefined")
         return sp.cancel(-N * self.magnitude2 / (D * self.cross_rate))
 
-    @cached_property
+    @_SharedProperty
     def determinant(self) -> sp.Expr:
         """The determinant of the currents and their first derivatives, derived from the flux linkages in the
         rotor-frame signals (:func:`flux_determinant`)."""
         return flux_determinant(self)
 
-    def numeric(self) -> Callable[[Signals], dict[str, np.ndarray]]:
-        """Vectorised evaluation: signals ``i_sd, i_sq[, i_f], di_sd, di_sq[, di_f], omega`` ->
-        ``psi_Od, psi_Oq, theta_O, omega_O, omega_minus_omega_O``."""
+    @_SharedProperty
+    def _functions(self) -> tuple[list[str], dict[str, Callable[..., np.ndarray]]]:
+        """The argument names and the lambdified ``psi_Od, psi_Oq, omega_O`` (parameters as arguments)."""
         args = self.currents + self.current_derivatives
         params = [p.symbol for p in self.model.parameters]
         names = [str(a) for a in args] + [str(p) for p in params]
@@ -256,6 +325,13 @@ class ObservabilityVector:
             "psi_Oq": _lambdify(args + params, m.expand(self.psi_Oq)),
             "omega_O": _lambdify(args + params, m.expand(self.omega_O)),
         }
+        return names, fns
+
+    def numeric(self) -> Callable[[Signals], dict[str, np.ndarray]]:
+        """Vectorised evaluation: signals ``i_sd, i_sq[, i_f], di_sd, di_sq[, di_f], omega`` ->
+        ``psi_Od, psi_Oq, theta_O, omega_O, omega_minus_omega_O``, at this model's parameter values (the
+        lambdified functions are shared by every parameter variant)."""
+        names, fns = self._functions
         values = self.model.parameter_values
 
         def evaluate(signals: Signals) -> dict[str, np.ndarray]:
@@ -307,8 +383,14 @@ def flux_determinant(vec: ObservabilityVector) -> sp.Expr:
     return sp.cancel(sp.Matrix.hstack(p1, p2).det() / S.det())
 
 
+_VECTORS: StructureCache[ObservabilityVector] = StructureCache(CACHE_SIZE)
+
+
 def observability_vector(model: Model) -> ObservabilityVector:
     """The observability vector of a synchronous machine, derived from its declared flux linkages.
+
+    Cached on the model's structure: a parameter variant gets the cached vector bound to itself
+    (:meth:`ObservabilityVector.with_model`).
 
     Raises
     ------
@@ -316,6 +398,11 @@ def observability_vector(model: Model) -> ObservabilityVector:
         If the model declares no ``[flux]`` table of kind ``synchronous`` (:data:`NO_FLUX_REASON`): the
         vector indicators are then not available and callers use the determinant and the numeric measure.
     """
+    synchronous_flux(model)  # the reason, before any key is computed
+    return _VECTORS.get(structure_key(model), lambda: _observability_vector(model)).with_model(model)
+
+
+def _observability_vector(model: Model) -> ObservabilityVector:
     flux = synchronous_flux(model)
     jac = flux_jacobians(flux, model)
     # the rotor circuits' flux linkages held fixed (their natural state) ...
@@ -362,6 +449,13 @@ class InductionConditions:
     omega_r: sp.Expr
     T_m: sp.Expr
     tau_r: sp.Expr
+    #: derived parts, shared with the copies of :meth:`with_model` (structural: no parameter values)
+    _memo: dict[str, Any] = field(default_factory=dict, init=False, compare=False, repr=False)
+
+    def with_model(self, model: Model) -> InductionConditions:
+        """The same conditions for a model of the same structure (another parameter variant); the derived
+        parts and the lambdified functions are shared, the numbers follow ``model``'s parameter values."""
+        return _rebound(self, model)
 
     @property
     def roles(self) -> InductionRoles:
@@ -372,7 +466,7 @@ class InductionConditions:
         """``d/dt arctan(tau_r omega_e) + omega_s`` (eq. ``cond_obsv_im``)."""
         return self.darctan + self.omega_s
 
-    @cached_property
+    @_SharedProperty
     def delta_y2(self) -> sp.Expr:
         """Determinant of the stator currents and their first two derivatives (eq. ``delta_im``, here with
         respect to the model's own states), derived by the engine."""
@@ -383,23 +477,36 @@ class InductionConditions:
         rows = f"{a}:0 {b}:0 {a}:1 {b}:1 {a}:2 {b}:2"
         return sp.factor(determinant(observability_matrix(self.model, rows)))
 
-    def numeric(self) -> Callable[[Signals], dict[str, np.ndarray]]:
-        """Vectorised evaluation from state/input signals -> ``omega_s, darctan, condition, omega_r, T_m,
-        delta_y2``."""
+    @_SharedProperty
+    def _arguments(self) -> tuple[list[sp.Symbol], list[str]]:
+        """States, inputs and parameters: the arguments of the lambdified functions, and their names."""
         m = self.model
-        args = list(m.x) + list(m.u)
-        params = [p.symbol for p in m.parameters]
-        names = [str(a) for a in args] + [str(p) for p in params]
-        exprs = {
-            "omega_s": self.omega_s,
-            "darctan": self.darctan,
-            "condition": self.condition,
-            "omega_r": self.omega_r,
-            "T_m": self.T_m,
-            "delta_y2": self.delta_y2,
-        }
-        fns = {k: _lambdify(args + params, m.expand(e)) for k, e in exprs.items()}
-        values = m.parameter_values
+        args = [*m.x, *m.u, *(p.symbol for p in m.parameters)]
+        return args, [str(a) for a in args]
+
+    @_SharedProperty
+    def _functions(self) -> dict[str, Callable[..., np.ndarray]]:
+        """``omega_s, darctan, condition, omega_r, T_m`` lambdified (parameters as arguments)."""
+        args, _ = self._arguments
+        exprs = {"omega_s": self.omega_s, "darctan": self.darctan, "condition": self.condition,
+                 "omega_r": self.omega_r, "T_m": self.T_m}  # fmt: skip
+        return {k: _lambdify(args, self.model.expand(e)) for k, e in exprs.items()}
+
+    @_SharedProperty
+    def _delta_function(self) -> Callable[..., np.ndarray]:
+        """``delta_y2`` lambdified (parameters as arguments)."""
+        args, _ = self._arguments
+        return _lambdify(args, self.model.expand(self.delta_y2))
+
+    def numeric(self, determinant: bool = True) -> Callable[[Signals], dict[str, np.ndarray]]:
+        """Vectorised evaluation from state/input signals -> ``omega_s, darctan, condition, omega_r, T_m``
+        and (with ``determinant``) ``delta_y2``, at this model's parameter values (the lambdified functions
+        are shared by every parameter variant)."""
+        _, names = self._arguments
+        fns = dict(self._functions)
+        if determinant:
+            fns["delta_y2"] = self._delta_function
+        values = self.model.parameter_values
 
         def evaluate(signals: Signals) -> dict[str, np.ndarray]:
             return {k: _call(fn, names, signals, values) for k, fn in fns.items()}
@@ -428,8 +535,14 @@ def rotor_time_constant(model: Model, roles: InductionRoles) -> sp.Expr:
     return sp.cancel(1 / inv_a)
 
 
+_INDUCTION: StructureCache[InductionConditions] = StructureCache(CACHE_SIZE)
+
+
 def induction_conditions(model: Model) -> InductionConditions:
     """Build the IM conditions from the model's declared roles (library ``im``, ``im_paper``...).
+
+    Cached on the model's structure: a parameter variant gets the cached conditions bound to itself
+    (:meth:`InductionConditions.with_model`).
 
     Raises
     ------
@@ -437,6 +550,11 @@ def induction_conditions(model: Model) -> InductionConditions:
         If the model declares no ``[flux]`` table of kind ``induction`` (:data:`NO_ROLES_REASON`), or its
         rotor-flux dynamics are not those of eq. ``ss_im``.
     """
+    induction_roles(model)  # the reason, before any key is computed
+    return _INDUCTION.get(structure_key(model), lambda: _induction_conditions(model)).with_model(model)
+
+
+def _induction_conditions(model: Model) -> InductionConditions:
     roles = induction_roles(model)
     f = dict(zip(model.state_names, model.f))
     pa, pb = model.syms(" ".join(roles.rotor_flux))
@@ -461,22 +579,38 @@ class UnobservabilityLine:
     psi_rd: sp.Symbol
     T_m: sp.Symbol
 
+    @cached_property
+    def _function(self) -> tuple[Callable[..., np.ndarray], list[str]]:
+        """``slope * T_m`` lambdified in ``T_m, psi_rd`` and the parameters it needs, and their names."""
+        others = sorted(self.slope.free_symbols - {self.psi_rd}, key=str)
+        return _lambdify([self.T_m, self.psi_rd, *others], self.slope * self.T_m), [str(s) for s in others]
+
     def omega_e(self, T_m: np.ndarray | float, psi_rd: np.ndarray | float, values: Mapping[str, float]) -> np.ndarray:
-        fn = _lambdify(
-            [self.T_m, self.psi_rd, *sorted(self.slope.free_symbols - {self.psi_rd}, key=str)], self.slope * self.T_m
-        )
-        others = [values[str(s)] for s in sorted(self.slope.free_symbols - {self.psi_rd}, key=str)]
+        """The line's speed at torque ``T_m`` and flux ``psi_rd``, with the parameter ``values`` by name."""
+        fn, names = self._function
+        missing = [n for n in names if n not in values]
+        if missing:
+            raise AnalysisError(f"the unobservability line needs the parameter {missing[0]!r} (not given)")
+        others = [values[n] for n in names]
         return np.asarray(fn(np.asarray(T_m, dtype=float), np.asarray(psi_rd, dtype=float), *others), dtype=float)
 
 
+_LINES: StructureCache[UnobservabilityLine] = StructureCache(CACHE_SIZE)
+
+
 def unobservability_line(cond: InductionConditions) -> UnobservabilityLine:
-    """Derive the line ``omega_s = 0`` in the (omega_e, T_m) plane.
+    """Derive the line ``omega_s = 0`` in the (omega_e, T_m) plane (cached on the model's structure: the
+    slope is in parameters, given as numbers to :meth:`UnobservabilityLine.omega_e`).
 
     ``omega_r = omega_s - omega_e`` is written in terms of the torque by eliminating the beta stator current
     with the model's torque expression (e.g. ``T_m = 3/2 p k_r (psi_ra i_sb - psi_rb i_sa)``); in rotor-flux
     orientation ``|Psi_r| = psi_rd``, and the slip is ``omega_r = (R_r/(c p)) T_m/psi_rd^2`` (``c`` = 3/2 for
     the physical torque, 1 in the paper's convention); ``omega_s = 0`` is then ``omega_e = -omega_r``.
     """
+    return _LINES.get(structure_key(cond.model), lambda: _unobservability_line(cond))
+
+
+def _unobservability_line(cond: InductionConditions) -> UnobservabilityLine:
     m = cond.model
     roles = cond.roles
     T_m, psi_rd = make_symbol("T_m", "real"), make_symbol("psi_rd", "positive")

@@ -4,10 +4,15 @@ Trigonometric functions of angle states are replaced by polynomial symbols ``c =
 ``s = sin(theta)`` and every result is reduced modulo ``c^2 + s^2 - 1``: a canonical form, so that a
 theta-free determinant comes out theta-free without any trigsimp (which does not finish on the WRSM
 5x5 determinant).
+
+The determinants are cached on the model's structure (:mod:`driveobs.structure`): a model that differs only
+in parameter values (they stay symbols in the result) reuses the determinant instead of deriving it again,
+and the cache keeps at most :data:`CACHE_SIZE` determinants of each kind.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import sympy as sp
@@ -15,6 +20,7 @@ from sympy.polys.matrices import DomainMatrix
 
 from ..errors import AnalysisError
 from ..model import Model, make_symbol
+from ..structure import StructureCache, structure_key
 from .lie import input_derivative
 from .matrix import ObservabilityMatrix
 
@@ -99,14 +105,39 @@ def _det_poly(obs: ObservabilityMatrix) -> tuple[sp.Expr, list[_Circle]]:
     return dM.domain.to_sympy(dM.det()), circles
 
 
+#: most determinants kept per kind (stationary frame, rotor frame), least recently used dropped first
+CACHE_SIZE = 32
+_DETERMINANTS: StructureCache[tuple[sp.ImmutableMatrix, sp.Expr]] = StructureCache(CACHE_SIZE)
+_ROTOR_DETERMINANTS: StructureCache[tuple[sp.ImmutableMatrix, sp.Expr]] = StructureCache(CACHE_SIZE)
+
+
+def _cached(cache: StructureCache[tuple[sp.ImmutableMatrix, sp.Expr]], obs: ObservabilityMatrix,
+            derive: Callable[[ObservabilityMatrix], sp.Expr]) -> sp.Expr:  # fmt: skip
+    """``derive(obs)``, cached on the model's structure and the row selection.
+
+    The matrix is stored with the result and compared on a hit, so that a matrix that does not follow from
+    the key (built by hand) is derived afresh rather than given another matrix's determinant.
+    """
+    key = (structure_key(obs.model), obs.rows, obs.constant_inputs)
+    matrix, value = cache.get(key, lambda: (sp.ImmutableMatrix(obs.matrix), derive(obs)))
+    if matrix == obs.matrix:
+        return value
+    return derive(obs)
+
+
+def _determinant(obs: ObservabilityMatrix) -> sp.Expr:
+    det, circles = _det_poly(obs)
+    return _from_poly_trig(_reduce_circle(det, circles), circles)
+
+
 def determinant(obs: ObservabilityMatrix) -> sp.Expr:
     """Determinant of a square observability matrix, as a canonical rational function.
 
     Computed over the field of rational functions (``DomainMatrix``), with ``cos``/``sin`` of angle
     states as polynomial symbols reduced modulo ``c^2 + s^2 = 1``; returned with ``cos``/``sin`` again.
+    Cached on the model's structure and the rows (parameters are symbols in the result).
     """
-    det, circles = _det_poly(obs)
-    return _from_poly_trig(_reduce_circle(det, circles), circles)
+    return _cached(_DETERMINANTS, obs, _determinant)
 
 
 # ------------------------------------------------------------------------------- output derivatives
@@ -261,7 +292,12 @@ def rotor_frame_determinant(obs: ObservabilityMatrix) -> sp.Expr:
 
     Fast path: the determinant, the input elimination and the Park substitution stay in polynomial
     ``cos``/``sin`` form; the result is read at ``theta = 0`` and checked exactly at other angles.
+    Cached on the model's structure and the rows (parameters are symbols in the result).
     """
+    return _cached(_ROTOR_DETERMINANTS, obs, _rotor_frame_determinant)
+
+
+def _rotor_frame_determinant(obs: ObservabilityMatrix) -> sp.Expr:
     det, circles = _det_poly(obs)
     extra = [cc for cc in circles if not cc.c.name.startswith("__c_")]
     if extra:  # sin/cos of other arguments than the angle states: back to functions
@@ -366,6 +402,7 @@ def singular_set(det: sp.Expr, model: Model) -> SingularSet:
 
 
 __all__ = [
+    "CACHE_SIZE",
     "SingularSet",
     "determinant",
     "dq_symbols",

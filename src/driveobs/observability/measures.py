@@ -37,7 +37,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import TYPE_CHECKING, Any, Literal
 
 import numba
@@ -47,6 +46,7 @@ from numpy.typing import NDArray
 
 from ..errors import AnalysisError
 from ..model import Model
+from ..structure import structure_cached
 from .matrix import Row, parse_rows
 from .rank import _row_selector
 from .taylor import Program, program_for
@@ -291,8 +291,9 @@ def program_arrays(program: Program) -> ProgramArrays:
     )
 
 
-@lru_cache(maxsize=64)
+@structure_cached(maxsize=64)
 def _arrays_for(model: Model) -> ProgramArrays:
+    """The model's program (parameters are its inputs): shared by the parameter variants of a structure."""
     return program_arrays(program_for(model))
 
 
@@ -1131,7 +1132,7 @@ def _prepare(
     UD = np.ascontiguousarray(UD[:, :, : K + 1])
     if not (np.all(np.isfinite(X)) and np.all(np.isfinite(UD))):
         raise AnalysisError("the states and input derivatives must be finite")
-    p = model.expand_derived().parameter_array() if params is None else np.asarray(params, dtype=float)
+    p = model.parameter_array() if params is None else np.asarray(params, dtype=float)  # expanding keeps them
     if p.shape != (arr.n_params,):
         raise AnalysisError(f"params must have shape ({arr.n_params},) (order of model.parameters), got {p.shape}")
     rowsel = _row_selector(model, sel, K).astype(np.int64)
