@@ -82,10 +82,27 @@ def test_line_is_where_the_flux_stands_still_in_both_conventions() -> None:
         w = float(line.omega_e(T_m, psi_rd, vals))
         i_sb = sp.Symbol("i_sb", real=True)
         torque = m.expand(cond.T_m).xreplace(m.numeric_substitution())
-        sol = sp.solve(sp.Eq(torque.xreplace({m.sym("psi_ra"): psi_rd, m.sym("psi_rb"): 0, m.sym("i_sa"): 300.0,
-                                               m.sym("i_sb"): i_sb}), T_m), i_sb)  # fmt: skip
-        out = cond.numeric()({"i_sa": 300.0, "i_sb": float(sol[0]), "psi_ra": psi_rd, "psi_rb": 0.0,
-                              "omega_e": w, "T_r": 0.0, "v_sa": 0.0, "v_sb": 0.0})  # fmt: skip
+        sol = sp.solve(
+            sp.Eq(
+                torque.xreplace(
+                    {m.sym("psi_ra"): psi_rd, m.sym("psi_rb"): 0, m.sym("i_sa"): 300.0, m.sym("i_sb"): i_sb}
+                ),
+                T_m,
+            ),
+            i_sb,
+        )
+        out = cond.numeric()(
+            {
+                "i_sa": 300.0,
+                "i_sb": float(sol[0]),
+                "psi_ra": psi_rd,
+                "psi_rb": 0.0,
+                "omega_e": w,
+                "T_r": 0.0,
+                "v_sa": 0.0,
+                "v_sb": 0.0,
+            }
+        )
         assert abs(out["omega_s"]) < 1e-9 * abs(w), name
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import sympy as sp
 
@@ -42,7 +44,43 @@ def test_wrsm_approximation_factor() -> None:
 @pytest.mark.parametrize("machine", ["ipmsm", "spmsm", "syrm"])
 def test_brushless_identity(machine: str) -> None:
     """Delta = |Psi_O|^2/(L_d L_q) (omega - d theta_O/dt) exactly for the brushless machines."""
-    assert compare(derive.sm_omega_identity(machine), sp.Integer(0), get_machine(machine)).matched
+    m = get_machine(machine)
+    vec = observability_vector(m)
+    identity = derive.sm_delta(machine) - vec.magnitude2 / vec.inductance_det * (m.sym("omega") - vec.omega_O)
+    assert compare(identity, sp.Integer(0), m).matched
+    assert compare(reference.observability_vector_determinant(vec), derive.sm_delta(machine), m).matched
+
+
+@pytest.mark.parametrize("machine", ["wrsm", "hesm"])
+def test_wound_rotor_identity_needs_the_factor(machine: str) -> None:
+    """The vectors are verified through the determinant: for wound rotors Delta = |Psi_O|^2 (omega/k - omega_O)
+    / det(L_dq) with k = |Psi_O|^2/(Psi_O . Psi_O') built from the vectors alone, and not without k; a vector
+    that is not the machine's (Psi_Oq at fixed rotor currents, the brushless form) fails the identity."""
+    m = get_machine(machine)
+    vec = observability_vector(m)
+    delta = derive.sm_delta(machine)
+    assert compare(reference.observability_vector_determinant(vec), delta, m).matched
+    without_k = vec.magnitude2 / vec.inductance_det * (m.sym("omega") - vec.omega_O)
+    assert not compare(without_k, delta, m).matched
+    wrong = dataclasses.replace(vec, psi_Oq=vec.psi_Oq_c)
+    assert not compare(reference.observability_vector_determinant(wrong), delta, m).matched
+
+
+def test_restated_printed_forms_are_the_earlier_ones() -> None:
+    """The rows counted as checks of definitions restate a printed result: delta_wrsm and delta_ipmsm are
+    D omega + N of eqs. *_determinant_d/n with the flux definitions, delta_spmsm is eq. spmsm_determinant."""
+    for mach, delta, d_n in (
+        ("wrsm", reference.wrsm_delta, reference.wrsm_D_N),
+        ("ipmsm", reference.ipmsm_delta, reference.ipmsm_D_N),
+    ):
+        m = get_machine(mach)
+        D, N = d_n(m)
+        assert compare(delta(m), D * m.sym("omega") + N, m).matched
+    spm = get_machine("spmsm")
+    assert compare(reference.spmsm_delta(spm), reference.spmsm_determinant(spm), spm).matched
+    # and they can fail: the WRSM's D alone is not delta_wrsm
+    wr = get_machine("wrsm")
+    assert not compare(reference.wrsm_delta(wr), reference.wrsm_D_N(wr)[0] * wr.sym("omega"), wr).matched
 
 
 def test_brushless_determinants() -> None:
@@ -58,6 +96,8 @@ def test_brushless_determinants() -> None:
 
 @pytest.mark.parametrize("machine", ["wrsm", "hesm", "ipmsm", "spmsm", "syrm"])
 def test_observability_vectors(machine: str) -> None:
+    """The vector derived from the flux linkages is the paper's definition (a check of definitions; the vector
+    is verified as a result by the determinant identity, test_brushless_identity and the wound-rotor test)."""
     m = get_machine(machine)
     assert compare(
         sp.Matrix(derive.sm_vector(machine)), sp.Matrix(reference.observability_vectors(m, machine)), m

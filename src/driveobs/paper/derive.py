@@ -11,6 +11,7 @@ from functools import cache
 
 import sympy as sp
 
+from ..errors import AnalysisError
 from ..machines import get_machine
 from ..model import Model, make_symbol
 from ..observability.conditions import (
@@ -39,9 +40,15 @@ def pm_dc_matrix() -> sp.Matrix:
 
 
 def pm_dc_kalman() -> tuple[sp.Matrix, int]:
+    """``[C; CA; CA^2]`` and its rank (Kalman criterion; the PM-DC model is linear)."""
     out = kalman_criterion(get_machine("pm_dc"))
-    assert out is not None, "the PM-DC model is linear"
+    if out is None:
+        raise AnalysisError("the PM-DC model is not linear: the Kalman criterion does not apply")
     return out
+
+
+def pm_dc_kalman_matrix() -> sp.Matrix:
+    return pm_dc_kalman()[0]
 
 
 def pm_dc_determinant() -> sp.Expr:
@@ -88,6 +95,7 @@ def sm_delta(machine: str) -> sp.Expr:
     return rotor_frame_determinant(observability_matrix(m, rows))
 
 
+@cache
 def sm_D_N(machine: str) -> tuple[sp.Expr, sp.Expr]:
     """``Delta = D omega + N``: D the coefficient of omega, N the rest (eq. wrsm_determinant)."""
     m = get_machine(machine)
@@ -101,12 +109,14 @@ def sm_D_N(machine: str) -> tuple[sp.Expr, sp.Expr]:
     return D, N
 
 
-def sm_omega_identity(machine: str) -> sp.Expr:
-    """``Delta - |Psi_O|^2/det(L_dq) (omega - omega_O)`` (zero for the brushless machines), with ``Psi_O``
-    and ``det(L_dq)`` (``L_d L_q``) derived from the model's flux linkages."""
-    m = get_machine(machine)
-    vec = observability_vector(m)
-    return sm_delta(machine) - vec.magnitude2 / vec.inductance_det * (m.sym("omega") - vec.omega_O)
+def sm_D(machine: str) -> sp.Expr:
+    """D of ``Delta = D omega + N`` (eqs. ``wrsm_determinant_d``, ``ipmsm_determinant_d``)."""
+    return sm_D_N(machine)[0]
+
+
+def sm_N(machine: str) -> sp.Expr:
+    """N of ``Delta = D omega + N`` (eqs. ``wrsm_determinant_n``, ``ipmsm_determinant_n``)."""
+    return sm_D_N(machine)[1]
 
 
 def sm_factor(machine: str) -> sp.Expr:
@@ -117,8 +127,14 @@ def sm_factor(machine: str) -> sp.Expr:
 
 
 def sm_vector(machine: str) -> tuple[sp.Expr, sp.Expr]:
+    """``(Psi_Od, Psi_Oq)`` derived from the model's declared flux linkages (the position sensitivity of the
+    stator flux, :func:`driveobs.observability.conditions.observability_vector`)."""
     v = observability_vector(get_machine(machine))
     return v.psi_Od, v.psi_Oq
+
+
+def sm_vector_matrix(machine: str) -> sp.Matrix:
+    return sp.Matrix(sm_vector(machine))
 
 
 # ------------------------------------------------------------------------------------ induction
@@ -201,6 +217,11 @@ def im_line(machine: str = IM) -> LineResult:
     ``im_line("im")`` gives the physical torque's slope, ``2/3`` of it."""
     line = unobservability_line(induction_conditions(get_machine(machine)))
     return LineResult(line.slope, line.psi_rd)
+
+
+def im_line_slope(machine: str = IM) -> sp.Expr:
+    """``d omega_e / d T_m`` on the unobservability line of ``machine`` (:func:`im_line`)."""
+    return im_line(machine).slope
 
 
 def rotor_flux_symbol() -> sp.Symbol:

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import sympy as sp
 
+from ..errors import AnalysisError
 from ..model import Model, make_symbol
+from ..observability.conditions import ObservabilityVector
 from ..observability.determinant import dq_symbols
 from ..observability.lie import input_derivative
 
@@ -138,6 +140,30 @@ def wrsm_delta(m: Model, psi_r: sp.Expr | None = None) -> sp.Expr:
     return (psi_Od**2 + sigma_Delta * L_Delta**2 * d["i_sq"] ** 2) / (sigma_d * L_d * L_q) * m.sym("omega") + (
         sigma_Delta / sigma_d * L_Delta / (L_d * L_q) * (dpsi_Od * d["i_sq"] - psi_Od * d["di_sq"])
     )
+
+
+def hesm_delta(m: Model) -> sp.Expr:
+    """Remark on the HESM: eq. delta_wrsm with ``Psi_Od = L_Delta i_sd + M_f i_f + psi_r``."""
+    return wrsm_delta(m, m.sym("psi_r"))
+
+
+def observability_vector_determinant(vec: ObservabilityVector) -> sp.Expr:
+    """The determinant as the proof of the proposition (section 3.4) writes it with an observability vector::
+
+        Delta = (|Psi_O|^2 omega / k - (Psi_Od dPsi_Oq/dt - Psi_Oq dPsi_Od/dt)) / det(L_dq)
+              = |Psi_O|^2 (omega / k - omega_O) / det(L_dq)
+
+    with ``k = |Psi_O|^2 / (Psi_O . Psi_O')`` the factor of eq. ``approx_wrsm`` (``Psi_O'`` the vector with
+    the rotor *currents* held fixed; ``k = 1`` for brushless machines) and ``det(L_dq)`` at fixed rotor flux
+    (``sigma_d L_d L_q`` for the WRSM, ``L_d L_q`` for the IPMSM). The vector is the caller's (the engine's,
+    derived from the model's flux linkages); only the form is the paper's. Nothing here uses the determinant.
+    """
+    dot = sp.cancel(vec.psi_Od * vec.psi_Od_c + vec.psi_Oq * vec.psi_Oq_c)
+    if dot == 0:
+        raise AnalysisError(f"model {vec.model.name!r}: Psi_O . Psi_O' = 0 identically; the factor k is undefined")
+    k = vec.magnitude2 / dot
+    omega = vec.model.sym(vec.flux.speed)
+    return (vec.magnitude2 * omega / k - vec.cross_rate) / vec.inductance_det
 
 
 def wrsm_approximation_factor(m: Model) -> sp.Expr:
@@ -300,6 +326,14 @@ def im_delta_y2(m: Model, psi: sp.Matrix, dpsi: sp.Matrix, domega: sp.Expr) -> s
         / tau_r**2
         * (tau_r * domega * (psi[0] ** 2 + psi[1] ** 2) - (1 + tau_r**2 * w**2) * (dpsi[0] * psi[1] - dpsi[1] * psi[0]))
     )
+
+
+def im_arctan_ratio(m: Model) -> sp.Expr:
+    """The factor ``p k_r^2 / (J tau_r^2)`` of eq. ``delta_im`` in its vector form, which the paper divides by to
+    reach eq. ``cond_obsv_im``: ``Delta_y2 = p k_r^2/(J tau_r^2) (1 + tau_r^2 omega_e^2) |Psi_r|^2
+    (d/dt arctan(tau_r omega_e) + omega_s)``."""
+    k_r, tau_r, J, p = m.syms("k_r tau_r J p")
+    return p * k_r**2 / (J * tau_r**2)
 
 
 def im_unobservability_slope(m: Model, psi_rd: sp.Symbol) -> sp.Expr:
