@@ -206,16 +206,10 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
     out = check_output_folder(args.out, files=("analysis.md", "analysis.json"))
     data = write_report(out)
-    results = data["results"]
-    assert isinstance(results, list)
-    n_ok = sum(r["status"] == "matched" for r in results)
-    n_err = sum(r["status"] == "paper misprint" for r in results)
-    n_bad = sum(r["status"] == "MISMATCH" for r in results)
-    print(
-        f"{len(results)} results: {n_ok} matched, {n_err} paper misprints, {n_bad} mismatches "
-        f"({data['total_seconds']} s) -> {out / 'analysis.md'}, {out / 'analysis.json'}"
-    )
-    return 1 if n_bad else 0
+    counts = data["counts"]
+    assert isinstance(counts, dict)
+    print(f"{data['summary']} ({data['total_seconds']} s) -> {out / 'analysis.md'}, {out / 'analysis.json'}")
+    return 1 if counts["mismatches"] else 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:

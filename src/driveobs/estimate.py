@@ -943,12 +943,13 @@ class _Run:
 
 
 def _machine_kind(model: Model) -> str:
-    names = set(model.state_names)
-    if {"i_sa", "i_sb", "omega", "theta"} <= names:
-        return "synchronous"
-    if {"i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e"} <= names:
-        return "induction"
-    return "generic"
+    """The monitor's machine kind (:func:`driveobs.monitor.machine_kind`), ``"generic"`` for any other model."""
+    from .monitor import MonitorError, machine_kind
+
+    try:
+        return machine_kind(model)
+    except MonitorError:
+        return "generic"
 
 
 def _monitor_config(config: EstimateConfig, Ts: float) -> Any:
@@ -1149,7 +1150,9 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
         run.indicators["measured"] = ind
         if flag is not None:
             run.flags["measured"] = {**flag, "source": "recording states"}
-    run.indicator_units.update({k: ("1" if k == "flag" else "rad/s") for k in run.indicators[ref]})
+    from .monitor import INDICATOR_UNITS
+
+    run.indicator_units.update({k: INDICATOR_UNITS[k] for k in run.indicators[ref]})
     spans = _spans_in(run.flags[ref]["spans"], window)
     cores = _cores(t, run.indicators[ref]["condition"], config.analysis, window)
     r = est[ref]
@@ -1240,80 +1243,34 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
     run.figures.extend(figs)
 
 
-@functools.cache
-def _im_condition_functions(model: Model) -> dict[str, Callable[..., Any]]:
-    """``omega_s``, ``d/dt arctan(tau_r omega_e)`` and their sum (eq. ``cond_obsv_im``) of ``model``, from the
-    symbolic conditions of :mod:`driveobs.observability.conditions`, as vectorised functions of the states,
-    the inputs and the parameters."""
-    import sympy as sp
-
-    from .observability.conditions import induction_conditions
-
-    cond = induction_conditions(model)
-    args = [*model.x, *model.u, *(p.symbol for p in model.parameters)]
-    exprs = {"omega_s": cond.omega_s, "darctan": cond.darctan}  # condition = darctan + omega_s (its definition)
-    return {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
-
-
-def _flag(q: FloatArray, mcfg: Any) -> tuple[FloatArray, FloatArray]:
-    """The monitor's level and flag (:func:`driveobs.monitor.flag_levels`, its one hysteresis loop): the RMS
-    level of ``q``, the flag 1 where raised, 0 where lowered, NaN where ``q`` is undefined (never read as 0)."""
-    from .monitor import flag_levels
-
-    return flag_levels(q, mcfg)
-
-
-def _spans_of(t: FloatArray, flag: FloatArray) -> list[tuple[float, float]]:
-    """``(t_raise, t_lower)`` where a 0/1 flag is 1 (:func:`driveobs.monitor.flag_spans`, its one definition)."""
-    from .monitor import flag_spans
-
-    return flag_spans(t, flag)
-
-
 def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, voltage: bool, flag: bool = True,
                    chunk: int = 1 << 14) -> tuple[dict[str, FloatArray], dict[str, Any] | None]:  # fmt: skip
     """The IM indicators of :mod:`driveobs.monitor` along an estimate (``derivatives = "model"``): the
-    condition and its parts, ``omega_s_v`` from the voltage frequency (``voltage``), the level and the flag,
-    and the flag's summary. Evaluated in blocks of ``chunk`` samples (bounded temporaries); about a fifth of
-    the monitor's time, which also evaluates ``Delta_y2`` and loops in Python over the flag."""
+    condition and its parts (:func:`~driveobs.monitor.induction_indicators`, in blocks of ``chunk`` samples),
+    ``omega_s_v`` from the voltage frequency (``voltage``; :func:`~driveobs.monitor.voltage_frequency`), the
+    level and the flag (:func:`~driveobs.monitor.flag_levels`) and the flag's summary
+    (:func:`~driveobs.monitor.flag_summary`). Neither ``Delta_y2`` nor the windowed measure is evaluated."""
+    from .monitor import flag_levels, flag_summary, induction_indicators, voltage_frequency
+
     # the conditions depend on the dynamics only: filters that differ by their outputs share one derivation
     currents = tuple(o for o in model.outputs if o.name in ("i_sa", "i_sb")) or model.outputs[:1]
-    fns = _im_condition_functions(dataclasses.replace(model, name="conditions", outputs=currents, description=""))
-    n = e.t.size
-    out = {k: np.empty(n, dtype=np.float64) for k in (*fns, "condition")}
-    params = [p.value for p in model.parameters]
-    with np.errstate(all="ignore"):  # NaN where the flux vanishes: reported as a note
-        for a in range(0, n, chunk):
-            b = min(a + chunk, n)
-            args = [e.x_hat[a:b, j] for j in range(e.x_hat.shape[1])] + [rec[u][a:b] for u in model.input_names]
-            for k, fn in fns.items():
-                out[k][a:b] = np.broadcast_to(np.asarray(fn(*args, *params), dtype=np.float64), (b - a,))
-            np.add(out["darctan"][a:b], out["omega_s"][a:b], out=out["condition"][a:b])
-        if voltage and {"v_sa", "v_sb"} <= set(rec.names):
-            v, d = mcfg.filter.run(np.stack([rec["v_sa"], rec["v_sb"]], axis=1))
-            out["omega_s_v"] = (v[:, 0] * d[:, 1] - v[:, 1] * d[:, 0]) / (v[:, 0] ** 2 + v[:, 1] ** 2)
-            del v, d
+    conditions = dataclasses.replace(model, name="conditions", outputs=currents, description="")
+    signals: dict[str, Any] = {s: e.x_hat[:, j] for j, s in enumerate(model.state_names)}
+    signals.update({u: rec[u] for u in model.input_names})
+    out = induction_indicators(conditions, signals, determinant=False, quantities=("omega_s", "darctan", "condition"),
+                               chunk=chunk)  # fmt: skip
+    if voltage and {"v_sa", "v_sb"} <= set(rec.names):
+        out["omega_s_v"] = voltage_frequency(rec["v_sa"], rec["v_sb"], mcfg.filter)
     if not flag:
         return out, None
-    out["indicator"], out["flag"] = _flag(out["condition"], mcfg)
-    spans = _spans_of(e.t, out["flag"])
-    undefined = np.isnan(out["flag"])
-    undefined_spans = _spans_of(e.t, undefined.astype(np.float64))
-    raised = sum(b - a for a, b in spans)
-    duration = float(e.t[-1] - e.t[0])
-    summary = {"flag": "observability not guaranteed", "indicator": "condition",
-               "level": "RMS of condition over tau", "threshold": mcfg.threshold, "release": mcfg.release_level,
-               "tau": mcfg.tau, "unit": "rad/s", "derivatives": "model", "filter": None,
-               "spans": [[a, b] for a, b in spans], "n_spans": len(spans), "raised_time": raised,
-               "raised_fraction": raised / duration if duration else None,
-               "undefined": {"samples": int(np.count_nonzero(undefined)), "spans": [list(u) for u in undefined_spans],
-                             "n_spans": len(undefined_spans), "time": sum(b - a for a, b in undefined_spans),
-                             "reason": "the condition is undefined where the rotor flux vanishes"},
-               "windowed_measure": None,
-               "skipped": {"sigma_min, sigma_window": "estimate evaluates the IM's condition (eq. cond_obsv_im) of the "
-                                                      "sensorless machine along the estimates; the windowed measure "
-                                                      "of a filter's own model is driveobs.monitor's"},
-               "source": "estimate", "computed_by": "driveobs.estimate (the monitor's definitions)"}  # fmt: skip
+    out["indicator"], out["flag"] = flag_levels(out["condition"], mcfg)
+    skipped = {"sigma_min, sigma_window": "estimate evaluates the IM's condition (eq. cond_obsv_im) of the sensorless "
+                                          "machine along the estimates; the windowed measure of a filter's own model "
+                                          "is driveobs.monitor's"}  # fmt: skip
+    summary = flag_summary(dataclasses.replace(mcfg, derivatives="model"), "condition", e.t, out["flag"], skipped)
+    summary.setdefault("raised_fraction", None)
+    summary["undefined"]["reason"] = "the condition is undefined where the rotor flux vanishes"
+    summary.update(source="estimate", computed_by="driveobs.monitor (induction_indicators, flag_levels)")
     return out, summary
 
 
@@ -1699,7 +1656,9 @@ def _start(rec: Recording, start: float, source: str, notes: list[str]) -> Recor
 
 def _undefined(indicators: Mapping[str, Mapping[str, FloatArray]], t: FloatArray) -> list[dict[str, Any]]:
     """Where each indicator is NaN: source, name, count, and the spans ``[t_first, t_last]`` of the runs of
-    undefined samples (at most 20, the longest kept)."""
+    undefined samples (at most 20, the longest kept; :func:`driveobs.monitor.flag_runs`)."""
+    from .monitor import flag_runs
+
     rows = []
     for label, ind in indicators.items():
         for name, values in ind.items():
@@ -1707,8 +1666,8 @@ def _undefined(indicators: Mapping[str, Mapping[str, FloatArray]], t: FloatArray
             n_bad = int(np.count_nonzero(bad))
             if not n_bad:
                 continue
-            edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
-            starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+            starts, stops = flag_runs(bad)
+            ends = stops - 1
             order = np.argsort(starts - ends, kind="stable")[:20]  # the longest runs first
             spans = sorted((float(t[starts[k]]), float(t[ends[k]])) for k in order)
             rows.append({"source": label, "indicator": name, "samples": n_bad, "of": int(values.size),

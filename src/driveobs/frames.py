@@ -12,6 +12,11 @@ Conventions (``DESIGN.md``):
 - Park: the paper's rotation ``[x_sa, x_sb] = R(theta) [x_sd, x_sq]`` with
   ``R(theta) = [[cos theta, -sin theta], [sin theta, cos theta]]``, so that
   ``[x_sd, x_sq] = R(theta)^T [x_sa, x_sb]``. ``theta`` is the electrical angle in rad.
+- Time derivatives across the rotation (``d theta/dt = omega``, ``J_2 = [[0, -1], [1, 0]]``, so that
+  ``dR/dt = omega R J_2``)::
+
+      d/dt x_dq = R(theta)^T d/dt x_ab - omega J_2 x_dq
+      d/dt x_ab = R(theta) (d/dt x_dq + omega J_2 x_dq)
 
 Every function accepts scalars or arrays and broadcasts its arguments with NumPy's rules; results are
 float64 arrays (0-d for scalar input).
@@ -24,7 +29,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["clarke", "inverse_clarke", "inverse_park", "park", "rotation"]
+__all__ = ["clarke", "inverse_clarke", "inverse_park", "inverse_park_derivative", "park", "park_derivative", "rotation"]
 
 _SQRT3 = math.sqrt(3.0)
 
@@ -133,3 +138,52 @@ def inverse_park(x_d: ArrayLike, x_q: ArrayLike, theta: ArrayLike) -> tuple[Floa
     d, q, th = _as_float("x_d", x_d), _as_float("x_q", x_q), _as_float("theta", theta)
     c, s = np.cos(th), np.sin(th)
     return c * d - s * q, s * d + c * q
+
+
+def park_derivative(
+    dx_a: ArrayLike, dx_b: ArrayLike, x_d: ArrayLike, x_q: ArrayLike, theta: ArrayLike, omega: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
+    """Rotor-frame derivative ``d/dt [x_d, x_q] = R(theta)^T d/dt [x_a, x_b] - omega J_2 [x_d, x_q]``.
+
+    Parameters
+    ----------
+    dx_a, dx_b
+        Stationary-frame derivatives (unit/s).
+    x_d, x_q
+        Rotor-frame components at the same instant (``park(x_a, x_b, theta)``).
+    theta, omega
+        Electrical angle (rad) and its derivative, the electrical speed (rad/s).
+
+    Returns
+    -------
+    dx_d, dx_q
+        Rotor-frame derivatives (``J_2 x_dq = [-x_q, x_d]``).
+    """
+    a_d, a_q = park(dx_a, dx_b, theta)
+    d, q, w = _as_float("x_d", x_d), _as_float("x_q", x_q), _as_float("omega", omega)
+    return a_d + w * q, a_q - w * d
+
+
+def inverse_park_derivative(
+    dx_d: ArrayLike, dx_q: ArrayLike, x_d: ArrayLike, x_q: ArrayLike, theta: ArrayLike, omega: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
+    """Stationary-frame derivative ``d/dt [x_a, x_b] = R(theta) (d/dt [x_d, x_q] + omega J_2 [x_d, x_q])``
+    (the inverse of :func:`park_derivative`).
+
+    Parameters
+    ----------
+    dx_d, dx_q
+        Rotor-frame derivatives (unit/s).
+    x_d, x_q
+        Rotor-frame components at the same instant.
+    theta, omega
+        Electrical angle (rad) and electrical speed (rad/s).
+
+    Returns
+    -------
+    dx_a, dx_b
+        Stationary-frame derivatives.
+    """
+    dd, dq = _as_float("dx_d", dx_d), _as_float("dx_q", dx_q)
+    d, q, w = _as_float("x_d", x_d), _as_float("x_q", x_q), _as_float("omega", omega)
+    return inverse_park(dd - w * q, dq + w * d, theta)

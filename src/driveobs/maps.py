@@ -300,12 +300,11 @@ def _im_steady(model: Model) -> _ImSteady:
 
 
 @cache
-def _im_conditions(model: Model) -> tuple[Callable[[Mapping[str, Any]], dict[str, Any]], Any]:
-    """The IM conditions as numpy functions and the unobservability line (derived once per model)."""
+def _im_line(model: Model) -> Any:
+    """The IM's unobservability line (derived once per model)."""
     from .observability.conditions import induction_conditions, unobservability_line
 
-    cond = induction_conditions(model)
-    return cond.numeric(), unobservability_line(cond)
+    return unobservability_line(induction_conditions(model))
 
 
 def im_steady_state(model: Model, omega_e: Any, T_m: Any, psi_rd: float | Any) -> dict[str, FloatArray]:
@@ -355,7 +354,8 @@ def im_operating_points(
         ``omega_e_line``, the speed of the unobservability line at that torque.
     """
     from .machines import get_machine
-    from .observability.measures import measures_at, rotating_derivatives
+    from .monitor import induction_indicators
+    from .observability.measures import measures_at
 
     m = model if model is not None else get_machine("im")
     _require(m, "induction")
@@ -364,9 +364,8 @@ def im_operating_points(
     T = np.ravel(np.asarray(T_m, dtype=float))
     w, T = np.broadcast_arrays(w, T)
     ss = im_steady_state(m, w, T, psi)
-    cond, line = _im_conditions(m)
-    with np.errstate(all="ignore"):
-        c = cond({**ss})
+    line = _im_line(m)
+    c = induction_indicators(m, ss, quantities=("darctan", "condition", "delta_y2"))
     cols: dict[str, FloatArray] = {"omega_e": w.astype(float).copy(), "T_m": T.astype(float).copy()}
     units = {"omega_e": "rad/s", "T_m": "N m"}
     cols["indicator"] = np.asarray(c["condition"], dtype=float)
@@ -376,17 +375,7 @@ def im_operating_points(
     units.update(indicator="rad/s", omega_s="rad/s", darctan="rad/s", delta_y2="SI")
     if numeric:
         X = np.stack([ss[s] for s in m.state_names], axis=1)
-        K = m.n - 1
-        da, db = rotating_derivatives(ss["v_sa"], ss["v_sb"], ss["omega_s"], K)
-        ud = np.zeros((len(w), len(m.inputs), K + 1))
-        for j, name in enumerate(m.input_names):
-            if name == "v_sa":
-                ud[:, j] = da
-            elif name == "v_sb":
-                ud[:, j] = db
-            else:
-                ud[:, j, 0] = ss[name]
-        meas = measures_at(m, X, ud, threads=threads)
+        meas = measures_at(m, X, _input_derivatives_steady(m, ss, ss["omega_s"], m.n - 1), threads=threads)
         cols["sigma_min"] = meas.sigma_min.copy()
         cols["sigma_max"] = meas.sigma_max.copy()
         cols["condition"] = meas.condition_number
@@ -405,7 +394,7 @@ def im_operating_points(
 
 
 def _im_line_slope(model: Model, psi: float) -> float:
-    line = _im_conditions(model)[1]
+    line = _im_line(model)
     return float(line.omega_e(1.0, psi, model.parameter_values))
 
 
@@ -459,7 +448,7 @@ def im_operating_map(
     info = {
         "psi_rd": psi,
         "unobservability_line": {
-            "equation": f"omega_e = {sp.sstr(_im_conditions(m)[1].slope)}*T_m",  # the model's own torque
+            "equation": f"omega_e = {sp.sstr(_im_line(m).slope)}*T_m",  # the model's own torque
             "slope": slope,
             "unit": "rad/s per N m",
         },
@@ -538,22 +527,6 @@ def sm_steady_state(model: Model, i_sd: Any, i_sq: Any, omega: Any, i_f: Any = N
     return out
 
 
-@cache
-def _sm_delta(model: Model) -> tuple[Callable[..., Any] | None, tuple[str, ...]]:
-    from .observability.conditions import observability_vector
-    from .observability.determinant import rotor_frame_determinant
-    from .observability.matrix import observability_matrix
-
-    vec = observability_vector(model)
-    rows = "i_sa:0 i_sb:0 i_f:0 i_sa:1 i_sb:1" if vec.wound else "i_sa:0 i_sb:0 i_sa:1 i_sb:1"
-    if len(rows.split()) != model.n:
-        return None, ()
-    det = rotor_frame_determinant(observability_matrix(model, rows))
-    syms = [*vec.currents, *vec.current_derivatives, model.sym("omega")]
-    fn = sp.lambdify(syms + [p.symbol for p in model.parameters], det, modules="numpy", cse=True)
-    return fn, tuple(str(s) for s in syms)
-
-
 def _psi_o_zero(model: Model, i_f: float | None) -> float | None:
     """The d-axis current where ``Psi_Od`` vanishes (``i_sq = 0`` makes ``Psi_O = 0`` there), if any."""
     from .observability.conditions import observability_vector
@@ -622,7 +595,7 @@ def sm_dq_map(
     i_f
         Field current of a wound rotor, A (default: its nominal value).
     """
-    from .observability.conditions import observability_vector
+    from .monitor import synchronous_indicators
     from .observability.measures import measures_at
 
     _sm_checks(model)
@@ -640,19 +613,15 @@ def sm_dq_map(
     ss = sm_steady_state(model, d, q, ww, i_f0)
     cols: dict[str, FloatArray] = {"i_sd": d.copy(), "i_sq": q.copy()}
     units = {"i_sd": "A", "i_sq": "A"}
-    vec = observability_vector(model).numeric()
     sig: dict[str, Any] = {"i_sd": d, "i_sq": q, "di_sd": 0.0 * d, "di_sq": 0.0 * d, "omega": ww}
     if wound:
         sig.update(i_f=ss["i_f"], di_f=0.0 * d)
-    res = vec(sig)
-    cols["psi_O"] = np.hypot(np.broadcast_to(res["psi_Od"], d.shape), np.broadcast_to(res["psi_Oq"], d.shape))
-    cols["indicator"] = np.broadcast_to(np.asarray(res["omega_minus_omega_O"], dtype=float), d.shape).copy()
+    res = synchronous_indicators(model, sig)
+    cols["psi_O"] = np.hypot(res["psi_Od"], res["psi_Oq"])
+    cols["indicator"] = res["omega_minus_omega_O"]
     units.update(psi_O="Wb", indicator="rad/s")
-    fn, names = _sm_delta(model)
-    if fn is not None:
-        vals = model.parameter_values
-        dv = fn(*[sig[a] for a in names], *[vals[p.name] for p in model.parameters])
-        cols["delta"] = np.broadcast_to(np.asarray(dv, dtype=float), d.shape).copy()
+    if "delta" in res:
+        cols["delta"] = res["delta"]
         units["delta"] = "SI"
     if numeric:
         X = np.stack([ss[s] for s in model.state_names], axis=1)
@@ -756,7 +725,8 @@ def sm_injection_map(
     epsilon
         Perturbation of the empirical Gramian, scaled units.
     """
-    from .observability.conditions import observability_vector
+    from .frames import inverse_park, inverse_park_derivative
+    from .monitor import synchronous_indicators
     from .observability.gramian import gramian_batch
     from .observability.measures import name_direction
 
@@ -790,7 +760,6 @@ def sm_injection_map(
     a_fn, B_fn = _affine_inputs(model)
     vals = model.parameter_values
     pvals = [vals[p.name] for p in model.parameters]
-    vec = observability_vector(model).numeric()
     A_v, F_v = amp.values(), freq.values()
     n_ax, n_w, n_a, n_f = len(chosen), len(speeds_), len(A_v), len(F_v)
     shape = (n_ax, n_w, n_a, n_f)
@@ -818,11 +787,8 @@ def sm_injection_map(
                     i_ff = f0 + e[2] * A * s_
                     di_d, di_q, di_f = e[0] * A * wh * c_, e[1] * A * wh * c_, e[2] * A * wh * c_
                     th = w * tk
-                    ct, st = np.cos(th), np.sin(th)
-                    ia, ib = ct * i_d - st * i_q, st * i_d + ct * i_q
-                    # d/dt R(theta) i_dq = R(theta) (di_dq + omega J_2 i_dq)
-                    ga, gb = di_d - w * i_q, di_q + w * i_d
-                    dia, dib = ct * ga - st * gb, st * ga + ct * gb
+                    ia, ib = inverse_park(i_d, i_q, th)
+                    dia, dib = inverse_park_derivative(di_d, di_q, i_d, i_q, th, w)
                     X = np.zeros((L, model.n))
                     X[:, col["i_sa"]], X[:, col["i_sb"]] = ia, ib
                     X[:, col["omega"]], X[:, col["theta"]] = w, th
@@ -845,8 +811,7 @@ def sm_injection_map(
                     sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": di_d, "di_sq": di_q, "omega": np.full(tk.shape, w)}
                     if wound:
                         sig.update(i_f=i_ff, di_f=di_f)
-                    with np.errstate(all="ignore"):
-                        q_ = np.broadcast_to(np.asarray(vec(sig)["omega_minus_omega_O"], dtype=float), tk.shape)
+                    q_ = synchronous_indicators(model, sig, determinant=False)["omega_minus_omega_O"]
                     rms[ai, wi, mi, fi] = float(np.sqrt(np.nanmean(q_ * q_)))
         U = np.concatenate(Us, axis=0)
         starts = np.arange(len(Us), dtype=np.int64) * L

@@ -6,6 +6,12 @@ filters, the previous sample, a first-order RMS filter and the flag's state. :fu
 runs the same computation over a whole :class:`~driveobs.recording.Recording` (vectorised, same numbers
 up to rounding) and writes the indicators into it as channels.
 
+This module is the package's one indicator engine: ``driveobs reproduce``, ``driveobs estimate`` and
+``driveobs maps`` evaluate their indicators through its functions :func:`model_signals` (rotor-frame
+currents and their derivatives from the model's ``f``), :func:`synchronous_indicators`,
+:func:`induction_indicators`, :func:`voltage_frequency`, :func:`flag_levels`, :func:`flag_spans` and
+:func:`flag_summary`, and keep no copy of them.
+
 Indicators (all reuse the symbolic conditions of :mod:`driveobs.observability.conditions`, lambdified: no
 formula of the paper is typed in here):
 
@@ -80,10 +86,11 @@ where) and into the summary.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -93,11 +100,12 @@ from numpy.typing import NDArray
 from scipy.linalg import expm
 
 from .errors import DriveObsError
-from .frames import park
+from .frames import park, park_derivative
 from .kernels import compile_model
 from .model import Model
 from .observability.conditions import induction_conditions, observability_vector
 from .recording import Recording
+from .structure import structure_cached
 
 if TYPE_CHECKING:
     from .estimation.ekf import Estimate
@@ -107,15 +115,23 @@ Derivatives = Literal["filter", "model"]
 Kind = Literal["synchronous", "induction"]
 
 __all__ = [
+    "INDICATOR_UNITS",
     "DerivativeFilter",
     "MonitorConfig",
     "MonitorError",
     "MonitorResult",
     "ObservabilityMonitor",
     "flag_levels",
+    "flag_runs",
     "flag_spans",
+    "flag_summary",
+    "induction_indicators",
     "machine_kind",
+    "model_derivatives",
+    "model_signals",
     "monitor_recording",
+    "synchronous_indicators",
+    "voltage_frequency",
 ]
 
 
@@ -386,8 +402,9 @@ class MonitorConfig:
                          f"(3 f_inj = {3 * self.injection_frequency:g} Hz is above 0.8 of the Nyquist frequency "
                          f"{0.5 / self.Ts:g} Hz), so omega_O misses it; the windowed measure sees it")  # fmt: skip
 
-    @property
+    @cached_property
     def filter(self) -> DerivativeFilter:
+        """The derivative filter, discretised once per configuration (shared by every monitor built with it)."""
         return DerivativeFilter(self.Ts, self._bandwidth()[0], self.zeta)
 
     @property
@@ -433,8 +450,15 @@ class _Synchronous:
     skipped: dict[str, str]
 
 
-@cache
 def _synchronous(model: Model, determinant: bool) -> _Synchronous:
+    """The symbolic parts, cached on the model's structure (:mod:`driveobs.structure`); the vector's numbers
+    follow ``model``'s own parameter values (the determinant's are given where it is called)."""
+    sm = _synchronous_parts(model, determinant)
+    return sm if sm.vector is None else dataclasses.replace(sm, vector=observability_vector(model).numeric())
+
+
+@structure_cached()
+def _synchronous_parts(model: Model, determinant: bool) -> _Synchronous:
     from .errors import AnalysisError
     from .observability.determinant import rotor_frame_determinant
     from .observability.matrix import observability_matrix
@@ -466,45 +490,209 @@ def _synchronous(model: Model, determinant: bool) -> _Synchronous:
 
 @dataclass(frozen=True, eq=False)
 class _Induction:
-    model_fn: Callable[[Mapping[str, Any]], dict[str, Any]]
-    darctan_gain: Callable[..., Any]
-    gain_params: tuple[str, ...]
+    """The IM conditions of :mod:`driveobs.observability.conditions`, lambdified once per model: name ->
+    function of the states, the inputs and the parameters (derived quantities expanded, common
+    subexpressions shared); ``condition`` is ``darctan + omega_s``, its definition (eq. ``cond_obsv_im``)."""
+
+    fns: dict[str, Callable[..., Any]]
+    names: tuple[str, ...]
 
 
-def _im_functions(cond: Any, model: Model, determinant: bool) -> Callable[[Mapping[str, Any]], dict[str, Any]]:
-    """The conditions' expressions (``omega_s``, ``darctan``, ``condition``, ``omega_r``, ``T_m`` and, with
-    ``determinant``, ``delta_y2``), lambdified like :meth:`InductionConditions.numeric` (derived quantities
-    expanded, common subexpressions shared)."""
+#: the IM indicators taken from the model (``delta_y2`` only with ``determinant``)
+IM_QUANTITIES = ("omega_s", "darctan", "condition", "omega_r", "T_m", "delta_y2")
+
+
+@structure_cached()
+def _induction(model: Model, determinant: bool = True) -> _Induction:
+    cond = induction_conditions(model)
     args = [*model.x, *model.u, *(p.symbol for p in model.parameters)]
-    exprs = {"omega_s": cond.omega_s, "darctan": cond.darctan, "condition": cond.condition, "omega_r": cond.omega_r,
-             "T_m": cond.T_m}  # fmt: skip
+    exprs = {"omega_s": cond.omega_s, "darctan": cond.darctan, "omega_r": cond.omega_r, "T_m": cond.T_m}
     if determinant:
         exprs["delta_y2"] = cond.delta_y2
     fns = {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
-    names = [str(a) for a in args]
-    values = model.parameter_values
-
-    def evaluate(signals: Mapping[str, Any]) -> dict[str, Any]:
-        # numpy values (0-d arrays for one sample): a vanishing flux gives nan, as in the batch path
-        vals = [np.asarray(signals[nm], dtype=float) if nm in signals else values[nm] for nm in names]
-        with np.errstate(all="ignore"):
-            return {k: fn(*vals) for k, fn in fns.items()}
-
-    return evaluate
+    return _Induction(fns, tuple(str(a) for a in args))
 
 
-@cache
-def _induction(model: Model, determinant: bool = True) -> _Induction:
+@dataclass(frozen=True, eq=False)
+class _DarctanGain:
+    fn: Callable[..., Any]
+    params: tuple[str, ...]
+
+
+@structure_cached()
+def _darctan_gain(model: Model) -> _DarctanGain:
+    """``d/domega_e arctan(tau_r omega_e)`` (so that ``darctan = gain * domega_e/dt``), for the filter path."""
     cond = induction_conditions(model)
     w = model.sym("omega_e")
     f_omega = dict(zip(model.state_names, model.f))["omega_e"]
-    gain = sp.cancel(cond.darctan / f_omega)  # d/domega_e arctan(tau_r omega_e)
+    gain = sp.cancel(cond.darctan / f_omega)
     if gain.free_symbols & (set(model.x) - {w}) or gain.free_symbols & set(model.u):
         raise MonitorError(f"monitor: cannot separate d/dt arctan(tau_r omega_e) of model {model.name!r}")
     gain = model.expand(gain)
     params = sorted((s for s in gain.free_symbols if s != w), key=str)
-    fn = sp.lambdify([w, *params], gain, modules="numpy")
-    return _Induction(_im_functions(cond, model, determinant), fn, tuple(str(p) for p in params))
+    return _DarctanGain(sp.lambdify([w, *params], gain, modules="numpy"), tuple(str(p) for p in params))
+
+
+# ---------------------------------------------------------------------------------------------- indicator engine
+def model_derivatives(model: Model, x: Mapping[str, Any], u: Mapping[str, Any]) -> FloatArray:
+    """``f(x_k, u_k)`` of the model's compiled kernels at every sample, ``(N, n)`` (``x``, ``u``: every
+    state and input by name, arrays of ``N`` samples)."""
+    k = compile_model(model)
+    X = np.ascontiguousarray(np.stack([np.asarray(x[s], dtype=float) for s in model.state_names], axis=1))
+    N = X.shape[0]
+    U = (np.ascontiguousarray(np.stack([np.asarray(u[s], dtype=float) for s in model.input_names], axis=1))
+         if model.input_names else np.zeros((N, 0)))  # fmt: skip
+    F = np.empty_like(X)
+    f, p = k.f, k.params
+    for i in range(N):
+        F[i] = f(X[i], U[i], p)
+    return F
+
+
+def model_signals(model: Model, x: Mapping[str, Any], u: Mapping[str, Any],
+                  y: Mapping[str, Any] | None = None) -> dict[str, FloatArray]:  # fmt: skip
+    """The rotor-frame signals of a synchronous machine with their derivatives from the model's own
+    prediction ``f(x, u)`` (``derivatives = "model"``): ``i_sd, i_sq, di_sd, di_sq, omega[, i_f, di_f]``.
+
+    The currents are Park-rotated with ``x["theta"]`` (:func:`~driveobs.frames.park`), their derivatives with
+    the rotation term (:func:`~driveobs.frames.park_derivative`). ``y`` (optional) holds measured currents
+    (``i_sa``, ``i_sb``, ``i_f``) used instead of the states'."""
+    src = {**x, **(y or {})}
+    F = model_derivatives(model, x, u)
+    col = {n: j for j, n in enumerate(model.state_names)}
+    theta, omega = np.asarray(x["theta"], dtype=float), np.asarray(x["omega"], dtype=float)
+    i_d, i_q = park(src["i_sa"], src["i_sb"], theta)
+    di_d, di_q = park_derivative(F[:, col["i_sa"]], F[:, col["i_sb"]], i_d, i_q, theta, omega)
+    sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": di_d, "di_sq": di_q, "omega": omega}
+    if "i_f" in col:
+        sig.update(i_f=np.asarray(src["i_f"], dtype=float), di_f=F[:, col["i_f"]])
+    return sig
+
+
+def _shape(values: Mapping[str, Any]) -> tuple[int, ...]:
+    return np.broadcast_shapes(*(np.shape(v) for v in values.values()))
+
+
+def _full(value: Any, shape: tuple[int, ...]) -> FloatArray:
+    """``value`` as a float array of ``shape`` (a new array; 0-d for one sample, without broadcasting)."""
+    a = np.asarray(value, dtype=float)
+    return a if a.shape == shape else np.broadcast_to(a, shape).copy()
+
+
+def synchronous_indicators(
+    model: Model, signals: Mapping[str, Any], *, determinant: bool = True
+) -> dict[str, FloatArray]:
+    """The observability-vector indicators of a synchronous machine (section 3.4) from rotor-frame signals.
+
+    Parameters
+    ----------
+    model
+        A synchronous machine that declares its flux linkages.
+    signals
+        ``i_sd, i_sq, di_sd, di_sq, omega[, i_f, di_f]`` (arrays broadcastable to one shape), e.g. from
+        :func:`model_signals`, a derivative filter or a steady state.
+    determinant
+        Also evaluate ``delta``, the rotor-frame determinant (when the partial matrix is square).
+
+    Returns
+    -------
+    dict
+        ``psi_Od, psi_Oq, theta_O, omega_O, omega_minus_omega_O[, delta]``, arrays of the signals' shape, NaN
+        where undefined (``omega_O`` where ``Psi_O = 0``).
+
+    Raises
+    ------
+    MonitorError
+        If the model has no observability vector (no declared flux linkages); the message says why.
+    """
+    return _sm_evaluate(_synchronous(model, determinant), model, signals)
+
+
+def _sm_evaluate(sm: _Synchronous, model: Model, signals: Mapping[str, Any]) -> dict[str, FloatArray]:
+    """:func:`synchronous_indicators` with the symbolic parts ``sm`` already resolved."""
+    if sm.vector is None:
+        raise MonitorError(f"monitor: model {model.name!r}: {next(iter(sm.skipped.values()))}")
+    shape = _shape(signals)
+    with np.errstate(all="ignore"):
+        res = sm.vector(signals)
+        out = {k: _full(v, shape) for k, v in res.items()}
+        if sm.delta is not None:
+            vals = model.parameter_values
+            args = [signals[a] for a in sm.delta_args] + [vals[p.name] for p in model.parameters]
+            out["delta"] = _full(sm.delta(*args), shape)
+    return out
+
+
+def induction_indicators(
+    model: Model,
+    signals: Mapping[str, Any],
+    *,
+    determinant: bool = True,
+    quantities: Sequence[str] | None = None,
+    chunk: int = 1 << 14,
+) -> dict[str, FloatArray]:
+    """The induction machine's indicators (section 4.4) from the model: ``omega_s``, ``darctan``
+    (``d/dt arctan(tau_r omega_e)``), ``condition`` (their sum, eq. ``cond_obsv_im``), ``omega_r``, ``T_m`` and,
+    with ``determinant``, ``delta_y2`` (eq. ``delta_im``).
+
+    Parameters
+    ----------
+    model
+        An induction machine of the form of eq. ``ss_im``.
+    signals
+        Every state and input of ``model`` by name (arrays broadcastable to one shape; a missing one takes
+        the parameter of that name's value, none else).
+    quantities
+        The names to evaluate (default: all of :data:`IM_QUANTITIES`, ``delta_y2`` only with ``determinant``).
+    chunk
+        One-dimensional signals are evaluated in blocks of this many samples (bounded temporaries).
+
+    Returns
+    -------
+    dict
+        Name -> values, NaN where undefined (``omega_s`` where the rotor flux vanishes).
+    """
+    return _im_evaluate(_induction(model, determinant), model, signals, determinant, quantities, chunk)
+
+
+def _im_evaluate(im: _Induction, model: Model, signals: Mapping[str, Any], determinant: bool,
+                 quantities: Sequence[str] | None, chunk: int = 1 << 14) -> dict[str, FloatArray]:  # fmt: skip
+    """:func:`induction_indicators` with the lambdified conditions ``im`` already resolved."""
+    wanted = tuple(quantities) if quantities is not None else tuple(q for q in IM_QUANTITIES
+                                                                    if q != "delta_y2" or determinant)  # fmt: skip
+    unknown = [q for q in wanted if q != "condition" and q not in im.fns]
+    if unknown:
+        raise MonitorError(f"monitor: no IM indicator {unknown[0]!r} (known: {', '.join(IM_QUANTITIES)}; delta_y2 "
+                           "only with determinant)")  # fmt: skip
+    needed = [q for q in im.fns if q in wanted or (q in ("omega_s", "darctan") and "condition" in wanted)]
+    values = model.parameter_values
+    shape = _shape({k: v for k, v in signals.items() if k in im.names})
+    missing = [nm for nm in im.names if nm not in signals and nm not in values]
+    if missing:
+        raise MonitorError(f"monitor: the IM indicators of {model.name!r} need the signal {missing[0]!r}")
+    args = [np.asarray(signals[nm], dtype=float) if nm in signals else values[nm] for nm in im.names]
+    with np.errstate(all="ignore"):  # numpy values: a vanishing flux gives NaN, never 0
+        if len(shape) != 1 or shape[0] <= chunk:
+            out = {k: _full(im.fns[k](*args), shape) for k in needed}
+        else:  # in blocks: bounded temporaries
+            full = [np.broadcast_to(a, shape) if isinstance(a, np.ndarray) else a for a in args]
+            out = {k: np.empty(shape, dtype=np.float64) for k in needed}
+            for a in range(0, shape[0], chunk):
+                sl = slice(a, min(a + chunk, shape[0]))
+                part = [v[sl] if isinstance(v, np.ndarray) else v for v in full]
+                for k in needed:
+                    out[k][sl] = im.fns[k](*part)
+        if "condition" in wanted:
+            out["condition"] = out["darctan"] + out["omega_s"]
+    return {k: out[k] for k in wanted}
+
+
+def voltage_frequency(v_sa: Any, v_sb: Any, filt: DerivativeFilter) -> FloatArray:
+    """``omega_s_v``: the angular velocity of the stator voltage vector, ``d/dt atan2(v_sb, v_sa)``, with the
+    values and derivatives of the voltages from the derivative filter ``filt`` (NaN where the voltage is 0)."""
+    v, d = filt.run(np.stack([np.asarray(v_sa, dtype=float), np.asarray(v_sb, dtype=float)], axis=1))
+    with np.errstate(all="ignore"):
+        return np.asarray(_angle_speed()(v[:, 0], v[:, 1], d[:, 0], d[:, 1]), dtype=float)
 
 
 # ---------------------------------------------------------------------------------------------- windowed measure
@@ -518,9 +706,18 @@ class _Windowed:
     prepared: tuple[Any, ...]
 
 
-@cache
 def _windowed(model: Model) -> _Windowed | str:
-    """The windowed measure's set-up for ``model``, or the reason why it cannot be evaluated."""
+    """The windowed measure's set-up for ``model``, or the reason why it cannot be evaluated: the program is
+    cached on the model's structure, the scale (nominal values) and the parameter values are ``model``'s."""
+    w = _windowed_parts(model)
+    if isinstance(w, str):
+        return w
+    scale = np.array([v.nominal for v in model.states], dtype=float)
+    return dataclasses.replace(w, scale=scale, prepared=(*w.prepared[:-1], model.parameter_array()))
+
+
+@structure_cached()
+def _windowed_parts(model: Model) -> _Windowed | str:
     from .observability.measures import _prepare
 
     n, ny = model.n, len(model.outputs)
@@ -572,15 +769,21 @@ def _window_matrices(w: _Windowed, model: Model, X: FloatArray, U: FloatArray, d
 
 
 # ---------------------------------------------------------------------------------------------- flag
+def flag_runs(flag: Any) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The runs of samples where a 0/1 flag is 1 (NaN counts as 0): index arrays ``(starts, stops)``, each
+    run being ``flag[starts[j]:stops[j]]``."""
+    f = np.concatenate([[0], (np.asarray(flag, dtype=float) > 0.5).astype(np.int8), [0]])
+    edges = np.diff(f)
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
 def flag_spans(t: Any, flag: Any) -> list[tuple[float, float]]:
     """The spans ``(t_raise, t_lower)`` where a 0/1 flag is 1; a span still open at the end ends at ``t[-1]``.
 
     Samples where the flag is undefined (NaN) are not raised; ``flag_spans(t, np.isnan(flag))`` gives the
     spans where it is undefined."""
     tt = np.asarray(t, dtype=float)
-    f = np.concatenate([[0], (np.asarray(flag, dtype=float) > 0.5).astype(np.int8), [0]])
-    edges = np.diff(f)
-    up, down = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    up, down = flag_runs(flag)
     return [(float(tt[a]), float(tt[b]) if b < tt.size else float(tt[-1])) for a, b in zip(up, down, strict=True)]
 
 
@@ -666,7 +869,8 @@ class _Spans:
 
 
 # ---------------------------------------------------------------------------------------------- units
-_UNITS = {
+#: SI unit of every indicator the monitor computes
+INDICATOR_UNITS = {
     "i_sd": "A", "i_sq": "A", "i_f": "A", "di_sd": "A/s", "di_sq": "A/s", "di_f": "A/s",
     "psi_Od": "Wb", "psi_Oq": "Wb", "theta_O": "rad", "omega_O": "rad/s", "omega_minus_omega_O": "rad/s",
     "delta": "SI", "omega_s": "rad/s", "omega_s_v": "rad/s", "darctan": "rad/s", "condition": "rad/s",
@@ -708,6 +912,8 @@ class ObservabilityMonitor:
             self._skipped.update(self._sm.skipped)
         else:
             self._im = _induction(model, determinant)
+            if config.derivatives == "filter":
+                self._gain = _darctan_gain(model)
         w = _windowed(model) if config.windowed else "windowed = false in the configuration"
         self._win: _Windowed | None = w if isinstance(w, _Windowed) else None
         if isinstance(w, str):
@@ -845,28 +1051,20 @@ class ObservabilityMonitor:
             U = np.array([us[n] for n in self.model.input_names])
             F = k.f(X, U, k.params)
             col = {n: j for j, n in enumerate(self.model.state_names)}
-            ad_, aq_ = park(F[col["i_sa"]], F[col["i_sb"]], theta)
-            a_d, a_q = float(ad_), float(aq_)
-            # d/dt of R(theta)^T i_ab: R^T di_ab/dt - omega J_2 i_dq
-            sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d, "omega": omega}
+            ad_, aq_ = park_derivative(F[col["i_sa"]], F[col["i_sb"]], i_d, i_q, theta, omega)
+            sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": float(ad_), "di_sq": float(aq_), "omega": omega}
             if wound:
                 sig.update(i_f=i_f, di_f=float(F[col["i_f"]]))
         out = {k: float(v) for k, v in sig.items() if k != "omega"}
         if self._sm.vector is not None:
             # numpy scalars: a vanishing Psi_O gives NaN for omega_O (undefined), as in the batch path
-            with np.errstate(all="ignore"):
-                res = self._sm.vector({k: np.float64(v) for k, v in sig.items()})
-            out.update({k: float(np.asarray(v)) for k, v in res.items()})
-        if self._sm.delta is not None:
-            args: list[float] = [float(np.float64(sig[a])) for a in self._sm.delta_args]
-            args += [self._params[p.name] for p in self.model.parameters]
-            with np.errstate(all="ignore"):
-                out["delta"] = float(self._sm.delta(*args))
+            res = _sm_evaluate(self._sm, self.model, {k: np.float64(v) for k, v in sig.items()})
+            out.update({k: float(v) for k, v in res.items()})
         return out
 
     def _update_im(self, xs: dict[str, float], us: dict[str, float]) -> dict[str, float]:
-        res = self._im.model_fn({**xs, **us})
-        out = {k: float(np.asarray(v)) for k, v in res.items()}
+        res = _im_evaluate(self._im, self.model, {**xs, **us}, self._determinant, None)
+        out = {k: float(v) for k, v in res.items()}
         vals = [xs["psi_ra"], xs["psi_rb"], xs["omega_e"], us["v_sa"], us["v_sb"]]
         v_, d_ = self._filt.update(vals)
         v, d = np.array(v_), np.array(d_)  # numpy scalars: a zero flux gives nan, as in the batch path
@@ -875,7 +1073,7 @@ class ObservabilityMonitor:
             out["omega_s_v"] = float(speed(v[3], v[4], d[3], d[4]))
             if self.config.derivatives == "filter":
                 out["omega_s"] = float(speed(v[0], v[1], d[0], d[1]))
-                gain = self._im.darctan_gain(v[2], *[self._params[p] for p in self._im.gain_params])
+                gain = self._gain.fn(v[2], *[self._params[p] for p in self._gain.params])
                 out["darctan"] = float(gain * d[2])
                 out["condition"] = out["darctan"] + out["omega_s"]
         return out
@@ -928,6 +1126,17 @@ def _summary(config: MonitorConfig, filt: DerivativeFilter, indicator: str, span
     if duration:
         out["raised_fraction"] = raised / duration
     return out
+
+
+def flag_summary(config: MonitorConfig, indicator: str, t: Any, flag: Any, skipped: Mapping[str, str] | None = None,
+                 win: _Windowed | None = None) -> dict[str, Any]:  # fmt: skip
+    """The flag's settings, spans, undefined spans and raised fraction (for ``summary.json``) from its values
+    over the sample times ``t`` (1 raised, 0 lowered, NaN undefined; :func:`flag_levels`)."""
+    tt = np.asarray(t, dtype=float)
+    f = np.asarray(flag, dtype=float)
+    undefined = np.isnan(f)
+    return _summary(config, config.filter, indicator, flag_spans(tt, f), flag_spans(tt, undefined),
+                    float(tt[-1] - tt[0]), dict(skipped or {}), win, int(np.count_nonzero(undefined)))  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------- batch
@@ -1080,44 +1289,30 @@ def monitor_recording(
         if kind == "synchronous":
             sm = _synchronous(model, determinant)
             skipped.update(sm.skipped)
-            theta, omega = x["theta"], x["omega"]
-            i_d, i_q = park(y["i_sa"], y["i_sb"], theta)
             if cfg.derivatives == "filter":
-                cols = [i_d, i_q] + ([y["i_f"]] if sm.wound else []) + [omega]
+                i_d, i_q = park(y["i_sa"], y["i_sb"], x["theta"])
+                cols = [i_d, i_q] + ([y["i_f"]] if sm.wound else []) + [x["omega"]]
                 v, d = filt.run(np.stack(cols, axis=1))
                 sig = {"i_sd": v[:, 0], "i_sq": v[:, 1], "di_sd": d[:, 0], "di_sq": d[:, 1], "omega": v[:, -1]}
                 if sm.wound:
                     sig.update(i_f=v[:, 2], di_f=d[:, 2])
             else:
-                F = _model_derivatives(model, x, u)
-                col = {n: j for j, n in enumerate(model.state_names)}
-                a_d, a_q = park(F[:, col["i_sa"]], F[:, col["i_sb"]], theta)
-                # d/dt of R(theta)^T i_ab: R^T di_ab/dt - omega J_2 i_dq
-                sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d, "omega": omega}
-                if sm.wound:
-                    sig.update(i_f=y["i_f"], di_f=F[:, col["i_f"]])
+                sig = model_signals(model, x, u, y)
             ind.update({k: np.asarray(v_, dtype=float) for k, v_ in sig.items() if k != "omega"})
             if sm.vector is not None:
-                res = sm.vector(sig)
-                ind.update({k: np.broadcast_to(np.asarray(v_, dtype=float), t.shape).copy() for k, v_ in res.items()})
+                ind.update(_sm_evaluate(sm, model, sig))
                 q = ind["omega_minus_omega_O"]
                 name = "omega_minus_omega_O"
             else:
                 q, name = nan, "sigma_window"
-            if sm.delta is not None:
-                args = [sig[a] for a in sm.delta_args] + [params[p.name] for p in model.parameters]
-                ind["delta"] = np.broadcast_to(np.asarray(sm.delta(*args), dtype=float), t.shape).copy()
         else:
-            im = _induction(model, determinant)
-            res = im.model_fn({**x, **u})
-            ind.update({k: np.broadcast_to(np.asarray(v_, dtype=float), t.shape).copy() for k, v_ in res.items()})
-            v, d = filt.run(np.stack([x["psi_ra"], x["psi_rb"], x["omega_e"], u["v_sa"], u["v_sb"]], axis=1))
-            speed = _angle_speed()
-            ind["omega_s_v"] = np.asarray(speed(v[:, 3], v[:, 4], d[:, 3], d[:, 4]), dtype=float)
+            ind.update(induction_indicators(model, {**x, **u}, determinant=determinant))
+            ind["omega_s_v"] = voltage_frequency(u["v_sa"], u["v_sb"], filt)
             if cfg.derivatives == "filter":
-                ind["omega_s"] = np.asarray(speed(v[:, 0], v[:, 1], d[:, 0], d[:, 1]), dtype=float)
-                gain = im.darctan_gain(v[:, 2], *[params[p] for p in im.gain_params])
-                ind["darctan"] = np.asarray(gain * d[:, 2], dtype=float)
+                v, d = filt.run(np.stack([x["psi_ra"], x["psi_rb"], x["omega_e"]], axis=1))
+                ind["omega_s"] = np.asarray(_angle_speed()(v[:, 0], v[:, 1], d[:, 0], d[:, 1]), dtype=float)
+                g = _darctan_gain(model)
+                ind["darctan"] = np.asarray(g.fn(v[:, 2], *[params[p] for p in g.params]) * d[:, 2], dtype=float)
                 ind["condition"] = ind["darctan"] + ind["omega_s"]
             q = ind["condition"]
             name = "condition"
@@ -1136,22 +1331,8 @@ def monitor_recording(
     ind["indicator"] = rms
     ind["flag"] = flag
     spans = flag_spans(t, flag)
-    undefined = np.isnan(flag)
-    summary = _summary(cfg, filt, name, spans, flag_spans(t, undefined), float(t[-1] - t[0]), skipped, win,
-                       int(np.count_nonzero(undefined)))  # fmt: skip
+    summary = flag_summary(cfg, name, t, flag, skipped, win)
     summary["source"] = "estimate" if estimate is not None else "recording states"
-    units = {k: _UNITS.get(k, "") for k in ind}
+    units = {k: INDICATOR_UNITS.get(k, "") for k in ind}
     return MonitorResult(t.copy(), ind, units, spans, summary, cfg.prefix)
 
-
-def _model_derivatives(model: Model, x: Mapping[str, FloatArray], u: Mapping[str, FloatArray]) -> FloatArray:
-    """``f(x_k, u_k)`` of the model's compiled kernels at every sample, ``(N, n)``."""
-    k = compile_model(model)
-    X = np.ascontiguousarray(np.stack([x[s] for s in model.state_names], axis=1))
-    N = X.shape[0]
-    U = (np.ascontiguousarray(np.stack([u[s] for s in model.input_names], axis=1)) if model.input_names
-         else np.zeros((N, 0)))  # fmt: skip
-    F = np.empty_like(X)
-    for i in range(N):
-        F[i] = k.f(X[i], U[i], k.params)
-    return F

@@ -270,7 +270,9 @@ def _line_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.boo
     grid = np.linspace(lo - 0.1 * span, hi + 0.1 * span, 200)
     for q, style in ((float(np.nanmin(psi)), "-"), (float(np.nanmax(psi)), "--")):
         line = data.line(grid, np.full(grid.shape, q))
-        label = r"unobservability line $\omega_e = -R_r T_m / (p\,|\Psi_r|^2)$" + f", $|\\Psi_r|$ = {q:.4f} Wb"
+        slope = float(data.line(np.ones(1), np.full(1, q))[0])  # the model's own line: omega_e = slope T_m
+        label = (f"unobservability line $\\omega_e = {slope:.4g}\\,T_m$ rad/s per N m, "
+                 f"$|\\Psi_r|$ = {q:.4f} Wb")
         ax.plot(grid, line, color="tab:red", linestyle=style, linewidth=1.3, label=label)
     ax.axhline(0.0, color="0.6", linewidth=0.6)
     ax.axvline(0.0, color="0.6", linewidth=0.6)

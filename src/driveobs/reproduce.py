@@ -54,13 +54,12 @@ from . import __version__
 from .atomic import atomic_path
 from .errors import DriveObsError
 from .estimation import Estimate, nis_windows, run_ekf
-from .frames import park
 from .jsonfile import json_safe, write_json
-from .kernels import compile_model
 from .metrics import error_metrics, indicator_metrics, window_mask
 from .model import Model
-from .monitor import monitor_recording
-from .observability.conditions import induction_conditions, observability_vector, unobservability_line
+from .monitor import INDICATOR_UNITS as MONITOR_UNITS
+from .monitor import induction_indicators, model_signals, monitor_recording, synchronous_indicators
+from .observability.conditions import induction_conditions, unobservability_line
 from .outdir import check_output_folder
 from .params import ParameterError, ParameterValues, apply_parameters, parameter_record, unused_names
 from .plots import PlotData, render_figure
@@ -71,20 +70,10 @@ __all__ = ["Run", "indicators", "reproduce", "run_scenario", "true_states", "wri
 
 FloatArray = NDArray[np.float64]
 
-#: units of the indicators
+#: units of the indicators: the monitor's (:data:`driveobs.monitor.INDICATOR_UNITS`) and the IM's line
 INDICATOR_UNITS = {
-    "psi_Od": "Wb",
-    "psi_Oq": "Wb",
-    "theta_O": "rad",
-    "omega_O": "rad/s",
-    "omega_minus_omega_O": "rad/s",
+    **MONITOR_UNITS,
     "omega": "rad/s",
-    "omega_s": "rad/s",
-    "darctan": "rad/s",
-    "condition": "rad/s",
-    "omega_r": "rad/s",
-    "T_m": "N m",
-    "delta_y2": "SI",
     "psi_rd": "Wb",
     "omega_e": "rad/s",
     "omega_e_line": "rad/s",
@@ -145,27 +134,9 @@ def true_states(model: Model, plant: Model, rec: Recording) -> dict[str, FloatAr
 
 # ---------------------------------------------------------------------------------------------- indicators
 @cache
-def _ov_numeric(model: Model) -> Callable[[Mapping[str, Any]], dict[str, FloatArray]]:
-    return observability_vector(model).numeric()
-
-
-@cache
-def _im_numeric(model: Model) -> tuple[Callable[[Mapping[str, Any]], dict[str, FloatArray]], Any]:
-    cond = induction_conditions(model)
-    return cond.numeric(), unobservability_line(cond)
-
-
-def _derivatives(model: Model, x: Mapping[str, FloatArray], u: Mapping[str, FloatArray]) -> FloatArray:
-    """``f(x_k, u_k)`` of the model's compiled kernels at every sample, ``(N, n)``."""
-    k = compile_model(model)
-    X = np.ascontiguousarray(np.stack([x[s] for s in model.state_names], axis=1))
-    U = np.ascontiguousarray(np.stack([u[i] for i in model.input_names], axis=1)) if model.input_names else (
-        np.zeros((X.shape[0], 0)))  # fmt: skip
-    F = np.empty_like(X)
-    f, p = k.f, k.params
-    for i in range(X.shape[0]):
-        F[i] = f(X[i], U[i], p)
-    return F
+def _line(model: Model) -> Any:
+    """The IM's unobservability line (section 4.4), derived once per model."""
+    return unobservability_line(induction_conditions(model))
 
 
 def indicators(
@@ -190,25 +161,15 @@ def indicators(
         omega_e_line, omega_e_minus_line``.
     """
     if kind == "observability_vector":
-        F = _derivatives(model, x, u)
-        col = {s: j for j, s in enumerate(model.state_names)}
-        theta, omega = x["theta"], x["omega"]
-        i_d, i_q = park(x["i_sa"], x["i_sb"], theta)
-        a_d, a_q = park(F[:, col["i_sa"]], F[:, col["i_sb"]], theta)
-        # d/dt i_dq = R(theta)^T d/dt i_ab - omega J_2 i_dq,  J_2 i_dq = [-i_q, i_d]
-        signals: dict[str, Any] = {"i_sd": i_d, "i_sq": i_q, "di_sd": a_d + omega * i_q, "di_sq": a_q - omega * i_d,
-                                   "omega": omega}  # fmt: skip
-        if "i_f" in col:
-            signals.update(i_f=x["i_f"], di_f=F[:, col["i_f"]])
-        out = _ov_numeric(model)(signals)
-        out["omega"] = np.asarray(omega, dtype=float)
-        return {k: np.asarray(v, dtype=float) for k, v in out.items()}
+        signals = model_signals(model, x, u)
+        out = synchronous_indicators(model, signals, determinant=False)
+        out["omega"] = np.asarray(x["omega"], dtype=float)
+        return out
     if kind == "induction":
-        fn, line = _im_numeric(model)
-        res = fn({**x, **u})
+        res = induction_indicators(model, {**x, **u})
         psi = np.hypot(x["psi_ra"], x["psi_rb"])
         with np.errstate(divide="ignore", invalid="ignore"):  # NaN where the flux vanishes (t = 0)
-            w_line = line.omega_e(res["T_m"], psi, model.parameter_values)
+            w_line = _line(model).omega_e(res["T_m"], psi, model.parameter_values)
         res.update(psi_rd=psi, omega_e=np.asarray(x["omega_e"], dtype=float), omega_e_line=w_line,
                    omega_e_minus_line=np.asarray(x["omega_e"], dtype=float) - w_line)  # fmt: skip
         n = psi.shape[0]
@@ -252,7 +213,7 @@ class Run:
         line: Callable[[FloatArray, FloatArray], FloatArray] | None = None
         ind = self.scenario.indicators
         if ind is not None and ind.kind == "induction":
-            _, ul = _im_numeric(ind.model)
+            ul = _line(ind.model)
             values = ind.model.parameter_values
 
             def line(T_m: FloatArray, psi: FloatArray) -> FloatArray:
