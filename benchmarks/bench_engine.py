@@ -28,12 +28,13 @@ MODELS = {
 def run() -> dict[str, object]:
     sys.path.insert(0, str(HERE.parent / "tests"))
     import test_engine_published as published
+    from driveobs.modelfile import model_to_toml
 
     results: dict[str, object] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, unknown in MODELS.items():
             path = Path(tmp) / f"{name}.toml"
-            path.write_text(getattr(published, name)().to_toml(), encoding="utf-8")
+            path.write_text(model_to_toml(getattr(published, name)()), encoding="utf-8")
             for budget in ("10", "0"):
                 t0 = time.perf_counter()
                 out = subprocess.run(

@@ -48,7 +48,7 @@ TS = 5e-5
 def _command(recording: Path, mapping: Path, out: Path, window: tuple[float, float]) -> dict[str, Any]:
     """Run ``driveobs estimate`` in a fresh process; its wall time, peak memory and summary."""
     args = [sys.executable, "-m", "driveobs.cli", "estimate", str(recording), "--mapping", str(mapping),
-            "--machine", "im", "--config", str(CONFIG), "--window", repr(window[0]), repr(window[1]),
+            "--machine", "im_paper", "--config", str(CONFIG), "--window", repr(window[0]), repr(window[1]),
             "--out", str(out)]  # fmt: skip
     t0 = time.perf_counter()
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -78,7 +78,7 @@ def _ekf_in_memory(n: int = 2_000_000) -> float:
     """Steps per second of the without-speed EKF of the configuration on an in-memory IM recording."""
     cfg_file = EstimateConfig.load(CONFIG)
     spec = next(f for f in cfg_file.filters if f.label == "without-speed")
-    model = get_machine("im")
+    model = get_machine("im_paper")
     cfg = EKFConfig(Q=list(spec.Q), R=list(spec.R), P0=list(spec.P0), x0=[float(v) for _, v in spec.x0],  # type: ignore[arg-type]
                     Ts=spec.Ts)  # fmt: skip
     t = np.arange(n, dtype=np.float64) * spec.Ts

@@ -10,10 +10,10 @@ import pytest
 import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter
 
-from driveobs import Model
 from driveobs.estimation import EKFConfig, EstimationError, run_ekf, run_ekf_batch, wrap_angle
 from driveobs.kernels import Kernels, compile_model
 from driveobs.machines import get_machine
+from driveobs.modelfile import model_from_toml
 
 # the paper's IM tuning (section 5.2)
 IM_Q = np.diag([100.0, 100.0, 0.1, 0.1, 1e5, 1e4])
@@ -229,7 +229,7 @@ def test_divergence_names_the_step_and_the_time() -> None:
 
 def test_innovation_covariance_failure_is_reported() -> None:
     """d x1/dt = -sqrt(x2): at x2 = 0 the Jacobian is infinite, the covariance too, S not positive definite."""
-    model = Model.from_toml(
+    model = model_from_toml(
         """
         [model]
         name = "cusp"
@@ -335,7 +335,7 @@ d = 0.2
 def test_generated_filters_for_user_models(text: str) -> None:
     """Model names that collide with the generators' own (x, u, p, dt, N, math, OK) and a model without
     inputs: both implementations run and agree, and the filter tracks the simulated truth."""
-    k = compile_model(Model.from_toml(text))
+    k = compile_model(model_from_toml(text))
     Ts = 1e-3
     t = np.arange(3000) * Ts
     u = np.stack([np.sin(3 * t), 1 + 0 * t], axis=1)[:, : k.m]

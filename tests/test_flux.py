@@ -17,7 +17,7 @@ from driveobs.errors import AnalysisError, ModelError
 from driveobs.flux import InductionRoles, SynchronousFlux
 from driveobs.machines import MACHINES, get_machine
 from driveobs.model import Model, Parameter, Variable
-from driveobs.modelfile import model_from_toml
+from driveobs.modelfile import model_from_toml, model_to_toml
 from driveobs.observability.conditions import (
     NO_FLUX_REASON,
     induction_conditions,
@@ -44,7 +44,7 @@ def _random_points(expr: sp.Expr, m: Model, seed: int, count: int = 4) -> list[d
 
 def _user_spmsm() -> Model:
     """The library SPMSM as a user would write it: magnet flux ``psi_m``, inductance ``L_s``, read from TOML."""
-    text = get_machine("spmsm").to_toml().replace("psi_r", "psi_m").replace("L_0", "L_s")
+    text = model_to_toml(get_machine("spmsm")).replace("psi_r", "psi_m").replace("L_0", "L_s")
     return model_from_toml(text.replace('name = "spmsm"', 'name = "my_spmsm"'), source="my_spmsm.toml")
 
 
@@ -71,7 +71,7 @@ def _model_from_flux(name: str, psi_sd: sp.Expr, psi_sq: sp.Expr, rotor: list[tu
                     parameters=[Parameter(n, v, constraint="positive") for n, v in params],
                     flux={"kind": "synchronous", "stator": ["i_sa", "i_sb"], "angle": "theta", "speed": "omega",
                           "psi_sd": psi_sd, "psi_sq": psi_sq, "rotor": dict(rotor)})  # fmt: skip
-    return model_from_toml(m.to_toml(), source=f"{name}.toml") if via_toml else m
+    return model_from_toml(model_to_toml(m), source=f"{name}.toml") if via_toml else m
 
 
 def _engine_determinant_at(m: Model, seed: int) -> list[tuple[sp.Expr, dict[sp.Symbol, sp.Expr]]]:
@@ -208,7 +208,7 @@ def test_saturated_wound_rotor_flux_determinant_is_the_engines() -> None:
 
 
 def test_model_without_flux_is_refused_with_the_reason() -> None:
-    text = get_machine("ipmsm").to_toml()
+    text = model_to_toml(get_machine("ipmsm"))
     bare = model_from_toml(text[: text.index("[flux]")], source="bare.toml")
     assert bare.flux is None
     with pytest.raises(AnalysisError, match=r"needs the model's rotor-frame flux linkages \(a \[flux\] table") as e:
@@ -216,7 +216,7 @@ def test_model_without_flux_is_refused_with_the_reason() -> None:
     assert "determinant and the numeric measure are used instead" in str(e.value)
     assert NO_FLUX_REASON in str(e.value)
     # and the induction conditions likewise
-    im = get_machine("im").to_toml()
+    im = model_to_toml(get_machine("im"))
     with pytest.raises(AnalysisError, match=r"\[flux\] table of kind 'induction'"):
         induction_conditions(model_from_toml(im[: im.index("[flux]")], source="im.toml"))
 
@@ -225,7 +225,7 @@ def test_model_without_flux_is_refused_with_the_reason() -> None:
 @pytest.mark.parametrize("name", sorted(MACHINES))
 def test_every_library_model_round_trips_with_its_flux(name: str) -> None:
     m = get_machine(name)
-    again = model_from_toml(m.to_toml(), source=f"{name}.toml")
+    again = model_from_toml(model_to_toml(m), source=f"{name}.toml")
     assert again == m and again.flux == m.flux
 
 
@@ -242,14 +242,14 @@ def test_every_library_model_round_trips_with_its_flux(name: str) -> None:
     ],
 )
 def test_bad_flux_tables_are_refused_naming_the_file_and_key(edit: tuple[str, str], message: str) -> None:
-    text = get_machine("spmsm").to_toml()
+    text = model_to_toml(get_machine("spmsm"))
     assert edit[0] in text
     with pytest.raises(ModelError, match=message):
         model_from_toml(text.replace(*edit), source="x.toml")
 
 
 def test_rotor_frame_names_may_not_be_model_symbols() -> None:
-    text = get_machine("spmsm").to_toml().replace("L_0", "i_sd")
+    text = model_to_toml(get_machine("spmsm")).replace("L_0", "i_sd")
     with pytest.raises(ModelError, match="rotor-frame stator current"):
         model_from_toml(text, source="x.toml")
 
@@ -270,7 +270,7 @@ def test_induction_roles_give_tau_r_from_the_dynamics() -> None:
     for name in ("im", "im_scaled", "im_plant", "im_paper"):
         cond = induction_conditions(get_machine(name))
         assert cond.tau_r == get_machine(name).sym("tau_r")
-    text = get_machine("im").to_toml()
+    text = model_to_toml(get_machine("im"))
     bad = text.replace('psi_ra = "', 'psi_ra = "-omega_e**2*psi_ra + ', 1)
     assert bad != text
     with pytest.raises(AnalysisError, match=r"not of the form of eq\. ss_im"):
@@ -286,14 +286,14 @@ def test_induction_roles_give_tau_r_from_the_dynamics() -> None:
     ],
 )
 def test_bad_rotor_circuits_and_roles_are_refused(text_edit: tuple[str, str], message: str) -> None:
-    text = get_machine("wrsm").to_toml()
+    text = model_to_toml(get_machine("wrsm"))
     assert text_edit[0] in text
     with pytest.raises(ModelError, match=message):
         model_from_toml(text.replace(*text_edit), source="w.toml")
 
 
 def test_bad_induction_roles_are_refused() -> None:
-    text = get_machine("im").to_toml()
+    text = model_to_toml(get_machine("im"))
     i = text.index("torque = ")
     bad = text[:i] + 'torque = "p*q*psi_ra"\n' + text[text.index("\n", i) + 1 :]
     with pytest.raises(ModelError, match=r"torque.*'q'"):

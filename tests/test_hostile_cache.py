@@ -34,6 +34,7 @@ from driveobs.estimation import ekf
 from driveobs.kernels import GeneratedCodeError, compile_model, generate_source, load_generated_module, model_key
 from driveobs.machines import get_machine
 from driveobs.model import Parameter
+from driveobs.modelfile import model_from_toml
 
 PENDULUM = """
 [model]
@@ -118,7 +119,7 @@ def test_the_ekf_generator_is_guarded_too(tmp_path: Path, monkeypatch: pytest.Mo
 
 @pytest.mark.usefixtures("unchecked_models")
 def test_names_that_unicode_normalisation_would_merge_are_refused() -> None:
-    base = Model.from_toml(PENDULUM)
+    base = model_from_toml(PENDULUM)
     model = _forged(base, parameters=(*base.parameters, _param("\uff47")))  # fullwidth g, NFKC-equal to g
     with pytest.raises(DriveObsError, match="not an ASCII identifier"):
         generate_source(model, "0" * 64)
@@ -131,7 +132,7 @@ def test_the_syntax_tree_guard_refuses_what_a_bypassed_name_check_lets_through(
     marker = tmp_path / "marker"
     monkeypatch.setenv("DRIVEOBS_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(kernels_module, "check_identifier", lambda name, where, **kw: name)
-    base = Model.from_toml(PENDULUM)
+    base = model_from_toml(PENDULUM)
     for evil in (_breakout(marker), f"g = 0; open({str(marker)!r}, 'w').close(); g"):
         model = _forged(base, parameters=(*base.parameters, _param(evil)))
         with pytest.raises(GeneratedCodeError):
@@ -145,7 +146,7 @@ def test_the_syntax_tree_guard_refuses_what_a_bypassed_name_check_lets_through(
 @pytest.mark.usefixtures("unchecked_models")
 def test_undeclared_symbols_and_functions_never_become_code(tmp_path: Path) -> None:
     marker = tmp_path / "marker"
-    base = Model.from_toml(PENDULUM)
+    base = model_from_toml(PENDULUM)
     sneaky = sp.Symbol(f"__import__('os').system('touch {marker}')")
     for dyn in ((sneaky, base.dynamics[1]), (sp.Function("exec")(base.x[0]), base.dynamics[1])):
         with pytest.raises(GeneratedCodeError):
@@ -159,7 +160,7 @@ def test_the_model_name_never_enters_the_source(tmp_path: Path, monkeypatch: pyt
     marker = tmp_path / "marker"
     monkeypatch.setenv("DRIVEOBS_CACHE", str(tmp_path / "cache"))
     evil = _breakout(marker)
-    model = _forged(Model.from_toml(PENDULUM), name=evil)
+    model = _forged(model_from_toml(PENDULUM), name=evil)
     k = compile_model(model)
     text = k.path.read_text(encoding="utf-8")
     assert "open(" not in text and str(marker) not in text

@@ -27,6 +27,7 @@ from driveobs.estimate import EstimateConfig, EstimateError, builtin_machines, c
 from driveobs.io import read_recording_report
 from driveobs.machines import get_machine
 from driveobs.model import Model
+from driveobs.modelfile import model_from_toml
 from driveobs.outdir import check_output_folder
 from driveobs.params import ParameterError, apply_parameters, read_parameter_options
 from driveobs.scenario import ScenarioError, load_scenario
@@ -535,7 +536,7 @@ def test_export_nominals_follow_the_users_parameters(capsys: pytest.CaptureFixtu
     code, out, err = _cli(capsys, "export", "spmsm", "--param", "psi_r=0.2", "--nominal", "i_sa=7", "--nominal",
                           "i_sb=7")  # fmt: skip
     assert code == 0, err
-    m = Model.from_toml(out)
+    m = model_from_toml(out)
     nominal = {v.name: v.nominal for v in m.states}
     assert nominal["i_sa"] == 7.0 and nominal["i_sb"] == 7.0
     assert "# nominal (scaling) values from --nominal: i_sa = 7, i_sb = 7" in out

@@ -29,6 +29,7 @@ from driveobs.limits import (
     MAX_MODEL_NODES,
     MAX_STATES,
 )
+from driveobs.modelfile import load_model, model_from_toml, model_to_toml
 
 MARKER = "DRIVEOBS_MARKER"
 
@@ -179,7 +180,7 @@ def test_every_injection_through_every_name_field_is_refused(field: str, workdir
         path = workdir / "hostile.toml"
         path.write_text(NAME_FIELDS[field](text), encoding="utf-8")
         with pytest.raises(DriveObsError) as info:
-            Model.load(path)
+            load_model(path)
             pytest.fail(f"{field} {text!r} was accepted")
         _assert_clean_refusal(info.value, path)
     _no_marker(workdir)
@@ -191,7 +192,7 @@ def test_control_characters_in_free_text_are_refused(field: str, workdir: Path) 
         path = workdir / "hostile.toml"
         path.write_text(TEXT_FIELDS[field](text), encoding="utf-8")
         with pytest.raises(ModelError, match="control character") as info:
-            Model.load(path)
+            load_model(path)
         _assert_clean_refusal(info.value, path)
     _no_marker(workdir)
 
@@ -212,11 +213,11 @@ def test_printable_injections_in_free_text_stay_text(text: str, workdir: Path) -
         ),
         encoding="utf-8",
     )
-    m = Model.load(path)
+    m = load_model(path)
     assert m.description == text and m.states[0].unit == text and m.parameters[0].description == text
     assert m.outputs[0].unit == text
     _check_kernels_and_analysis(m)
-    assert Model.from_toml(m.to_toml()) == m
+    assert model_from_toml(model_to_toml(m)) == m
     _no_marker(workdir)
 
 
@@ -224,7 +225,7 @@ def test_names_of_generated_code_are_valid_model_names(workdir: Path) -> None:
     """``x``, ``u``, ``p``, ``np``, ``math``, ``out`` and a builtin are plain symbols of the user's model."""
     path = workdir / "shadow.toml"
     path.write_text(model_text(name="print", state="out", input_="u", output="p", param="np", derived="math"))
-    m = Model.load(path)
+    m = load_model(path)
     assert m.state_names == ("out", "w") and m.parameter_names == ("np",)
     _check_kernels_and_analysis(m)
     _no_marker(workdir)
@@ -234,7 +235,7 @@ def test_fullwidth_twin_of_a_parameter_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "twin.toml"
     path.write_text(model_text(extra="").replace("[derived]", '"ｋ" = 1.0\n[derived]'))
     with pytest.raises(ModelError, match=r"twin.toml.*\[parameters\].*not an ASCII identifier"):
-        Model.load(path)
+        load_model(path)
 
 
 def test_names_are_checked_on_models_built_in_code() -> None:
@@ -259,7 +260,7 @@ def test_names_are_checked_on_models_built_in_code() -> None:
 # ---------------------------------------------------------------------------------------------- resources
 def _load_in_child(path: str, conn: multiprocessing.connection.Connection) -> None:
     try:
-        Model.load(path)
+        load_model(path)
         conn.send(("ok", ""))
     except DriveObsError as exc:
         conn.send(("error", str(exc)))
@@ -394,7 +395,7 @@ def test_undefined_complex_and_unsupported_values_are_refused(expr: str, message
     path = tmp_path / "m.toml"
     path.write_text(_one_state(expr))
     with pytest.raises(ModelError, match=message) as info:
-        Model.load(path)
+        load_model(path)
     assert f"{path}:5: [dynamics] x" in str(info.value)
 
 
@@ -408,7 +409,7 @@ def test_every_whitelisted_function_is_evaluated_by_every_analysis(workdir: Path
         assert _ARITY.get(name, 1) == len(args.split(","))
         path = workdir / f"{name}.toml"
         path.write_text(model_text(name=f"fn_{name}").replace('"-k*x + d*w"', _q(f"-k*x + d*w*{name}({args})")))
-        m = Model.load(path)
+        m = load_model(path)
         assert m.f[0].has(getattr(sp, {"abs": "Abs"}.get(name, name))) or name == "sqrt", m.f[0]
         _check_kernels_and_analysis(m)
 
@@ -471,7 +472,7 @@ def test_wrong_types_and_values_in_a_file_are_refused_naming_the_key(
 ) -> None:
     path = _file(tmp_path, text)
     with pytest.raises(ModelError, match=message) as info:
-        Model.load(path)
+        load_model(path)
     assert str(info.value).startswith(str(path))
 
 
@@ -483,19 +484,19 @@ def test_friction_may_be_zero_with_a_nonnegative_constraint(tmp_path: Path) -> N
             "k = 2.0", "k = 2.0\nf_v = { value = 0.0, unit = 'N m s', constraint = 'nonnegative' }\nc = 0"
         ).replace('"-k*x"', '"-k*x - f_v*x + c"'),
     )
-    m = Model.load(path)
+    m = load_model(path)
     assert m.parameter("f_v").value == 0.0 and m.parameter("f_v").symbol.is_nonnegative
     assert m.parameter("c").constraint == "real" and m.parameter("k").constraint == "real"
-    assert Model.from_toml(m.to_toml()) == m
+    assert model_from_toml(model_to_toml(m)) == m
     with pytest.raises(ModelError, match="not nonnegative"):
         m.with_parameters(f_v=-1e-3)
 
 
 def test_a_bom_is_accepted_and_a_missing_file_is_named(tmp_path: Path) -> None:
     path = _file(tmp_path, b"\xef\xbb\xbf" + _BASE.encode())
-    assert Model.load(path).state_names == ("x",)
+    assert load_model(path).state_names == ("x",)
     with pytest.raises(ModelError, match=r"missing.toml: cannot read"):
-        Model.load(tmp_path / "missing.toml")
+        load_model(tmp_path / "missing.toml")
 
 
 def test_a_derived_quantity_undefined_at_the_parameter_values_is_refused() -> None:

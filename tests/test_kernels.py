@@ -17,6 +17,7 @@ import sympy as sp
 from driveobs import Model
 from driveobs.kernels import Kernels, compile_model, generate_source, model_key
 from driveobs.machines import get_machine
+from driveobs.modelfile import model_from_toml
 
 LIBRARY = ["pm_dc", "series_dc", "im", "im_speed", "im_plant", "wrsm", "hesm_mech", "ipmsm_mech", "spmsm", "syrm"]
 
@@ -57,9 +58,9 @@ d = 0.1
 
 def _model(name: str) -> Model:
     if name == "toml":
-        return Model.from_toml(TOML_MODEL)
+        return model_from_toml(TOML_MODEL)
     if name == "no_input":
-        return Model.from_toml(NO_INPUT_MODEL)
+        return model_from_toml(NO_INPUT_MODEL)
     return get_machine(name)
 
 

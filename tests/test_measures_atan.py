@@ -16,6 +16,7 @@ import pytest
 import sympy as sp
 
 from driveobs import Model, Parameter
+from driveobs.modelfile import model_from_toml
 from driveobs.observability.lie import input_derivative_name
 from driveobs.observability.matrix import observability_matrix
 from driveobs.observability.measures import measures_at, observability_matrices
@@ -45,7 +46,7 @@ q0 = { value = 1.5, constraint = "positive" }
 def _rotating() -> Model:
     """A rotating vector seen through its angle: atan2 of states (output, dynamics), of a constant and a state,
     of an input and a state (both ways round), of inputs only and atan of an input (functions of time)."""
-    return Model.from_toml(ROTATING_TOML)
+    return model_from_toml(ROTATING_TOML)
 
 
 def _atan_dynamics() -> Model:

@@ -9,9 +9,10 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from driveobs import Model, ModelError
+from driveobs import ModelError
 from driveobs.expressions import format_expression, parse_expression
 from driveobs.machines import MACHINES, get_machine
+from driveobs.modelfile import load_model, model_from_toml, model_to_toml
 
 DESIGN_EXAMPLE = """
 [model]
@@ -34,7 +35,7 @@ f_v = 1e-4
 
 
 def test_design_example_parses_to_the_series_dc_equations() -> None:
-    m = Model.from_toml(DESIGN_EXAMPLE, source="design.toml")
+    m = model_from_toml(DESIGN_EXAMPLE, source="design.toml")
     i_a, Omega, T_l, v, R, L, K, J, f_v = m.syms("i_a Omega T_l v R L K J f_v")
     assert sp.simplify(m.f[0] - (v - R * i_a - K * i_a * Omega) / L) == 0
     assert sp.simplify(m.f[1] - (K * i_a**2 - T_l - f_v * Omega) / J) == 0
@@ -45,13 +46,13 @@ def test_design_example_parses_to_the_series_dc_equations() -> None:
 def test_library_round_trip(name: str, tmp_path: Path) -> None:
     m = get_machine(name)
     path = tmp_path / f"{name}.toml"
-    path.write_text(m.to_toml())
-    back = Model.load(path)
+    path.write_text(model_to_toml(m))
+    back = load_model(path)
     assert back.state_names == m.state_names and back.output_names == m.output_names
     assert back.parameters == m.parameters and back.states == m.states
     for a, b in zip(list(back.f) + list(back.h), list(m.f) + list(m.h)):
         assert sp.simplify(a - b) == 0
-    assert back.to_toml() == m.to_toml()
+    assert model_to_toml(back) == model_to_toml(m)
 
 
 def _write(tmp_path: Path, dyn: str = '"-k*x"', params: str = "k = 2.0", extra: str = "") -> Path:
@@ -81,27 +82,27 @@ def _write(tmp_path: Path, dyn: str = '"-k*x"', params: str = "k = 2.0", extra: 
 def test_refused_expressions_name_file_line_and_text(tmp_path: Path, expr: str, message: str) -> None:
     p = _write(tmp_path, dyn=f'"{expr}"')
     with pytest.raises(ModelError, match=message) as info:
-        Model.load(p)
+        load_model(p)
     assert f"{p}:5: [dynamics] x" in str(info.value)
 
 
 def test_non_numeric_parameter_in_file(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match=r"m.toml:9: \[parameters\] k: value must be a number"):
-        Model.load(_write(tmp_path, params='k = "two"'))
+        load_model(_write(tmp_path, params='k = "two"'))
 
 
 def test_state_without_dynamics_in_file(tmp_path: Path) -> None:
     p = tmp_path / "m.toml"
     p.write_text('[model]\nname = "m"\nstates = ["x", "z"]\n[dynamics]\nx = "-x"\n[outputs]\ny = "x"\n')
     with pytest.raises(ModelError, match="state 'z' has no dynamics"):
-        Model.load(p)
+        load_model(p)
 
 
 def test_unknown_table_and_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match=r"unknown table \[solver\]"):
-        Model.load(_write(tmp_path, extra="[solver]\na = 1\n"))
+        load_model(_write(tmp_path, extra="[solver]\na = 1\n"))
     with pytest.raises(ModelError, match="cannot read the model file"):
-        Model.load(tmp_path / "missing.toml")
+        load_model(tmp_path / "missing.toml")
 
 
 def test_floats_become_exact_rationals() -> None:

@@ -9,6 +9,7 @@ import sympy as sp
 
 from driveobs import AnalysisError, Model, Parameter
 from driveobs.machines import get_machine
+from driveobs.modelfile import model_from_toml
 from driveobs.observability.lie import input_derivative, lie_derivatives
 from driveobs.observability.matrix import kalman_criterion, observability_matrix, parse_rows
 from driveobs.observability.rank import generic_rank, rank_at
@@ -20,7 +21,7 @@ def _lti(A: np.ndarray, C: np.ndarray, name: str = "lti") -> Model:
     xs = [f"x{i}" for i in range(n)]
     dyn = {xs[i]: " + ".join(f"({A[i, j]})*{xs[j]}" for j in range(n)) + " + u" * (i == 0) for i in range(n)}
     outs = {f"y{k}": " + ".join(f"({C[k, j]})*{xs[j]}" for j in range(n)) for k in range(C.shape[0])}
-    return Model.from_toml(
+    return model_from_toml(
         '[model]\nname = "' + name + '"\nstates = [' + ", ".join(f'"{x}"' for x in xs) + ']\ninputs = ["u"]\n'
         "[dynamics]\n"
         + "\n".join(f'{k} = "{v}"' for k, v in dyn.items())

@@ -32,6 +32,7 @@ from typing import Any
 import sympy as sp
 
 from .errors import AnalysisError, DriveObsError
+from .latex import latex
 from .model import Model
 from .observability.canonical import canonical_model
 from .observability.matrix import Row, full_rows, parse_rows
@@ -229,8 +230,6 @@ class Analysis:
         return "\n".join(lines)
 
     def to_latex(self) -> str:
-        from .paper.analysis import latex
-
         parts = [f"% driveobs analyze {self.model.name}"]
         if self.lie is not None:
             for r, e in zip(self.rows, self.lie):

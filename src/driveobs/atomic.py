@@ -16,16 +16,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import DriveObsError
+from .errors import OutputError
 
 __all__ = ["TEMP_SUFFIX", "OutputError", "atomic_path", "write_bytes", "write_text"]
 
 #: suffix of the temporary files (they also start with ``.``, so they are hidden)
 TEMP_SUFFIX = ".tmp"
-
-
-class OutputError(DriveObsError):
-    """An output cannot be written (not a folder, not writable, an input in the way, disk full)."""
 
 
 def _fsync(path: Path) -> None:

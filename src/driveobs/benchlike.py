@@ -36,7 +36,7 @@ import numpy as np
 import sympy as sp
 from numpy.typing import NDArray
 
-from .errors import DriveObsError
+from .errors import BenchError
 from .frames import inverse_clarke, inverse_park
 from .machines import get_machine
 from .machines.synchronous import WRSM_APPENDIX
@@ -66,10 +66,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-
-class BenchError(DriveObsError):
-    """A bench-like recording was asked for with inconsistent settings."""
 
 
 # ---------------------------------------------------------------------------------------------- sensors

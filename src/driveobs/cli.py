@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import os
 import signal
 import sys
@@ -23,6 +22,7 @@ from typing import Any, NoReturn
 from .atomic import OutputError, write_text
 from .errors import AnalysisError, DriveObsError
 from .model import Model
+from .modelfile import load_model, model_to_toml
 from .params import (
     LIBRARY_SOURCE,
     MODEL_FILE_SOURCE,
@@ -32,6 +32,7 @@ from .params import (
     parameter_record,
     read_parameter_options,
 )
+from .points import parse_at as _parse_at
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,32 +44,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"driveobs: error: {self.prog}: {text} (see '{self.prog} --help')\n")
 
 
-def _parse_at(items: Sequence[str]) -> dict[str, float]:
-    point: dict[str, float] = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise DriveObsError(f"--at {item!r}: expected name=value")
-        try:
-            v = float(value)
-        except ValueError:
-            raise DriveObsError(f"--at {item!r}: {value!r} is not a number") from None
-        if not math.isfinite(v):
-            raise DriveObsError(f"--at {item!r}: the value must be finite")
-        if name in point:
-            raise DriveObsError(f"--at: {name!r} is given twice")
-        point[name] = v
-    return point
-
-
 def _base_model(args: argparse.Namespace) -> Model:
     from .machines import get_machine
 
     if args.model_file and args.model:
         raise DriveObsError("give either a library MODEL or --model-file, not both")
     if args.model_file:
-        return Model.load(args.model_file)
+        return load_model(args.model_file)
     if not args.model:
         raise DriveObsError("name a library model (see 'driveobs machines') or give --model-file FILE.toml")
     return get_machine(args.model)
@@ -182,7 +164,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         nominals = derived_nominals(model) if given else {}
         nominals.update({k: (v, "--nominal") for k, v in chosen.items()})
         model, notes = with_nominals(model, nominals)
-    text = model.to_toml()
+    text = model_to_toml(model)
     if notes:
         text = "".join(f"# {n}\n" for n in notes) + text
     if args.out:

@@ -104,20 +104,26 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .atomic import atomic_path
-from .errors import DriveObsError
-from .estimation import EKFConfig, Estimate, run_ekf, wrap_angle
+from .errors import DriveObsError, EstimateError
+from .estimation import EKFConfig, Estimate, run_ekf
+from .figures import Line, time_figure
+from .frames import wrap_angle
 from .io import ReadReport, RecordingMapping, read_recording_report
 from .jsonfile import json_safe, write_json
+from .metrics import finite_max_abs, finite_rms
 from .model import Model
+from .modelfile import load_model
 from .names import check_identifier, check_label, check_text
 from .outdir import check_output_folder
-from .recording import Recording
+from .recording import Recording, span_slice, stack, write_parquet
+
+if TYPE_CHECKING:
+    from .monitor import MonitorConfig
 
 __all__ = [
     "AnalysisSpec",
@@ -131,10 +137,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-
-class EstimateError(DriveObsError):
-    """``driveobs estimate`` was given inconsistent inputs (configuration, recording, model)."""
 
 
 # ---------------------------------------------------------------------------------------------- config
@@ -728,13 +730,6 @@ def _regular(rec: Recording, Ts: float) -> Recording:
     return Recording.adopt(t, dict(rec.channels), dict(rec.units), dict(rec.metadata))
 
 
-def _stack(rec: Recording, names: Sequence[str]) -> FloatArray:
-    out = np.empty((len(rec), len(names)), dtype=np.float64)
-    for j, n in enumerate(names):
-        out[:, j] = rec[n]
-    return out
-
-
 # ---------------------------------------------------------------------------------------------- metrics
 def _clip_window(span: tuple[float, float] | None, t: FloatArray, what: str, notes: list[str]) -> tuple[float, float]:
     lo, hi = float(t[0]), float(t[-1])
@@ -749,30 +744,13 @@ def _clip_window(span: tuple[float, float] | None, t: FloatArray, what: str, not
     return max(a, lo), min(b, hi)
 
 
-def _rms(v: FloatArray, mask: NDArray[np.bool_] | None = None) -> float | None:
-    """RMS of the finite values of ``v`` (where ``mask``); ``None`` if there is none."""
-    x = np.ascontiguousarray(v if mask is None else v[mask])
-    if not x.size:
-        return None
-    total = float(np.dot(x, x))
-    if math.isfinite(total):
-        return math.sqrt(total / x.size)
-    x = x[np.isfinite(x)]
-    return math.sqrt(float(np.dot(x, x)) / x.size) if x.size else None
-
-
-def _max_abs(v: FloatArray) -> float | None:
-    v = v[np.isfinite(v)]
-    return float(np.max(np.abs(v))) if v.size else None
-
-
 def _observable_mask(t: FloatArray, spans: Sequence[tuple[float, float]], settle: float, window: tuple[float, float]
                      ) -> NDArray[np.bool_]:  # fmt: skip
     """Samples in ``window``, out of every span, at least ``settle`` after the start and after every span."""
     mask = np.zeros(t.shape, dtype=bool)
-    mask[_span_slice(t, max(window[0], float(t[0]) + settle), window[1])] = True
+    mask[span_slice(t, max(window[0], float(t[0]) + settle), window[1])] = True
     for a, b in spans:
-        mask[_span_slice(t, a, b + settle)] = False
+        mask[span_slice(t, a, b + settle)] = False
     return mask
 
 
@@ -797,132 +775,9 @@ def _cores(t: FloatArray, q: FloatArray, spec: AnalysisSpec, window: tuple[float
             if t[b] - t[a] >= spec.core_min_duration]  # fmt: skip
 
 
-def _span_slice(t: FloatArray, a: float, b: float) -> slice:
-    """The samples with ``a <= t <= b`` (``t`` increasing) as a slice."""
-    return slice(int(np.searchsorted(t, a, side="left")), int(np.searchsorted(t, b, side="right")))
-
-
 def _value_at(t: FloatArray, v: FloatArray, at: float) -> float:
     k = int(np.clip(np.searchsorted(t, at), 0, t.size - 1))
     return float(v[k])
-
-
-# ---------------------------------------------------------------------------------------------- writing
-def _write_parquet(path: Path, t: FloatArray, columns: Mapping[str, FloatArray], units: Mapping[str, str],
-                   metadata: Mapping[str, Any], blocks: Sequence[tuple[Sequence[str], FloatArray]] = (),
-                   chunk: int = 1 << 20) -> Path:  # fmt: skip
-    """A table ``t`` + columns (+ the columns of each 2-D block, e.g. the ``(N, n)`` estimates) as Parquet, in
-    row groups of ``chunk`` rows (bounded memory), atomically; units and metadata in the schema metadata
-    (readable by :meth:`Recording.load_parquet` when finite)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    names = ["t", *columns, *(n for block_names, _ in blocks for n in block_names)]
-    schema = pa.schema([(n, pa.float64()) for n in names]).with_metadata({
-        b"driveobs.format": b"driveobs.recording/1",
-        b"driveobs.units": json.dumps({"t": "s", **{k: units.get(k, "") for k in names[1:]}}).encode(),
-        b"driveobs.metadata": json.dumps(json_safe(metadata), allow_nan=False).encode(),
-    })  # fmt: skip
-    with atomic_path(path) as tmp:
-        writer = pq.ParquetWriter(str(tmp), schema, compression="lz4", use_dictionary=False)
-        try:
-            for r0 in range(0, t.shape[0], chunk):
-                r1 = min(r0 + chunk, t.shape[0])
-                arrays = [pa.array(np.ascontiguousarray(a[r0:r1])) for a in (t, *columns.values())]
-                for _, block in blocks:  # one transposing copy per block and row group
-                    rows = np.ascontiguousarray(block[r0:r1].T)
-                    arrays.extend(pa.array(rows[j]) for j in range(rows.shape[0]))
-                writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
-        finally:
-            writer.close()
-    return path
-
-
-# ---------------------------------------------------------------------------------------------- figures
-_MAX_POINTS = 1800
-
-
-def _decimate(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The min/max envelope in ``_MAX_POINTS / 2`` blocks, drawn at each block's start and middle: the same
-    picture at the figure's resolution, oscillation bands included. Lines with NaN (breaks) are strided."""
-    n = y.size
-    if n <= _MAX_POINTS or not np.isfinite(y).all():
-        step = max(1, n // (4 * _MAX_POINTS))
-        return t[::step], y[::step]
-    bins = _MAX_POINTS // 2
-    width = n // bins
-    used = bins * width
-    blocks = np.ascontiguousarray(y[:used]).reshape(bins, width)
-    lo, hi = blocks.min(axis=1), blocks.max(axis=1)
-    tt = t[:used:width]
-    tm = t[width // 2 : used : width]
-    x = np.concatenate([np.column_stack([tt, tm]).ravel(), t[used:]])
-    v = np.concatenate([np.column_stack([lo, hi]).ravel(), y[used:]])
-    return x, v
-
-
-def _wrapped_line(t: FloatArray, y: FloatArray, wrap: bool = True) -> tuple[FloatArray, FloatArray]:
-    """An angle (in [0, 2 pi) with ``wrap``) with breaks (NaN) where it jumps by more than pi."""
-    w = np.mod(y, 2 * math.pi) if wrap else y
-    step = max(1, w.size // (8 * _MAX_POINTS))
-    t, w = t[::step], w[::step]
-    jumps = np.flatnonzero(np.abs(np.diff(w)) > math.pi)
-    return np.insert(t, jumps + 1, np.nan), np.insert(w, jumps + 1, np.nan)
-
-
-@dataclass(frozen=True)
-class _Line:
-    t: FloatArray
-    y: FloatArray
-    label: str
-    colour: str
-    style: str = "-"
-    width: float = 1.1
-    wrapped: bool = False
-    breaks: bool = False
-    zorder: float = 2.0
-
-
-def _figure(path: Path, title: str, panels: Sequence[tuple[str, Sequence[_Line]]], span: tuple[float, float],
-            shade: Sequence[tuple[float, float]] = (), shade_label: str = "") -> Path:  # fmt: skip
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.collections import PolyCollection
-    from matplotlib.figure import Figure
-
-    n = len(panels)
-    height = 1.2 + 2.6 * n
-    fig = Figure(figsize=(12.5, height), dpi=100)
-    FigureCanvasAgg(fig)
-    # fixed margins (the constrained layout costs a second per figure): legends outside, on the right
-    fig.subplots_adjust(left=0.075, right=0.745, top=1 - 0.55 / height, bottom=0.5 / height, hspace=0.42)
-    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
-    for ax, (ylabel, lines) in zip(axes, panels, strict=True):
-        for ln in lines:
-            sel = _span_slice(ln.t, span[0], span[1])
-            if ln.wrapped or ln.breaks:
-                x, y = _wrapped_line(ln.t[sel], ln.y[sel], wrap=ln.wrapped)
-            else:
-                x, y = _decimate(ln.t[sel], ln.y[sel])
-            ax.plot(x, y, color=ln.colour, linestyle=ln.style, linewidth=ln.width, label=ln.label, zorder=ln.zorder)
-        boxes = [[(a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)] for a, b in shade if b >= span[0] and a <= span[1]]
-        if boxes:  # one artist for every span (an axvspan each costs a draw call)
-            ax.add_collection(PolyCollection(boxes, transform=ax.get_xaxis_transform(), facecolor="gold",
-                                             alpha=0.25, linewidth=0, zorder=0, label=shade_label or None))  # fmt: skip
-        ax.axhline(0.0, color="0.6", linewidth=0.5)
-        ax.set_xlim(*span)
-        ax.set_ylabel(ylabel)
-        ax.set_xlabel(r"time $t$ (s)")
-        ax.grid(True, linewidth=0.4, alpha=0.6)
-        ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, framealpha=0.9, borderaxespad=0.0)
-    fig.suptitle(title, fontsize=11)
-    with atomic_path(path) as tmp:
-        fig.savefig(str(tmp), format="png", pil_kwargs={"compress_level": 1})
-    return path
-
-
-def _draw(path: Path, *, title: str, panels: Sequence[tuple[str, Sequence[_Line]]], span: tuple[float, float],
-          shade: Sequence[tuple[float, float]], shade_label: str) -> Path:  # fmt: skip
-    return _figure(path, title, panels, span, shade, shade_label)
 
 
 # ---------------------------------------------------------------------------------------------- analysis
@@ -952,7 +807,7 @@ def _machine_kind(model: Model) -> str:
         return "generic"
 
 
-def _monitor_config(config: EstimateConfig, Ts: float) -> Any:
+def _monitor_config(config: EstimateConfig, Ts: float) -> MonitorConfig:
     from .monitor import MonitorConfig
 
     try:
@@ -966,21 +821,22 @@ def _spans_in(spans: Sequence[Sequence[float]], window: tuple[float, float]) -> 
 
 
 def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float], zoom: tuple[float, float] | None,
-                 Ts: float, mcfg: Any) -> None:  # fmt: skip
+                 Ts: float, mcfg: MonitorConfig) -> None:  # fmt: skip
+    """The synchronous machine's analysis: indicators and flags (the monitor, from the measured states when
+    the recording has them and along each filter's estimates), error metrics against the measured position
+    and speed (whole window, observable part, unobservable cores, by relative speed, zoom), figures."""
     from .monitor import monitor_recording
 
     rec, t = run.rec, run.rec.t
-    est = run.estimates
     base_model = run.filters[0].model
     measured = all(s in rec for s in base_model.state_names)
-    units = {"theta": "rad", "omega": "rad/s"}
     if measured:
         res = monitor_recording(rec, base_model, mcfg)
         run.indicators["measured"] = res.indicators
         run.indicator_units.update(res.units)
         run.flags["measured"] = res.summary
     for f in run.filters:
-        res = monitor_recording(rec, f.model, mcfg, estimate=est[f.spec.label])
+        res = monitor_recording(rec, f.model, mcfg, estimate=run.estimates[f.spec.label])
         run.indicators[f.spec.label] = res.indicators
         run.indicator_units.update(res.units)
         run.flags[f.spec.label] = res.summary
@@ -991,78 +847,99 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
     metrics: dict[str, Any] = {"indicator_source": source, "unobservable_spans": [list(s) for s in spans],
                                "unobservable_cores": [list(c) for c in cores]}  # fmt: skip
     per_filter: dict[str, Any] = {}
-    have_ref = "theta" in rec and "omega" in rec
-    for f in run.filters:
-        e = est[f.spec.label]
-        if not have_ref:
-            continue
-        e_th = wrap_angle(e.state("theta") - rec["theta"])
-        e_w = e.state("omega") - rec["omega"]
-        inw = (t >= window[0]) & (t <= window[1])
-        obs = _observable_mask(t, spans, config.analysis.settle, window)
-        out: dict[str, Any] = {
-            "window": {"t": list(window), "theta_error_rms": _rms(e_th[inw]), "theta_error_max": _max_abs(e_th[inw]),
-                       "omega_error_rms": _rms(e_w[inw]), "omega_error_max": _max_abs(e_w[inw])},
-            "observable": {"theta_error_rms": _rms(e_th[obs]), "omega_error_rms": _rms(e_w[obs]),
-                           "samples": int(obs.sum())},
-        }  # fmt: skip
-        span_rows = []
-        for a, b in cores:
-            sm = _span_slice(t, a, b)
-            th0, th1 = _value_at(t, e_th, a), _value_at(t, e_th, b)
-            span_rows.append({
-                "t": [a, b], "duration": b - a,
-                "theta_error_start": th0, "theta_error_end": th1,
-                "theta_error_change": float(wrap_angle(np.array(th1 - th0))),
-                "theta_error_mean_abs": float(np.mean(np.abs(e_th[sm]))),
-                "theta_error_min_abs": float(np.min(np.abs(e_th[sm]))),
-                "omega_error_rms": _rms(e_w[sm]),
-                "omega_minus_omega_O_rms": _rms(q[sm]),
-            })  # fmt: skip
-        out["unobservable_cores"] = span_rows
-        # does the position error follow omega - omega_O? RMS of the error binned by |omega - omega_O|
-        edges = [0.0, 2.0, 10.0, 30.0, math.inf]
-        aq = np.abs(q)
-        settled = inw & (t >= t[0] + config.analysis.settle)
-        bins = []
-        for lo, hi in itertools.pairwise(edges):
-            sel = settled & (aq >= lo) & (aq < hi)
-            bins.append({"abs_omega_minus_omega_O": [lo, hi if math.isfinite(hi) else None],
-                         "samples": int(sel.sum()), "theta_error_rms": _rms(e_th[sel]),
-                         "omega_error_rms": _rms(e_w[sel])})  # fmt: skip
-        out["theta_error_by_relative_speed"] = bins
-        if zoom is not None:
-            zm = (t >= zoom[0]) & (t <= zoom[1])
-            out["zoom"] = {"t": list(zoom), "theta_error_rms": _rms(e_th[zm]), "theta_error_max": _max_abs(e_th[zm]),
-                           "omega_error_rms": _rms(e_w[zm]),
-                           "omega_minus_omega_O_rms": _rms(q[zm])}  # fmt: skip
-        per_filter[f.spec.label] = out
+    if "theta" in rec and "omega" in rec:
+        for f in run.filters:
+            per_filter[f.spec.label] = _sm_errors(rec, run.estimates[f.spec.label], q, spans, cores, config.analysis,
+                                                  window, zoom)  # fmt: skip
     metrics["filters"] = per_filter
     run.summary["metrics"] = metrics
+    run.figures.extend(_sm_figures(run, window, zoom, spans, measured))
+    run.summary["units"] = {"theta": "rad", "omega": "rad/s"}
 
-    # figures (the paper's figures omega_est_exp_wrsm, theta_exp_wrsm, theta_er_exp_wrsm, omega_o_exp_wrsm and
-    # the zoom omega_er_exp_6_wrsm, theta_er_exp_6_wrsm, omega_o_6_wrsm; plus the dq currents i_dqf_exp_wrsm)
+
+def _sm_errors(rec: Recording, e: Estimate, q: FloatArray, spans: Sequence[tuple[float, float]],
+               cores: Sequence[tuple[float, float]], analysis: AnalysisSpec, window: tuple[float, float],
+               zoom: tuple[float, float] | None) -> dict[str, Any]:  # fmt: skip
+    """The position and speed errors of one filter against the measured ones: in the window, where observable,
+    in each unobservable core, binned by ``|omega - omega_O|`` (``q``), and on the zoom."""
+    t = rec.t
+    e_th = wrap_angle(e.state("theta") - rec["theta"])
+    e_w = e.state("omega") - rec["omega"]
+    inw = (t >= window[0]) & (t <= window[1])
+    obs = _observable_mask(t, spans, analysis.settle, window)
+    out: dict[str, Any] = {
+        "window": {"t": list(window), "theta_error_rms": finite_rms(e_th[inw]),
+                   "theta_error_max": finite_max_abs(e_th[inw]),
+                   "omega_error_rms": finite_rms(e_w[inw]), "omega_error_max": finite_max_abs(e_w[inw])},
+        "observable": {"theta_error_rms": finite_rms(e_th[obs]), "omega_error_rms": finite_rms(e_w[obs]),
+                       "samples": int(obs.sum())},
+    }  # fmt: skip
+    span_rows = []
+    for a, b in cores:
+        sm = span_slice(t, a, b)
+        th0, th1 = _value_at(t, e_th, a), _value_at(t, e_th, b)
+        span_rows.append({
+            "t": [a, b], "duration": b - a,
+            "theta_error_start": th0, "theta_error_end": th1,
+            "theta_error_change": float(wrap_angle(np.array(th1 - th0))),
+            "theta_error_mean_abs": float(np.mean(np.abs(e_th[sm]))),
+            "theta_error_min_abs": float(np.min(np.abs(e_th[sm]))),
+            "omega_error_rms": finite_rms(e_w[sm]),
+            "omega_minus_omega_O_rms": finite_rms(q[sm]),
+        })  # fmt: skip
+    out["unobservable_cores"] = span_rows
+    # does the position error follow omega - omega_O? RMS of the error binned by |omega - omega_O|
+    edges = [0.0, 2.0, 10.0, 30.0, math.inf]
+    aq = np.abs(q)
+    settled = inw & (t >= t[0] + analysis.settle)
+    bins = []
+    for lo, hi in itertools.pairwise(edges):
+        sel = settled & (aq >= lo) & (aq < hi)
+        bins.append({"abs_omega_minus_omega_O": [lo, hi if math.isfinite(hi) else None],
+                     "samples": int(sel.sum()), "theta_error_rms": finite_rms(e_th[sel]),
+                     "omega_error_rms": finite_rms(e_w[sel])})  # fmt: skip
+    out["theta_error_by_relative_speed"] = bins
+    if zoom is not None:
+        zm = (t >= zoom[0]) & (t <= zoom[1])
+        out["zoom"] = {"t": list(zoom), "theta_error_rms": finite_rms(e_th[zm]),
+                       "theta_error_max": finite_max_abs(e_th[zm]),
+                       "omega_error_rms": finite_rms(e_w[zm]),
+                       "omega_minus_omega_O_rms": finite_rms(q[zm])}  # fmt: skip
+    return out
+
+
+def _sm_figures(
+    run: _Run,
+    window: tuple[float, float],
+    zoom: tuple[float, float] | None,
+    spans: Sequence[tuple[float, float]],
+    measured: bool,
+) -> list[tuple[str, Callable[[Path], Path]]]:
+    """The figures of the synchronous analysis (the paper's figures omega_est_exp_wrsm, theta_exp_wrsm,
+    theta_er_exp_wrsm, omega_o_exp_wrsm and the zoom omega_er_exp_6_wrsm, theta_er_exp_6_wrsm, omega_o_6_wrsm;
+    plus the dq currents i_dqf_exp_wrsm), to be drawn once everything has run."""
+    rec, t, est = run.rec, run.rec.t, run.estimates
     colours = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
 
-    def lines_speed() -> list[_Line]:
-        out = [_Line(t, rec["omega"], r"$\omega$ measured", "black", width=1.4)] if "omega" in rec else []
-        out += [_Line(t, est[f.spec.label].state("omega"), rf"$\hat\omega$ ({f.spec.label})", colours[k % 4], "--")
+    def lines_speed() -> list[Line]:
+        out = [Line(t, rec["omega"], r"$\omega$ measured", "black", width=1.4)] if "omega" in rec else []
+        out += [Line(t, est[f.spec.label].state("omega"), rf"$\hat\omega$ ({f.spec.label})", colours[k % 4], "--")
                 for k, f in enumerate(run.filters)]  # fmt: skip
         return out
 
-    def lines_theta() -> list[_Line]:
+    def lines_theta() -> list[Line]:
         if "theta" not in rec:
-            return [_Line(t, est[f.spec.label].state("theta"), rf"$\hat\theta$ ({f.spec.label})", colours[k % 4], "--",
+            return [Line(t, est[f.spec.label].state("theta"), rf"$\hat\theta$ ({f.spec.label})", colours[k % 4], "--",
                           wrapped=True) for k, f in enumerate(run.filters)]  # fmt: skip
         shown = np.mod(rec["theta"], 2 * math.pi)
-        out = [_Line(t, shown, r"$\theta$ measured", "black", width=1.4, breaks=True)]
+        out = [Line(t, shown, r"$\theta$ measured", "black", width=1.4, breaks=True)]
         # each estimate is drawn as the same angle taken within pi of the measured one (no wrap noise)
-        out += [_Line(t, shown + wrap_angle(est[f.spec.label].state("theta") - rec["theta"]),
+        out += [Line(t, shown + wrap_angle(est[f.spec.label].state("theta") - rec["theta"]),
                       rf"$\hat\theta$ ({f.spec.label}), within $\pi$ of the measured", colours[k % 4], "--",
                       breaks=True) for k, f in enumerate(run.filters)]  # fmt: skip
         return out
 
-    def lines_error(state: str, symbol: str) -> list[_Line]:
+    def lines_error(state: str, symbol: str) -> list[Line]:
         if state not in rec:
             return []
         out = []
@@ -1070,17 +947,17 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
             err = est[f.spec.label].state(state) - rec[state]
             if state == "theta":
                 err = wrap_angle(err)
-            out.append(_Line(t, err, rf"{symbol} error ({f.spec.label})", colours[k % 4]))
+            out.append(Line(t, err, rf"{symbol} error ({f.spec.label})", colours[k % 4]))
         return out
 
-    def lines_q() -> list[_Line]:
+    def lines_q() -> list[Line]:
         out = []
         for k, f in enumerate(run.filters):
-            out.append(_Line(t, run.indicators[f.spec.label]["omega_minus_omega_O"],
+            out.append(Line(t, run.indicators[f.spec.label]["omega_minus_omega_O"],
                              rf"$\hat\omega - \hat\omega_\mathcal{{O}}$ ({f.spec.label} estimates)", colours[k % 4],
                              "-", width=0.6))  # fmt: skip
         if measured:
-            out.append(_Line(t, run.indicators["measured"]["omega_minus_omega_O"],
+            out.append(Line(t, run.indicators["measured"]["omega_minus_omega_O"],
                              r"$\omega - \omega_\mathcal{O}$ (measured signals)", "black", width=1.0,
                              zorder=3.0))  # fmt: skip
         return out
@@ -1091,18 +968,18 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
     ylab_q = r"$\omega - \omega_\mathcal{O}$ (rad/s)"
     figs: list[tuple[str, Callable[[Path], Path]]] = []
 
-    def add(name: str, title: str, panels: list[tuple[str, list[_Line]]], span: tuple[float, float]) -> None:
+    def add(name: str, title: str, panels: list[tuple[str, list[Line]]], span: tuple[float, float]) -> None:
         panels = [p for p in panels if p[1]]
         if panels:
-            figs.append((name, functools.partial(_draw, title=title, panels=panels, span=span, shade=spans,
+            figs.append((name, functools.partial(time_figure, title=title, panels=panels, span=span, shade=spans,
                                                  shade_label=shade_label)))  # fmt: skip
 
     if measured:
         i_d = run.indicators["measured"]["i_sd"]
         i_q = run.indicators["measured"]["i_sq"]
-        cur = [_Line(t, i_d, r"$i_{sd}$", "tab:blue"), _Line(t, i_q, r"$i_{sq}$", "tab:orange")]
+        cur = [Line(t, i_d, r"$i_{sd}$", "tab:blue"), Line(t, i_q, r"$i_{sq}$", "tab:orange")]
         if "i_f" in rec:
-            cur.append(_Line(t, rec["i_f"], r"$i_f$", "tab:green"))
+            cur.append(Line(t, rec["i_f"], r"$i_f$", "tab:green"))
         add("currents_dq", "Measured currents in the dq frame (measured position; paper figure i_dqf_exp_wrsm)",
             [(r"current (A)", cur)], window)
     add("speed", "Rotor speed, measured and estimated (paper figure omega_est_exp_wrsm)",
@@ -1124,11 +1001,15 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
         add("zoom", f"Estimation errors and omega - omega_O on {z} (the paper's figure on [5 s, 7 s])",
             [(ylab_ew, lines_error("omega", r"$\omega$")), (ylab_eth, lines_error("theta", r"$\theta$")),
              (ylab_q, lines_q())], zoom)  # fmt: skip
-    run.figures.extend(figs)
-    run.summary["units"] = units
+    return figs
 
 
-def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], Ts: float, mcfg: Any) -> None:
+def _induction(
+    run: _Run, config: EstimateConfig, window: tuple[float, float], Ts: float, mcfg: MonitorConfig
+) -> None:
+    """The induction machine's analysis: indicators (along each filter's estimates, the flag and the voltage
+    frequency from the reference filter; from the measured states too when the recording has them), each
+    filter's difference to the reference filter (window, observable part, zero-frequency cores), figures."""
     rec, t = run.rec, run.rec.t
     est = run.estimates
     ref = config.analysis.reference or run.filters[0].spec.label
@@ -1165,7 +1046,7 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
                                "zero_frequency_cores": [list(c) for c in cores],
                                "observable_samples": int(obs.sum())}  # fmt: skip
     per: dict[str, Any] = {}
-    core_slices = [(a, b, _span_slice(t, a, b)) for a, b in cores]
+    core_slices = [(a, b, span_slice(t, a, b)) for a, b in cores]
     for f in run.filters:
         lab = f.spec.label
         e = est[lab]
@@ -1173,10 +1054,10 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
         rows: list[dict[str, Any]] = [{"t": [a, b]} for a, b, _ in core_slices]
 
         def put(name: str, v: FloatArray, out: dict[str, Any] = out, rows: list[dict[str, Any]] = rows) -> None:
-            out["window"][name] = _rms(v, inw)
-            out["observable"][name] = _rms(v, obs)
+            out["window"][name] = finite_rms(v, inw)
+            out["observable"][name] = finite_rms(v, obs)
             for row, (_, _, sl) in zip(rows, core_slices, strict=True):
-                row[name] = _rms(v[sl])
+                row[name] = finite_rms(v[sl])
 
         if lab == ref:  # the reference against itself: zeros
             zero = {"window": 0.0, "observable": 0.0}
@@ -1190,7 +1071,7 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
         out["zero_frequency_cores"] = rows
         if "omega_e" in rec:
             ew = e.state("omega_e") - rec["omega_e"]
-            out["omega_e_error_vs_measured"] = {"window": _rms(ew, inw), "observable": _rms(ew, obs)}
+            out["omega_e_error_vs_measured"] = {"window": finite_rms(ew, inw), "observable": finite_rms(ew, obs)}
         per[lab] = out
     metrics["difference_to_reference"] = per
     metrics["units"] = {"psi_ra": "Wb", "psi_rb": "Wb", "psi_r": "Wb", "psi_r_vector": "Wb", "omega_e": "rad/s",
@@ -1198,29 +1079,36 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
     metrics["meaning"] = ("RMS of (estimate - reference estimate); psi_r: difference of the flux magnitudes, "
                           "psi_r_vector: magnitude of the flux vectors' difference")
     run.summary["metrics"] = metrics
+    run.figures.extend(_im_figures(run, ref, window, spans))
 
+
+def _im_figures(run: _Run, ref: str, window: tuple[float, float], spans: Sequence[tuple[float, float]]
+                ) -> list[tuple[str, Callable[[Path], Path]]]:  # fmt: skip
+    """The figures of the induction analysis (the paper's v_sab_exp_im_30, psi_ra_est_exp_im, psi_rb_est_exp_im,
+    cr_esti_exp_im, omega_est_exp_im; the stator frequency and the condition), drawn once everything has run."""
+    rec, t, est = run.rec, run.rec.t, run.estimates
     colours = {f.spec.label: c for f, c in zip(run.filters, ["tab:blue", "tab:red", "tab:green", "tab:purple"])}
     styles = {f.spec.label: s for f, s in zip(run.filters, ["-", "--", ":", "-."])}
 
-    def state_lines(name: str, symbol: str, measured: bool = False) -> list[_Line]:
-        out = [_Line(t, rec[name], rf"{symbol} measured", "black", width=1.4)] if measured and name in rec else []
-        out += [_Line(t, est[f.spec.label].state(name), rf"$\hat{{{symbol.strip('$')}}}$ ({f.spec.label})",
+    def state_lines(name: str, symbol: str, measured: bool = False) -> list[Line]:
+        out = [Line(t, rec[name], rf"{symbol} measured", "black", width=1.4)] if measured and name in rec else []
+        out += [Line(t, est[f.spec.label].state(name), rf"$\hat{{{symbol.strip('$')}}}$ ({f.spec.label})",
                       colours[f.spec.label], styles[f.spec.label]) for f in run.filters]  # fmt: skip
         return out
 
     shade_label = "observability not guaranteed (flag)"
     figs: list[tuple[str, Callable[[Path], Path]]] = []
 
-    def add(name: str, title: str, panels: list[tuple[str, list[_Line]]]) -> None:
+    def add(name: str, title: str, panels: list[tuple[str, list[Line]]]) -> None:
         panels = [p for p in panels if p[1]]
         if panels:
-            figs.append((name, functools.partial(_draw, title=title, panels=panels, span=window, shade=spans,
+            figs.append((name, functools.partial(time_figure, title=title, panels=panels, span=window, shade=spans,
                                                  shade_label=shade_label)))  # fmt: skip
 
     if "v_sa" in rec and "v_sb" in rec:
         add("voltages", "Stator voltages in the stationary frame (paper figure v_sab_exp_im_30)",
-            [(r"voltage (V)", [_Line(t, rec["v_sa"], r"$v_{s\alpha}$", "tab:blue"),
-                               _Line(t, rec["v_sb"], r"$v_{s\beta}$", "tab:orange")])])  # fmt: skip
+            [(r"voltage (V)", [Line(t, rec["v_sa"], r"$v_{s\alpha}$", "tab:blue"),
+                               Line(t, rec["v_sb"], r"$v_{s\beta}$", "tab:orange")])])  # fmt: skip
     add("psi_ra", r"Rotor flux estimation, alpha axis (paper figure psi_ra_est_exp_im)",
         [(r"$\psi_{r\alpha}$ (Wb)", state_lines("psi_ra", r"$\psi_{r\alpha}$"))])
     add("psi_rb", r"Rotor flux estimation, beta axis (paper figure psi_rb_est_exp_im)",
@@ -1229,21 +1117,21 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
         [(r"$T_r$ (N m)", state_lines("T_r", r"$T_r$"))])
     add("speed", "Rotor speed estimation (paper figure omega_est_exp_im)",
         [(r"$\omega_e$ (rad/s, electrical)", state_lines("omega_e", r"$\omega_e$", measured=True))])
-    ind_lines = [_Line(t, run.indicators[ref]["omega_s_v"], r"$\omega_s$ from the voltage frequency", "0.6", "-",
+    ind_lines = [Line(t, run.indicators[ref]["omega_s_v"], r"$\omega_s$ from the voltage frequency", "0.6", "-",
                        width=0.5, zorder=1.0)]  # fmt: skip
     for f in run.filters:
         ind = run.indicators[f.spec.label]
-        ind_lines.append(_Line(t, ind["omega_s"], rf"$\omega_s$ ({f.spec.label} estimates)", colours[f.spec.label],
+        ind_lines.append(Line(t, ind["omega_s"], rf"$\omega_s$ ({f.spec.label} estimates)", colours[f.spec.label],
                                styles[f.spec.label]))  # fmt: skip
     add("omega_s", "Stator frequency (observability condition of the IM: omega_s != 0)",
         [(r"$\omega_s$ (rad/s)", ind_lines),
          (r"$\frac{d}{dt}\arctan(\tau_r\omega_e) + \omega_s$ (rad/s)",
-          [_Line(t, run.indicators[f.spec.label]["condition"], f"condition ({f.spec.label} estimates)",
+          [Line(t, run.indicators[f.spec.label]["condition"], f"condition ({f.spec.label} estimates)",
                  colours[f.spec.label], styles[f.spec.label]) for f in run.filters])])  # fmt: skip
-    run.figures.extend(figs)
+    return figs
 
 
-def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: Any, *, voltage: bool, flag: bool = True,
+def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: MonitorConfig, *, voltage: bool, flag: bool = True,
                    chunk: int = 1 << 14) -> tuple[dict[str, FloatArray], dict[str, Any] | None]:  # fmt: skip
     """The IM indicators of :mod:`driveobs.monitor` along an estimate (``derivatives = "model"``): the
     condition and its parts (:func:`~driveobs.monitor.induction_indicators`, in blocks of ``chunk`` samples),
@@ -1291,7 +1179,7 @@ def _consistency(run: _Run, window_s: float) -> dict[str, Any]:
         p = len(f.model.output_names)
         s = nis_windows(e.t, e.nis, p, window=window_s)
         row = s.to_json(NIS_TOLERANCE)
-        y = _stack(run.rec, f.model.output_names)
+        y = stack(run.rec, f.model.output_names)
         res = output_residuals(f.model, e.x_hat, y, f.config.R)
         rj = nis_windows(e.t, res, p, window=window_s).to_json(NIS_TOLERANCE)
         fit = output_fit(e.t, output_errors(f.model, e.x_hat, y), y, window=window_s, tolerance=NIS_TOLERANCE)
@@ -1349,7 +1237,7 @@ def _prediction(run: _Run, samples: int = 400) -> dict[str, Any]:
         e = run.estimates[f.spec.label]
         k = compile_model(f.model)
         idx = np.unique(np.linspace(0, e.t.size - 1, min(samples, e.t.size)).astype(np.int64))
-        U = _stack(run.rec, f.model.input_names) if f.model.input_names else np.zeros((e.t.size, 0))
+        U = stack(run.rec, f.model.input_names) if f.model.input_names else np.zeros((e.t.size, 0))
         rho = 0.0
         for i in idx:
             A = k.dfdx(e.x_hat[i], U[i], k.params)
@@ -1381,7 +1269,7 @@ def _truth(run: _Run, window: tuple[float, float], spans: Sequence[tuple[float, 
     out: dict[str, Any] = {}
     inw = (t >= window[0]) & (t <= window[1])
     obs = _observable_mask(t, spans, settle, window)
-    panels: dict[str, list[_Line]] = {}
+    panels: dict[str, list[Line]] = {}
     colours = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
     for k, f in enumerate(run.filters):
         e = run.estimates[f.spec.label]
@@ -1394,26 +1282,26 @@ def _truth(run: _Run, window: tuple[float, float], spans: Sequence[tuple[float, 
                 err = wrap_angle(err)
             row: dict[str, Any] = {
                 "unit": v.unit, "angle": bool(v.angle),
-                "window": {"rms": _rms(err[inw]), "max": _max_abs(err[inw])},
-                "observable": {"rms": _rms(err[obs]), "max": _max_abs(err[obs]) if obs.any() else None,
+                "window": {"rms": finite_rms(err[inw]), "max": finite_max_abs(err[inw])},
+                "observable": {"rms": finite_rms(err[obs]), "max": finite_max_abs(err[obs]) if obs.any() else None,
                                "samples": int(obs.sum())},
-                "flag_spans": [{"t": [a, b], "rms": _rms(err[_span_slice(t, a, b)]),
-                                "max": _max_abs(err[_span_slice(t, a, b)])} for a, b in spans],
+                "flag_spans": [{"t": [a, b], "rms": finite_rms(err[span_slice(t, a, b)]),
+                                "max": finite_max_abs(err[span_slice(t, a, b)])} for a, b in spans],
             }  # fmt: skip
             if zoom is not None:
                 zm = (t >= zoom[0]) & (t <= zoom[1])
-                row["zoom"] = {"rms": _rms(err[zm]), "max": _max_abs(err[zm])}
+                row["zoom"] = {"rms": finite_rms(err[zm]), "max": finite_max_abs(err[zm])}
             if v.name in f.model.output_names:
                 row["reference"] = "the recorded (measured) output"
             rows[v.name] = row
             unit = f" ({v.unit})" if v.unit else ""
             panels.setdefault(f"{v.name} error{unit}", []).append(
-                _Line(t, err, f"{v.name}: estimate - truth ({f.spec.label})", colours[k % 4]))
+                Line(t, err, f"{v.name}: estimate - truth ({f.spec.label})", colours[k % 4]))
         if rows:
             out[f.spec.label] = rows
     if panels:
         run.figures.append(("truth_errors", functools.partial(
-            _draw, title="Estimation errors against the recording's true states (angles wrapped to (-pi, pi])",
+            time_figure, title="Estimation errors against the recording's true states (angles wrapped to (-pi, pi])",
             panels=list(panels.items()), span=window, shade=list(spans),
             shade_label="observability not guaranteed (flag)")))  # fmt: skip
     return out
@@ -1504,69 +1392,75 @@ def estimate(
     t_start = time.perf_counter()
     notes: list[str] = [parameter_note] if parameter_note else []
     planned, folders = _outputs(config, write_recording)
-    read: dict[str, Any] = {
-        "the recording": None if isinstance(recording, Recording) else recording,
-        "the mapping": mapping if isinstance(mapping, (str, os.PathLike)) else None,
-        "the configuration": config.source if Path(config.source).is_file() else None,
-        **(inputs or {}),
-    }
-    target = check_output_folder(out, files=planned, folders=folders, inputs=read)
+    target = check_output_folder(out, files=planned, folders=folders,
+                                 inputs=_inputs_read(recording, mapping, config, inputs))  # fmt: skip
     with stages("read"):
-        if isinstance(recording, Recording):
-            rec, report = recording, None
-        else:
-            units = {v.name: v.unit for v in (*model.states, *model.inputs)}
-            units.update({o.name: o.unit for o in model.outputs})
-            rec, report = read_recording_report(recording, mapping, expected_units=units)
+        rec, report = _read(recording, model, mapping)
     if config.analysis.start is not None:
         rec = _start(rec, config.analysis.start, config.source, notes)
     if len(rec) < 2:
         raise EstimateError("the recording has fewer than two samples")
     kind = _machine_kind(model)
     filters = _prepare(model, config, rec, report)
-    Ts = _sample_time(rec)
-    for f in filters:
-        if abs(Ts - f.config.Ts) > 1e-6 * f.config.Ts:
-            where = report.path if report else "the recording"
-            raise EstimateError(f"{where}: the sample time is {Ts!r} s, but the filter {f.spec.label!r} of "
-                                f"{config.source} runs at Ts = {f.config.Ts!r} s: resample the recording or set the "
-                                "filter's Ts")  # fmt: skip
-    steps = np.diff(rec.t)
-    deviation = float(np.max(np.abs(steps - Ts)) / Ts)
-    grid = _regular(rec, Ts) if deviation > 1e-9 else rec
-    if deviation > 1e-9:
-        notes.append(f"the filters run on the regular grid t0 + k Ts; the recording's time stamps deviate from it by "
-                     f"up to {deviation:.3g} Ts between samples")  # fmt: skip
-    del steps
+    Ts, grid = _grid(rec, filters, report, config, notes)
     # every check of the configuration before the filters run (nothing is written when one fails)
-    win = _clip_window(window or config.analysis.window, grid.t, "window", notes)
-    zm = zoom or config.analysis.zoom
-    if zm is not None and (zm[1] < grid.t[0] or zm[0] > grid.t[-1]):
-        notes.append(f"the zoom [{zm[0]:g}, {zm[1]:g}] s does not meet the recording: no zoomed figures")
-        zm = None
-    zm = _clip_window(zm, grid.t, "zoom", notes) if zm is not None else None
+    win, zm = _windows(grid.t, window or config.analysis.window, zoom or config.analysis.zoom, notes)
     mcfg = _monitor_config(config, Ts)
     if kind == "induction" and mcfg.derivatives != "model":
         raise EstimateError(f"{config.source}: [monitor] derivatives: the induction machine's indicators are taken "
                             "from the model along the estimates (derivatives = \"model\")")  # fmt: skip
-    with stages("setup"):  # the compiled filters loaded (or compiled) on two samples, so the EKF stages time the EKF
-        for f in filters:
-            names = (*f.model.input_names, *f.model.output_names)
-            head = Recording.adopt(grid.t[:2], {n: grid[n][:2] for n in names})
-            u0, y0 = _stack(head, f.model.input_names), _stack(head, f.model.output_names)
-            with contextlib.suppress(DriveObsError):  # a filter failing here fails again below, with its message
-                run_ekf(f.model, head.t, u0, y0, f.config)
-    estimates: dict[str, Estimate] = {}
-    for f in filters:
-        with stages(f"ekf:{f.spec.label}"):
-            u = _stack(grid, f.model.input_names)
-            y = _stack(grid, f.model.output_names)
-            try:
-                estimates[f.spec.label] = run_ekf(f.model, grid.t, u, y, f.config)
-            except DriveObsError as exc:
-                raise EstimateError(f"{config.source}: {exc}") from None
-            del u, y
-    summary: dict[str, Any] = {
+    estimates = _run_filters(filters, grid, config, stages)
+    summary = _summary_head(rec, report, model, parameters, config, kind, Ts, win, zm, filters, notes)
+    run = _Run(grid, report, filters, estimates, kind, {}, {}, {}, summary, [])
+    with stages("indicators"):
+        if kind == "synchronous":
+            _synchronous(run, config, win, zm, Ts, mcfg)
+        elif kind == "induction":
+            _induction(run, config, win, Ts, mcfg)
+    summary["observability_flag"] = run.flags
+    # where an indicator is undefined (never a silent NaN): said once, in the summary, with the time spans
+    summary["undefined_indicators"] = _undefined(run.indicators, grid.t)
+    with stages("self-checks"):  # NIS, prediction accuracy, truth; their warnings
+        _self_checks(run, config, win, zm, _flag_spans(run, win))
+    # ------------------------------------------------------------------ writing: everything has run
+    json.dumps(json_safe(summary), allow_nan=False)  # the summary can be written: fails before any file is
+    summary["outputs"] = _write(run, target, Ts, rec if write_recording else None, figures=figures, stages=stages)
+    summary["stages"] = stages.items
+    summary["total_wall_s"] = time.perf_counter() - t_start
+    write_json(target / "summary.json", summary)
+    return summary
+
+
+def _inputs_read(
+    recording: str | os.PathLike[str] | Recording,
+    mapping: RecordingMapping | str | os.PathLike[str] | None,
+    config: EstimateConfig,
+    inputs: Mapping[str, str | os.PathLike[str] | None] | None,
+) -> dict[str, Any]:
+    """The files the run reads (none of them may be an output)."""
+    return {
+        "the recording": None if isinstance(recording, Recording) else recording,
+        "the mapping": mapping if isinstance(mapping, (str, os.PathLike)) else None,
+        "the configuration": config.source if Path(config.source).is_file() else None,
+        **(inputs or {}),
+    }
+
+
+def _summary_head(
+    rec: Recording,
+    report: ReadReport | None,
+    model: Model,
+    parameters: Sequence[Mapping[str, Any]] | None,
+    config: EstimateConfig,
+    kind: str,
+    Ts: float,
+    win: tuple[float, float],
+    zm: tuple[float, float] | None,
+    filters: Sequence[_Filter],
+    notes: list[str],
+) -> dict[str, Any]:
+    """The summary's description of the run (inputs, model, parameters, windows, filters, notes)."""
+    return {
         "command": "estimate",
         "recording": report.to_json() if report else {"samples": len(rec)},
         "model": {"name": model.name, "states": list(model.state_names), "inputs": list(model.input_names),
@@ -1584,25 +1478,84 @@ def estimate(
         "paper": config.paper or None,
         "notes": notes,
     }  # fmt: skip
-    run = _Run(grid, report, filters, estimates, kind, {}, {}, {}, summary, [])
-    with stages("indicators"):
-        if kind == "synchronous":
-            _synchronous(run, config, win, zm, Ts, mcfg)
-        elif kind == "induction":
-            _induction(run, config, win, Ts, mcfg)
-    summary["observability_flag"] = run.flags
-    # where an indicator is undefined (never a silent NaN): said once, in the summary, with the time spans
-    summary["undefined_indicators"] = _undefined(run.indicators, grid.t)
-    with stages("self-checks"):  # NIS, prediction accuracy, truth; their warnings
-        _self_checks(run, config, win, zm, _flag_spans(run, win))
-    # ------------------------------------------------------------------ writing: everything has run
-    json.dumps(json_safe(summary), allow_nan=False)  # the summary can be written: fails before any file is
-    # The Parquet files are written by two threads (pyarrow releases the GIL) while the figures are drawn.
+
+
+def _read(
+    recording: str | os.PathLike[str] | Recording,
+    model: Model,
+    mapping: RecordingMapping | str | os.PathLike[str] | None,
+) -> tuple[Recording, ReadReport | None]:
+    """The recording (read with ``mapping`` into the model's units unless it is one already) and its report."""
+    if isinstance(recording, Recording):
+        return recording, None
+    units = {v.name: v.unit for v in (*model.states, *model.inputs)}
+    units.update({o.name: o.unit for o in model.outputs})
+    return read_recording_report(recording, mapping, expected_units=units)
+
+
+def _grid(rec: Recording, filters: Sequence[_Filter], report: ReadReport | None, config: EstimateConfig,
+          notes: list[str]) -> tuple[float, Recording]:  # fmt: skip
+    """The sample time (that of every filter, or refused) and the recording on the regular grid ``t0 + k Ts``."""
+    Ts = _sample_time(rec)
+    for f in filters:
+        if abs(Ts - f.config.Ts) > 1e-6 * f.config.Ts:
+            where = report.path if report else "the recording"
+            raise EstimateError(f"{where}: the sample time is {Ts!r} s, but the filter {f.spec.label!r} of "
+                                f"{config.source} runs at Ts = {f.config.Ts!r} s: resample the recording or set the "
+                                "filter's Ts")  # fmt: skip
+    deviation = float(np.max(np.abs(np.diff(rec.t) - Ts)) / Ts)
+    if deviation <= 1e-9:
+        return Ts, rec
+    notes.append(f"the filters run on the regular grid t0 + k Ts; the recording's time stamps deviate from it by "
+                 f"up to {deviation:.3g} Ts between samples")  # fmt: skip
+    return Ts, _regular(rec, Ts)
+
+
+def _windows(t: FloatArray, window: tuple[float, float] | None, zoom: tuple[float, float] | None, notes: list[str]
+             ) -> tuple[tuple[float, float], tuple[float, float] | None]:  # fmt: skip
+    """The study window and the zoom, clipped to the recording (a zoom that misses it is dropped, with a note)."""
+    win = _clip_window(window, t, "window", notes)
+    zm = zoom
+    if zm is not None and (zm[1] < t[0] or zm[0] > t[-1]):
+        notes.append(f"the zoom [{zm[0]:g}, {zm[1]:g}] s does not meet the recording: no zoomed figures")
+        zm = None
+    return win, (_clip_window(zm, t, "zoom", notes) if zm is not None else None)
+
+
+def _run_filters(filters: Sequence[_Filter], grid: Recording, config: EstimateConfig, stages: _Stages
+                 ) -> dict[str, Estimate]:  # fmt: skip
+    """Every filter over the recording (first on two samples, so that the EKF stages time the EKF, not the
+    loading or compiling of its kernel)."""
+    with stages("setup"):
+        for f in filters:
+            names = (*f.model.input_names, *f.model.output_names)
+            head = Recording.adopt(grid.t[:2], {n: grid[n][:2] for n in names})
+            u0, y0 = stack(head, f.model.input_names), stack(head, f.model.output_names)
+            with contextlib.suppress(DriveObsError):  # a filter failing here fails again below, with its message
+                run_ekf(f.model, head.t, u0, y0, f.config)
+    estimates: dict[str, Estimate] = {}
+    for f in filters:
+        with stages(f"ekf:{f.spec.label}"):
+            u = stack(grid, f.model.input_names)
+            y = stack(grid, f.model.output_names)
+            try:
+                estimates[f.spec.label] = run_ekf(f.model, grid.t, u, y, f.config)
+            except DriveObsError as exc:
+                raise EstimateError(f"{config.source}: {exc}") from None
+            del u, y
+    return estimates
+
+
+def _write(run: _Run, target: Path, Ts: float, rec: Recording | None, *, figures: bool, stages: _Stages
+           ) -> list[str]:  # fmt: skip
+    """Write the Parquet files (two threads: pyarrow releases the GIL) while the figures are drawn, and the
+    recording as read (``rec``, its own time stamps) unless ``None``; the paths written."""
     from concurrent.futures import ThreadPoolExecutor
 
+    grid, filters, estimates, summary = run.rec, run.filters, run.estimates, run.summary
     written: list[str] = []
     jobs: list[dict[str, Any]] = []
-    if write_recording:
+    if rec is not None:
         jobs.append({"path": target / "recording.parquet", "t": rec.t, "columns": dict(rec.channels),
                      "units": dict(rec.units), "metadata": dict(rec.metadata)})  # fmt: skip
     for f in filters:
@@ -1622,18 +1575,15 @@ def estimate(
                 "observability_flag": run.flags.get(label)}  # fmt: skip
         jobs.append({"path": path, "t": grid.t, "columns": ind, "units": run.indicator_units, "metadata": meta})
     with stages("write"), ThreadPoolExecutor(max_workers=2) as pool:
-        futures = [pool.submit(_write_parquet, **job) for job in jobs]
+        futures = [pool.submit(write_parquet, **{**job, "metadata": json_safe(job["metadata"])},
+                               compression="lz4", dictionary=False) for job in jobs]  # fmt: skip
         if figures:
             t_fig = time.perf_counter()
             for name, draw in run.figures:
                 written.append(str(draw(target / "figures" / f"{name}.png")))
             summary["figures_wall_s"] = time.perf_counter() - t_fig
         written[:0] = [str(fut.result()) for fut in futures]
-    summary["outputs"] = written
-    summary["stages"] = stages.items
-    summary["total_wall_s"] = time.perf_counter() - t_start
-    write_json(target / "summary.json", summary)
-    return summary
+    return written
 
 
 def _outputs(config: EstimateConfig, write_recording: bool) -> tuple[list[str], list[str]]:
@@ -1727,7 +1677,7 @@ def run(args: argparse.Namespace) -> int:
 
     if bool(args.machine) == bool(args.model_file):
         raise EstimateError("give the filters' model: --machine NAME (see 'driveobs machines') or --model-file M.toml")
-    base = Model.load(args.model_file) if args.model_file else get_machine(args.machine)
+    base = load_model(args.model_file) if args.model_file else get_machine(args.machine)
     given = read_parameter_options(args.param, args.params)
     model = apply_parameters(base, given)
     if args.print_config:

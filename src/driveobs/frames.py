@@ -29,7 +29,16 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["clarke", "inverse_clarke", "inverse_park", "inverse_park_derivative", "park", "park_derivative", "rotation"]
+__all__ = [
+    "clarke",
+    "inverse_clarke",
+    "inverse_park",
+    "inverse_park_derivative",
+    "park",
+    "park_derivative",
+    "rotation",
+    "wrap_angle",
+]
 
 _SQRT3 = math.sqrt(3.0)
 
@@ -187,3 +196,9 @@ def inverse_park_derivative(
     dd, dq = _as_float("dx_d", dx_d), _as_float("dx_q", dx_q)
     d, q, w = _as_float("x_d", x_d), _as_float("x_q", x_q), _as_float("omega", omega)
     return inverse_park(dd - w * q, dq + w * d, theta)
+
+
+def wrap_angle(a: ArrayLike) -> FloatArray:
+    """Angles wrapped to (-pi, pi] (an estimation error of 2 pi in a position is none)."""
+    w = np.mod(np.asarray(a, dtype=float) + np.pi, 2 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w)

@@ -72,7 +72,7 @@ import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from .errors import DriveObsError
+from .errors import GeneratedCodeError
 from .model import Model
 from .names import check_identifier
 
@@ -91,10 +91,6 @@ _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 #: names of the generators' own temporaries: one leading underscore, never a dunder
 _TEMPORARY = re.compile(r"_[A-Za-z0-9][A-Za-z0-9_]*\Z")
 _HEX_KEY = re.compile(r"[0-9a-f]{64}\Z")
-
-
-class GeneratedCodeError(DriveObsError):
-    """A generated module would contain something that is not the generator's own (refused, not run)."""
 
 
 def cache_dir() -> Path:

@@ -51,8 +51,11 @@ import sympy as sp
 from numpy.typing import NDArray
 
 from .atomic import atomic_path
-from .errors import DriveObsError
+from .errors import MapError
+from .figures import new_figure, save_png
+from .metrics import finite_rms
 from .model import Model
+from .modelfile import load_model
 from .outdir import check_output_folder
 from .params import (
     LIBRARY_SOURCE,
@@ -62,6 +65,7 @@ from .params import (
     parameter_record,
     read_parameter_options,
 )
+from .points import parse_at
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -85,10 +89,6 @@ __all__ = [
     "sm_injection_map",
     "sm_steady_state",
 ]
-
-
-class MapError(DriveObsError):
-    """A map was asked for with a bad option or an unsuitable model; the message names the option."""
 
 
 @dataclass(frozen=True)
@@ -684,6 +684,135 @@ def _default_amplitude(model: Model) -> float:
     return 0.1 * _nominal(model, "i_sa", 10.0)
 
 
+def _injected(model: Model, inverse: tuple[Callable[..., Any], Callable[..., Any], Sequence[float]], axis: str,
+              w: float, A: float, wh: float, tk: FloatArray, point: tuple[float, float, float]
+              ) -> tuple[FloatArray, FloatArray, float]:  # fmt: skip
+    """One injection case: ``A sin(wh t)`` added to the current of ``axis`` at the operating point ``point``
+    (``i_sd, i_sq, i_f``) and the electrical speed ``w``, ideal current control.
+
+    Returns the state at ``t = 0``, the voltages (the model's inverse dynamics ``u = B^-1 (dx/dt - a)`` at the
+    sample midpoints ``tk``) and the RMS of ``omega - omega_O`` over the window (the monitor's indicator).
+    """
+    from .frames import inverse_park, inverse_park_derivative
+    from .monitor import synchronous_indicators
+
+    a_fn, B_fn, pvals = inverse
+    d0, q0, f0 = point
+    wound = "i_f" in model.state_names
+    col = {s: j for j, s in enumerate(model.state_names)}
+    e = {"d": (1.0, 0.0, 0.0), "q": (0.0, 1.0, 0.0), "f": (0.0, 0.0, 1.0)}[axis]
+    s_, c_ = np.sin(wh * tk), np.cos(wh * tk)
+    i_d = d0 + e[0] * A * s_
+    i_q = q0 + e[1] * A * s_
+    i_ff = f0 + e[2] * A * s_
+    di_d, di_q, di_f = e[0] * A * wh * c_, e[1] * A * wh * c_, e[2] * A * wh * c_
+    th = w * tk
+    ia, ib = inverse_park(i_d, i_q, th)
+    dia, dib = inverse_park_derivative(di_d, di_q, i_d, i_q, th, w)
+    X = np.zeros((tk.size, model.n))
+    X[:, col["i_sa"]], X[:, col["i_sb"]] = ia, ib
+    X[:, col["omega"]], X[:, col["theta"]] = w, th
+    target = [dia, dib]
+    if wound:
+        X[:, col["i_f"]] = i_ff
+        target.append(di_f)
+    av = np.array([np.broadcast_to(v, tk.shape) for v in a_fn(*X.T, *pvals)])
+    Bm = np.array([[np.broadcast_to(v, tk.shape) for v in row] for row in B_fn(*X.T, *pvals)])
+    rhs = (np.array(target) - av).T[:, :, None]
+    u = np.linalg.solve(np.moveaxis(Bm, -1, 0), rhs)[:, :, 0]
+    x0 = X[0].copy()
+    x0[col["i_sa"]], x0[col["i_sb"]] = d0, q0  # the state at t = 0 (tk[0] is half a sample)
+    if wound:
+        x0[col["i_f"]] = f0
+    x0[col["theta"]] = 0.0
+    sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": di_d, "di_sq": di_q, "omega": np.full(tk.shape, w)}
+    if wound:
+        sig.update(i_f=i_ff, di_f=di_f)
+    q = synchronous_indicators(model, sig, determinant=False)["omega_minus_omega_O"]
+    q_rms = finite_rms(q)
+    return x0, u, math.nan if q_rms is None else q_rms
+
+
+def _injection_result(model: Model, chosen: Sequence[str], speeds_: tuple[float, ...], amp: Axis, freq: Axis,
+                      fields: Mapping[str, np.ndarray], point: tuple[float, ...], T_target: float,
+                      samples_per_period: int, epsilon: float, seconds: float) -> ObservabilityMap:  # fmt: skip
+    """The injection map from its fields on the grid (axis, speed, amplitude, frequency)."""
+    n_ax, n_w = len(chosen), len(speeds_)
+    n_pts = int(np.prod(fields["lambda_min"].shape))
+    AX, WW, AA, FF = np.meshgrid(np.arange(n_ax), np.array(speeds_), amp.values(), freq.values(), indexing="ij")
+    cols: dict[str, np.ndarray] = {
+        "axis": np.array([chosen[i] for i in AX.ravel()], dtype=object),
+        "omega": WW.ravel().astype(float),
+        "I_HF": AA.ravel().astype(float),
+        "f_HF": FF.ravel().astype(float),
+        **{name: values.ravel() for name, values in fields.items()},
+    }
+    units = {"axis": "", "omega": "rad/s", "I_HF": "A", "f_HF": "Hz", "lambda_min": "1", "lambda_max": "1",
+             "indicator": "rad/s", "direction": "", "direction_share": "1"}  # fmt: skip
+    info = {
+        "operating_point": dict(zip(("i_sd", "i_sq", "i_f"), point)),
+        "axes": list(chosen),
+        "speeds": list(speeds_),
+        "injection": "I_HF sin(2 pi f_HF t) added to the current of the axis; ideal current control, voltages "
+                     "from the model's inverse dynamics",
+        "lambda_min": "smallest eigenvalue of the empirical observability Gramian (scaled states and outputs) "
+                      "divided by the window length",
+        "window": f"{T_target * 1e3:.4g} ms (whole injection periods), {samples_per_period} samples per period",
+        "window_s": T_target,
+        "epsilon": epsilon,
+        "indicator": "RMS of omega - omega_O over the window (section 3.4)",
+        "seconds": seconds,
+        "points": n_pts,
+    }  # fmt: skip
+    axes_ = (Axis("axis", 0.0, float(n_ax - 1), n_ax, "", points=tuple(float(i) for i in range(n_ax))),
+             Axis("omega", min(speeds_), max(speeds_), n_w, "rad/s", points=speeds_), amp, freq)  # fmt: skip
+    return ObservabilityMap("sm_injection", model.name, axes_, cols, units,
+                            ("lambda_min", "lambda_max", "indicator", "direction_share"), info)
+
+
+def _injection_settings(
+    model: Model,
+    amplitude: Axis | None,
+    frequency: Axis | None,
+    axes: Sequence[str] | None,
+    speeds: Sequence[float],
+    point: tuple[float | None, float | None, float | None],
+    periods: int,
+    window: float | None,
+    samples_per_period: int,
+) -> tuple[tuple[str, ...], Axis, Axis, float, tuple[float, float, float], tuple[float, ...]]:
+    """The checked settings of :func:`sm_injection_map` with their defaults: axes, amplitude and frequency
+    axes, window (s), operating point (``i_sd, i_sq, i_f``, A) and speeds (rad/s)."""
+    i_sd, i_sq, i_f = point
+    _sm_checks(model)
+    f_dyn = dict(zip(model.state_names, model.f))
+    if f_dyn["omega"] != 0:
+        raise MapError(f"model {model.name!r} has speed dynamics; the injection map uses the constant-speed model "
+                       f"(e.g. {model.name.removesuffix('_mech')!r}); --kind dq maps this one at speed")  # fmt: skip
+    wound = "i_f" in model.state_names
+    chosen = _injection_axes(model, axes)
+    i_nom = _nominal(model, "i_sa", 10.0)
+    amp = amplitude or Axis("I_HF", 0.0, _default_amplitude(model), 11, "A")
+    freq = frequency or Axis("f_HF", 50.0, 2000.0, 12, "Hz", log=True)
+    if amp.lo < 0:
+        raise MapError("--envelope I_HF: the amplitude must be non-negative")
+    if freq.lo <= 0:
+        raise MapError("--envelope f_HF: the frequency must be positive")
+    if not (isinstance(periods, int) and periods >= 1 and isinstance(samples_per_period, int)
+            and samples_per_period >= 8):  # fmt: skip
+        raise MapError("periods must be >= 1 and samples_per_period >= 8")
+    T_target = periods / float(np.min(freq.values())) if window is None else float(window)
+    if not (math.isfinite(T_target) and T_target > 0):
+        raise MapError(f"window: expected a positive number of seconds, got {window!r}")
+    d0 = 0.2 * i_nom if i_sd is None else float(i_sd)
+    q0 = i_nom if i_sq is None else float(i_sq)
+    f0 = (_nominal(model, "i_f", 1.0) if i_f is None else float(i_f)) if wound else 0.0
+    speeds_ = tuple(float(s) for s in speeds)
+    if not speeds_ or not all(math.isfinite(s) for s in speeds_):
+        raise MapError(f"--speed: expected finite speeds in rad/s, got {speeds!r}")
+    return chosen, amp, freq, T_target, (d0, q0, f0), speeds_
+
+
 def sm_injection_map(
     model: Model,
     *,
@@ -725,37 +854,13 @@ def sm_injection_map(
     epsilon
         Perturbation of the empirical Gramian, scaled units.
     """
-    from .frames import inverse_park, inverse_park_derivative
-    from .monitor import synchronous_indicators
     from .observability.gramian import gramian_batch
     from .observability.measures import name_direction
 
-    _sm_checks(model)
-    f_dyn = dict(zip(model.state_names, model.f))
-    if f_dyn["omega"] != 0:
-        raise MapError(f"model {model.name!r} has speed dynamics; the injection map uses the constant-speed model "
-                       f"(e.g. {model.name.removesuffix('_mech')!r}); --kind dq maps this one at speed")  # fmt: skip
+    chosen, amp, freq, T_target, (d0, q0, f0), speeds_ = _injection_settings(
+        model, amplitude, frequency, axes, speeds, (i_sd, i_sq, i_f), periods, window, samples_per_period
+    )
     wound = "i_f" in model.state_names
-    chosen = _injection_axes(model, axes)
-    i_nom = _nominal(model, "i_sa", 10.0)
-    amp = amplitude or Axis("I_HF", 0.0, _default_amplitude(model), 11, "A")
-    freq = frequency or Axis("f_HF", 50.0, 2000.0, 12, "Hz", log=True)
-    if amp.lo < 0:
-        raise MapError("--envelope I_HF: the amplitude must be non-negative")
-    if freq.lo <= 0:
-        raise MapError("--envelope f_HF: the frequency must be positive")
-    if not (isinstance(periods, int) and periods >= 1 and isinstance(samples_per_period, int)
-            and samples_per_period >= 8):  # fmt: skip
-        raise MapError("periods must be >= 1 and samples_per_period >= 8")
-    T_target = periods / float(np.min(freq.values())) if window is None else float(window)
-    if not (math.isfinite(T_target) and T_target > 0):
-        raise MapError(f"window: expected a positive number of seconds, got {window!r}")
-    d0 = 0.2 * i_nom if i_sd is None else float(i_sd)
-    q0 = i_nom if i_sq is None else float(i_sq)
-    f0 = (_nominal(model, "i_f", 1.0) if i_f is None else float(i_f)) if wound else 0.0
-    speeds_ = tuple(float(s) for s in speeds)
-    if not speeds_ or not all(math.isfinite(s) for s in speeds_):
-        raise MapError(f"--speed: expected finite speeds in rad/s, got {speeds!r}")
     t0 = time.perf_counter()
     a_fn, B_fn = _affine_inputs(model)
     vals = model.parameter_values
@@ -769,7 +874,6 @@ def sm_injection_map(
     direction = np.empty(shape, dtype=object)
     share = np.zeros(shape)
     S = samples_per_period
-    col = {s: j for j, s in enumerate(model.state_names)}
     for fi, fh in enumerate(F_v):
         Ts = 1.0 / (fh * S)
         L = max(1, round(T_target * fh)) * S
@@ -780,39 +884,11 @@ def sm_injection_map(
         for ai, axis in enumerate(chosen):
             for wi, w in enumerate(speeds_):
                 for mi, A in enumerate(A_v):
-                    e = {"d": (1.0, 0.0, 0.0), "q": (0.0, 1.0, 0.0), "f": (0.0, 0.0, 1.0)}[axis]
-                    s_, c_ = np.sin(wh * tk), np.cos(wh * tk)
-                    i_d = d0 + e[0] * A * s_
-                    i_q = q0 + e[1] * A * s_
-                    i_ff = f0 + e[2] * A * s_
-                    di_d, di_q, di_f = e[0] * A * wh * c_, e[1] * A * wh * c_, e[2] * A * wh * c_
-                    th = w * tk
-                    ia, ib = inverse_park(i_d, i_q, th)
-                    dia, dib = inverse_park_derivative(di_d, di_q, i_d, i_q, th, w)
-                    X = np.zeros((L, model.n))
-                    X[:, col["i_sa"]], X[:, col["i_sb"]] = ia, ib
-                    X[:, col["omega"]], X[:, col["theta"]] = w, th
-                    target = [dia, dib]
-                    if wound:
-                        X[:, col["i_f"]] = i_ff
-                        target.append(di_f)
-                    av = np.array([np.broadcast_to(v, tk.shape) for v in a_fn(*X.T, *pvals)])
-                    Bm = np.array([[np.broadcast_to(v, tk.shape) for v in row] for row in B_fn(*X.T, *pvals)])
-                    rhs = (np.array(target) - av).T[:, :, None]
-                    u = np.linalg.solve(np.moveaxis(Bm, -1, 0), rhs)[:, :, 0]
-                    x0 = X[0].copy()
-                    x0[col["i_sa"]], x0[col["i_sb"]] = d0, q0  # the state at t = 0 (tk[0] is half a sample)
-                    if wound:
-                        x0[col["i_f"]] = f0
-                    x0[col["theta"]] = 0.0
+                    x0, u, q_rms = _injected(model, (a_fn, B_fn, pvals), axis, w, A, wh, tk, (d0, q0, f0))
                     X0s.append(x0)
                     Us.append(u)
                     idx.append((ai, wi, mi))
-                    sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": di_d, "di_sq": di_q, "omega": np.full(tk.shape, w)}
-                    if wound:
-                        sig.update(i_f=i_ff, di_f=di_f)
-                    q_ = synchronous_indicators(model, sig, determinant=False)["omega_minus_omega_O"]
-                    rms[ai, wi, mi, fi] = float(np.sqrt(np.nanmean(q_ * q_)))
+                    rms[ai, wi, mi, fi] = q_rms
         U = np.concatenate(Us, axis=0)
         starts = np.arange(len(Us), dtype=np.int64) * L
         _, ev, vecs = gramian_batch(model, np.array(X0s), U, starts, L, Ts, epsilon=epsilon)
@@ -823,40 +899,10 @@ def sm_injection_map(
             v = vecs[k][:, 0]
             direction[ai, wi, mi, fi] = name_direction(v, model.state_names)
             share[ai, wi, mi, fi] = float(np.max(v * v))
-    n_pts = int(np.prod(shape))
-    AX, WW, AA, FF = np.meshgrid(np.arange(n_ax), np.array(speeds_), A_v, F_v, indexing="ij")
-    cols: dict[str, np.ndarray] = {
-        "axis": np.array([chosen[i] for i in AX.ravel()], dtype=object),
-        "omega": WW.ravel().astype(float),
-        "I_HF": AA.ravel().astype(float),
-        "f_HF": FF.ravel().astype(float),
-        "lambda_min": lam.ravel(),
-        "lambda_max": lam_max.ravel(),
-        "indicator": rms.ravel(),
-        "direction": direction.ravel(),
-        "direction_share": share.ravel(),
-    }
-    units = {"axis": "", "omega": "rad/s", "I_HF": "A", "f_HF": "Hz", "lambda_min": "1", "lambda_max": "1",
-             "indicator": "rad/s", "direction": "", "direction_share": "1"}  # fmt: skip
-    info = {
-        "operating_point": {"i_sd": d0, "i_sq": q0, **({"i_f": f0} if wound else {})},
-        "axes": list(chosen),
-        "speeds": list(speeds_),
-        "injection": "I_HF sin(2 pi f_HF t) added to the current of the axis; ideal current control, voltages "
-                     "from the model's inverse dynamics",
-        "lambda_min": "smallest eigenvalue of the empirical observability Gramian (scaled states and outputs) "
-                      "divided by the window length",
-        "window": f"{T_target * 1e3:.4g} ms (whole injection periods), {samples_per_period} samples per period",
-        "window_s": T_target,
-        "epsilon": epsilon,
-        "indicator": "RMS of omega - omega_O over the window (section 3.4)",
-        "seconds": time.perf_counter() - t0,
-        "points": n_pts,
-    }  # fmt: skip
-    axes_ = (Axis("axis", 0.0, float(n_ax - 1), n_ax, "", points=tuple(float(i) for i in range(n_ax))),
-             Axis("omega", min(speeds_), max(speeds_), n_w, "rad/s", points=speeds_), amp, freq)  # fmt: skip
-    return ObservabilityMap("sm_injection", model.name, axes_, cols, units,
-                            ("lambda_min", "lambda_max", "indicator", "direction_share"), info)
+    fields = {"lambda_min": lam, "lambda_max": lam_max, "indicator": rms, "direction": direction,
+              "direction_share": share}  # fmt: skip
+    return _injection_result(model, chosen, speeds_, amp, freq, fields, (d0, q0, f0) if wound else (d0, q0),
+                             T_target, samples_per_period, epsilon, time.perf_counter() - t0)  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------- figures
@@ -871,10 +917,7 @@ def _axis_label(a: Axis) -> str:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
-    return _atomic(path, lambda p: fig.savefig(p, format="png", dpi=120))
+    return save_png(fig, path, dpi=120)
 
 
 def _log_field(v: np.ndarray, floor: float) -> tuple[np.ndarray, float, float]:
@@ -910,11 +953,10 @@ def _figures(mp: ObservabilityMap, out: Path) -> list[Path]:
 
 def _im_figure(mp: ObservabilityMap, path: Path) -> Path:
     from matplotlib.colors import LogNorm, TwoSlopeNorm
-    from matplotlib.figure import Figure
     aw, aT = mp.axes
     W, T = mp.grid("omega_e"), mp.grid("T_m")
     numeric = "sigma_min" in mp.columns
-    fig = Figure(figsize=(13.5 if numeric else 7.2, 5.6), layout="constrained")
+    fig = new_figure(13.5 if numeric else 7.2, 5.6)
     axs = fig.subplots(1, 2 if numeric else 1, squeeze=False)[0]
     slope = float(mp.info["unobservability_line"]["slope"])
     psi = float(mp.info["psi_rd"])
@@ -959,11 +1001,10 @@ def _im_figure(mp: ObservabilityMap, path: Path) -> Path:
 
 def _dq_figure(mp: ObservabilityMap, path: Path) -> Path:
     from matplotlib.colors import LogNorm, Normalize
-    from matplotlib.figure import Figure
     ad, aq = mp.axes
     D, Q = mp.grid("i_sd"), mp.grid("i_sq")
     panels = [p for p in ("psi_O", "delta", "sigma_min") if p in mp.columns]
-    fig = Figure(figsize=(5.6 * len(panels), 5.2), layout="constrained")
+    fig = new_figure(5.6 * len(panels), 5.2)
     axs = fig.subplots(1, len(panels), squeeze=False)[0]
     zero = mp.info.get("psi_O_zero")
     for ax, name in zip(axs, panels):
@@ -1009,7 +1050,6 @@ def _positive_norm(v: np.ndarray, decades: float) -> tuple[Any, float]:
 
 
 def _injection_figures(mp: ObservabilityMap, out: Path) -> list[Path]:
-    from matplotlib.figure import Figure
     axes = list(mp.info["axes"])
     speeds = list(mp.info["speeds"])
     amp, freq = mp.axes[2], mp.axes[3]
@@ -1024,7 +1064,7 @@ def _injection_figures(mp: ObservabilityMap, out: Path) -> list[Path]:
     box = {"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.5", "alpha": 0.9}
     paths = []
     for wi, w in enumerate(speeds):
-        fig = Figure(figsize=(4.8 * len(axes) + 1.4, 8.4), layout="constrained")
+        fig = new_figure(4.8 * len(axes) + 1.4, 8.4)
         grid = fig.subplots(2, len(axes), squeeze=False)
         for ai, ax_name in enumerate(axes):
             for row, (values, norm, floor, cmap) in enumerate(((lam[ai, wi], lnorm, lfloor, "viridis"),
@@ -1121,19 +1161,7 @@ def _parse_envelope(items: Sequence[str], allowed: Mapping[str, str], points: in
 
 
 def _parse_at(items: Sequence[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or name.strip() not in ("i_sd", "i_sq", "i_f"):
-            raise MapError(f"--at {item!r}: expected i_sd=VALUE, i_sq=VALUE or i_f=VALUE (A)")
-        try:
-            v = float(value)
-        except ValueError:
-            raise MapError(f"--at {item!r}: {value!r} is not a number") from None
-        if not math.isfinite(v):
-            raise MapError(f"--at {item!r}: the value must be finite")
-        out[name.strip()] = v
-    return out
+    return parse_at(items, allowed=("i_sd", "i_sq", "i_f"), unit="A", error=MapError)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -1143,7 +1171,7 @@ def run(args: argparse.Namespace) -> int:
     if args.model_file and args.machine:
         raise MapError("give either a library MACHINE or --model-file, not both")
     if args.model_file:
-        model = Model.load(args.model_file)
+        model = load_model(args.model_file)
     elif args.machine:
         model = get_machine(args.machine)
     else:

@@ -24,14 +24,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import DriveObsError
-from .estimation.ekf import wrap_angle
+from .errors import MetricsError
+from .frames import wrap_angle
 
 __all__ = [
     "MetricsError",
     "Window",
     "error_metrics",
     "estimation_error",
+    "finite_max_abs",
+    "finite_rms",
     "indicator_metrics",
     "max_abs",
     "rms",
@@ -40,10 +42,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-
-class MetricsError(DriveObsError):
-    """A metric was asked for on inconsistent data (unknown signal, empty window, shape mismatch)."""
 
 
 @dataclass(frozen=True)
@@ -99,15 +97,36 @@ def window_mask(t: ArrayLike, window: Window) -> NDArray[np.bool_]:
 
 
 def rms(values: ArrayLike) -> float:
-    """Root mean square."""
+    """Root mean square (NaN for no value)."""
     v = np.asarray(values, dtype=float)
     return float(np.sqrt(np.mean(v * v))) if v.size else math.nan
 
 
 def max_abs(values: ArrayLike) -> float:
-    """Largest absolute value."""
+    """Largest absolute value (NaN for no value)."""
     v = np.asarray(values, dtype=float)
     return float(np.max(np.abs(v))) if v.size else math.nan
+
+
+def finite_rms(values: ArrayLike, mask: NDArray[np.bool_] | None = None) -> float | None:
+    """RMS of the finite values (where ``mask``), ``None`` if there is none: an undefined sample (NaN) is
+    left out, not counted as zero. One dot product when every value is finite (long recordings)."""
+    v = np.asarray(values, dtype=float)
+    x = np.ascontiguousarray(v if mask is None else v[mask])
+    if not x.size:
+        return None
+    total = float(np.dot(x, x))
+    if math.isfinite(total):
+        return math.sqrt(total / x.size)
+    x = x[np.isfinite(x)]
+    return math.sqrt(float(np.dot(x, x)) / x.size) if x.size else None
+
+
+def finite_max_abs(values: ArrayLike) -> float | None:
+    """Largest absolute finite value, ``None`` if there is none."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.max(np.abs(v))) if v.size else None
 
 
 def estimation_error(estimate: ArrayLike, true: ArrayLike, *, angle: bool = False) -> FloatArray:

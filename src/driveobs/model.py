@@ -7,6 +7,10 @@ names are unique; parameter values are numbers that meet their constraint.
 Symbols carry sympy assumptions: states and inputs are real, parameters follow their constraint
 (``positive`` parameters are positive symbols). Expressions handed to a model may be built with plain
 ``sympy.Symbol`` objects of the same names; they are mapped to the model's canonical symbols.
+
+A model knows no file format: the TOML model file is read and written by :mod:`driveobs.modelfile`
+(:func:`~driveobs.modelfile.load_model`, :func:`~driveobs.modelfile.model_from_toml`,
+:func:`~driveobs.modelfile.model_to_toml`), which depends on this module and not the other way round.
 """
 
 from __future__ import annotations
@@ -15,7 +19,6 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from pathlib import Path
 from typing import Literal, Union
 
 import numpy as np
@@ -566,25 +569,6 @@ class Model:
             parameters=tuple(p for p in base.parameters if p.name not in chosen),
             description=self.description,
         )
-
-    # ------------------------------------------------------------------ files
-    def to_toml(self) -> str:
-        """The model as a TOML model file (see :mod:`driveobs.modelfile`)."""
-        from .modelfile import model_to_toml
-
-        return model_to_toml(self)
-
-    @staticmethod
-    def from_toml(text: str, *, source: str = "<toml>") -> Model:
-        from .modelfile import model_from_toml
-
-        return model_from_toml(text, source=source)
-
-    @staticmethod
-    def load(path: str | Path) -> Model:
-        from .modelfile import load_model
-
-        return load_model(path)
 
 
 def _shown(value: object) -> str:

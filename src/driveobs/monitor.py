@@ -99,7 +99,7 @@ from numba import njit
 from numpy.typing import NDArray
 from scipy.linalg import expm
 
-from .errors import DriveObsError
+from .errors import DriveObsError, MonitorError
 from .frames import park, park_derivative
 from .kernels import compile_model
 from .model import Model
@@ -133,10 +133,6 @@ __all__ = [
     "synchronous_indicators",
     "voltage_frequency",
 ]
-
-
-class MonitorError(DriveObsError):
-    """The monitor was set up wrongly or given inconsistent signals; the message names the field."""
 
 
 # ---------------------------------------------------------------------------------------------- filter

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import DriveObsError, ModelError
+from .errors import ModelError, ParameterError
 from .model import Model
 from .names import check_identifier
 
@@ -46,10 +46,6 @@ LIBRARY_SOURCE = "library"
 MODEL_FILE_SOURCE = "model file"
 
 _MAX_PARAMS_FILE = 1 << 20  # bytes: a parameter file is a short table
-
-
-class ParameterError(DriveObsError):
-    """A ``--param`` or ``--params`` value is malformed, unknown to the model or violates its constraint."""
 
 
 @dataclass(frozen=True)

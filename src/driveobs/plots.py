@@ -1,6 +1,6 @@
 """Figures of the paper's simulation studies (section 5) as PNG files (matplotlib, Agg canvas, no pyplot).
 
-A figure is described in the scenario file (:class:`~driveobs.scenario.FigureSpec`): panels stacked top to
+A figure is described in the scenario file (:class:`~driveobs.figspec.FigureSpec`): panels stacked top to
 bottom on a shared time axis, each drawing recording channels, states (true and estimated by each EKF on
 the same axes), estimation errors (angles wrapped to (-pi, pi]) or observability indicators (from the true
 signals and from each EKF's estimates). A panel may instead draw the IM unobservability line of section 4.4
@@ -12,21 +12,22 @@ PNG.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from .atomic import atomic_path
-from .errors import DriveObsError
-from .metrics import wrap_angle
-from .scenario import FigureSpec, PanelSpec
+from .errors import PlotError
+from .figspec import FigureSpec, PanelSpec
+from .figures import broken_line, legend_outside, new_figure, save_png, thin
+from .frames import wrap_angle
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = ["PlotData", "PlotError", "pretty", "render_figure"]
 
@@ -81,10 +82,6 @@ _EKF_STYLES = ("--", ":", "-.", (0, (5, 1, 1, 1)))
 _RECORDING_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
 
-class PlotError(DriveObsError):
-    """A figure names a signal that the run does not have."""
-
-
 def pretty(name: str) -> str:
     """The paper's symbol for ``name`` (mathtext), or the name itself."""
     return _PRETTY.get(name, name.replace("_", r"\_"))
@@ -131,44 +128,19 @@ def _mask(t: FloatArray, span: Sequence[float]) -> NDArray[np.bool_]:
     return (t >= span[0] - tol) & (t <= span[1] + tol)
 
 
-def _break_wraps(y: FloatArray) -> FloatArray:
-    """A wrapped angle with NaN at the jumps, so that the line is not drawn across them."""
-    out = np.asarray(y, dtype=float).copy()
-    jumps = np.flatnonzero(np.abs(np.diff(out)) > math.pi)
-    if jumps.size:
-        out = np.insert(out, jumps + 1, np.nan)
-    return out
-
-
-#: lines longer than this many points are drawn through their min/max envelope (same picture, faster)
+#: lines longer than this many points are thinned (:func:`driveobs.figures.thin`: same picture, faster)
 _MAX_POINTS = 6000
 
 
 def _decimate(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Keep, in each of ``_MAX_POINTS / 2`` bins, the samples of the minimum and the maximum (in time order):
-    at the figure's resolution the line looks the same, oscillation bands included. Lines with NaN (breaks)
-    are left alone."""
-    n = y.size
-    if n <= _MAX_POINTS or not np.isfinite(y).all():
-        return t, y
-    bins = _MAX_POINTS // 2
-    width = n // bins
-    used = bins * width
-    blocks = y[:used].reshape(bins, width)
-    base = np.arange(bins) * width
-    i, j = base + np.argmin(blocks, axis=1), base + np.argmax(blocks, axis=1)
-    keep = np.unique(np.concatenate([[0], i, j, np.arange(used, n), [n - 1]]))
-    return t[keep], y[keep]
+    return thin(t, y, _MAX_POINTS)
 
 
 def _xy(t: FloatArray, y: FloatArray, wrap: bool) -> tuple[FloatArray, FloatArray]:
+    """The line of a signal; an angle (``wrap``) wrapped to (-pi, pi] with breaks at the wraps."""
     if not wrap:
         return _decimate(t, y)
-    w = np.asarray(wrap_angle(y), dtype=float)
-    jumps = np.flatnonzero(np.abs(np.diff(w)) > math.pi)
-    if not jumps.size:
-        return t, w
-    return np.insert(t, jumps + 1, np.nan), _break_wraps(w)
+    return broken_line(t, np.asarray(wrap_angle(y), dtype=float), _MAX_POINTS)
 
 
 def _ekf_colour(labels: Sequence[str], label: str) -> str:
@@ -289,8 +261,7 @@ def render_figure(spec: FigureSpec, data: PlotData, path: Path) -> Path:
         If a panel names a signal that ``data`` does not have.
     """
     n = len(spec.panels)
-    fig = Figure(figsize=(12.5, 1.2 + 2.8 * n), dpi=100, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(12.5, 1.2 + 2.8 * n)
     axes = fig.subplots(n, 1, squeeze=False)[:, 0]
     all_time = all(not p.line for p in spec.panels)
     for ax, panel in zip(axes, spec.panels, strict=True):
@@ -311,13 +282,10 @@ def render_figure(spec: FigureSpec, data: PlotData, path: Path) -> Path:
         if panel.title:
             ax.set_title(panel.title, fontsize=10)
         ax.grid(True, linewidth=0.4, alpha=0.6)
-        # outside the axes, on the right: a legend never hides a curve
-        ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, framealpha=0.9, borderaxespad=0.0)
+        legend_outside(ax)
     if all_time and n > 1 and not any(p.t for p in spec.panels):
         for ax in axes[:-1]:
             ax.set_xlabel("")
     title = spec.title + (f"  (paper: {spec.paper})" if spec.paper else "")
     fig.suptitle(title, fontsize=11)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return path
+    return save_png(fig, path)

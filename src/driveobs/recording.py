@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,25 +24,14 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import DriveObsError
+from .errors import MissingChannelError, RecordingError
 
-__all__ = ["MissingChannelError", "Recording", "RecordingError"]
+__all__ = ["MissingChannelError", "Recording", "RecordingError", "span_slice", "stack", "write_parquet"]
 
 _UNITS_KEY = b"driveobs.units"
 _METADATA_KEY = b"driveobs.metadata"
 _FORMAT_KEY = b"driveobs.format"
 _FORMAT = "driveobs.recording/1"
-
-
-class RecordingError(DriveObsError):
-    """A recording is inconsistent (bad time vector, channel length, non-finite value) or cannot be read."""
-
-
-class MissingChannelError(RecordingError, KeyError):
-    """A channel asked for by name is not in the recording."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0]) if self.args else ""
 
 
 def _float_vector(name: str, value: ArrayLike, copy: bool = True) -> NDArray[np.float64]:
@@ -343,25 +332,7 @@ class Recording:
         Path
             The path written.
         """
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        target = Path(path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        arrays = [pa.array(self.t, type=pa.float64())]
-        arrays += [pa.array(v, type=pa.float64()) for v in self.channels.values()]
-        names = ["t", *self.channels]
-        meta = {
-            _FORMAT_KEY: _FORMAT.encode(),
-            _UNITS_KEY: json.dumps({"t": "s", **self.units}).encode(),
-            _METADATA_KEY: json.dumps(self.metadata, allow_nan=False).encode(),
-        }
-        table = pa.Table.from_arrays(arrays, names=names).replace_schema_metadata(meta)
-        from .atomic import atomic_path
-
-        with atomic_path(target) as tmp:
-            pq.write_table(table, tmp)
-        return target
+        return write_parquet(path, self.t, self.channels, self.units, self.metadata)
 
     @classmethod
     def load_parquet(cls, path: str | os.PathLike[str]) -> Recording:
@@ -398,3 +369,88 @@ class Recording:
             return cls(t, columns, {k: v for k, v in units.items() if k == "t" or k in columns}, metadata)
         except RecordingError as exc:
             raise RecordingError(f"{source}: {exc}") from None
+
+
+def stack(rec: Recording, names: Sequence[str]) -> NDArray[np.float64]:
+    """The channels ``names`` of ``rec`` as the columns of one C-contiguous ``(N, len(names))`` array (the
+    inputs ``u`` or the outputs ``y`` of a model, in its order).
+
+    Raises
+    ------
+    MissingChannelError
+        If a channel is not in the recording.
+    """
+    out = np.empty((len(rec), len(names)), dtype=np.float64)
+    for j, n in enumerate(names):
+        out[:, j] = rec[n]
+    return out
+
+
+def span_slice(t: NDArray[np.float64], a: float, b: float) -> slice:
+    """The samples with ``a <= t <= b`` of an increasing time vector ``t``, as a slice (no copy)."""
+    return slice(int(np.searchsorted(t, a, side="left")), int(np.searchsorted(t, b, side="right")))
+
+
+def write_parquet(
+    path: str | os.PathLike[str],
+    t: NDArray[np.float64],
+    columns: Mapping[str, NDArray[np.float64]],
+    units: Mapping[str, str],
+    metadata: Mapping[str, Any],
+    blocks: Sequence[tuple[Sequence[str], NDArray[np.float64]]] = (),
+    *,
+    chunk: int = 1 << 20,
+    compression: str = "snappy",
+    dictionary: bool = True,
+    tag: bool = True,
+) -> Path:
+    """Write the table ``t`` + ``columns`` (+ the columns of each 2-D block, e.g. the ``(N, n)`` estimates and
+    covariances of a filter, without stacking them) as Parquet, atomically (:func:`driveobs.atomic.atomic_path`).
+
+    The one Parquet writer of driveobs: recordings (:meth:`Recording.save_parquet`), estimates and
+    indicators. Rows go out in row groups of ``chunk`` rows (bounded memory); the units (``t`` in s) and the
+    metadata (JSON, no NaN: pass it through :func:`driveobs.jsonfile.json_safe` first) go into the schema
+    metadata under the keys :meth:`Recording.load_parquet` reads. ``tag`` marks the file as a driveobs
+    recording (``driveobs.format``); indicator tables, which may hold NaN where an indicator is undefined,
+    are written without it.
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .atomic import atomic_path
+
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    names = ["t", *columns, *(n for block_names, _ in blocks for n in block_names)]
+    meta = {
+        _UNITS_KEY: json.dumps({"t": "s", **{k: units.get(k, "") for k in names[1:]}}).encode(),
+        _METADATA_KEY: json.dumps(metadata, allow_nan=False).encode(),
+    }
+    if tag:
+        meta = {_FORMAT_KEY: _FORMAT.encode(), **meta}
+    schema = pa.schema([(n, pa.float64()) for n in names]).with_metadata(meta)
+    n_rows = int(np.shape(t)[0])
+
+    def rows(r0: int, r1: int) -> pa.Table:
+        arrays = [pa.array(np.ascontiguousarray(a[r0:r1], dtype=np.float64)) for a in (t, *columns.values())]
+        for _, block in blocks:  # one transposing copy per block and row group
+            part = np.ascontiguousarray(block[r0:r1].T, dtype=np.float64)
+            arrays.extend(pa.array(part[j]) for j in range(part.shape[0]))
+        return pa.Table.from_arrays(arrays, schema=schema)
+
+    with atomic_path(target) as tmp:
+        if n_rows <= chunk:  # one row group
+            pq.write_table(rows(0, n_rows), str(tmp), compression=compression, use_dictionary=dictionary)
+            return target
+        writer = pq.ParquetWriter(str(tmp), schema, compression=compression, use_dictionary=dictionary)
+        try:
+            for r0 in range(0, n_rows, chunk):
+                writer.write_table(rows(r0, min(r0 + chunk, n_rows)))
+        finally:
+            writer.close()
+    return target

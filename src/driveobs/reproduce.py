@@ -36,7 +36,6 @@ Every file is written atomically (:func:`driveobs.atomic.atomic_path`).
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -50,8 +49,6 @@ import sympy as sp
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from . import __version__
-from .atomic import atomic_path
 from .errors import DriveObsError
 from .estimation import Estimate, nis_windows, run_ekf
 from .jsonfile import json_safe, write_json
@@ -63,8 +60,9 @@ from .observability.conditions import induction_conditions, unobservability_line
 from .outdir import check_output_folder
 from .params import ParameterError, ParameterValues, apply_parameters, parameter_record, unused_names
 from .plots import PlotData, render_figure
-from .recording import Recording
+from .recording import Recording, stack, write_parquet
 from .scenario import Scenario, ScenarioError, list_scenarios, load_scenario, scenario_summary
+from .version import __version__
 
 __all__ = ["Run", "indicators", "reproduce", "run_scenario", "true_states", "write_run"]
 
@@ -227,10 +225,70 @@ class Run:
         )  # fmt: skip
 
 
-def _stack(rec: Recording, names: tuple[str, ...]) -> FloatArray:
-    if not names:
-        return np.zeros((len(rec), 0))
-    return np.ascontiguousarray(np.stack([np.asarray(rec[n], dtype=float) for n in names], axis=1))
+def _with_true_states(sc: Scenario, rec: Recording) -> Recording:
+    """The recording with the true values of every estimated (and indicator) state that it does not hold yet
+    (the derived ones, e.g. the rotor flux of a model in other coordinates) as channels."""
+    plant = sc.plant.model
+    extra: dict[str, FloatArray] = {}
+    extra_units: dict[str, str] = {}
+    models = [e.model for e in sc.ekfs] + ([sc.indicators.model] if sc.indicators is not None else [])
+    for m in models:
+        for v, (name, trajectory) in zip(m.states, true_states(m, plant, rec).items(), strict=True):
+            if name not in rec and name not in extra:
+                extra[name] = trajectory
+                extra_units[name] = v.unit
+    return rec.with_channels(extra, extra_units) if extra else rec
+
+
+def _run_filters(sc: Scenario, rec: Recording, timings: dict[str, float], progress: bool) -> dict[str, Estimate]:
+    """Every EKF of the scenario over the recording (its time in ``timings``), with a progress bar."""
+    estimates: dict[str, Estimate] = {}
+    total = len(rec) * len(sc.ekfs)
+    with tqdm(total=total, desc=f"{sc.name}: EKF", unit="step", unit_scale=True, disable=not progress,
+              file=sys.stderr, leave=True, dynamic_ncols=True) as bar:  # fmt: skip
+        for e in sc.ekfs:
+            bar.set_postfix_str(e.label)
+            t0 = time.perf_counter()
+            u = stack(rec, e.model.input_names)
+            y = stack(rec, tuple(e.measurement_channel(o, rec) for o in e.model.output_names))
+            try:
+                estimates[e.label] = run_ekf(e.model, rec.t, u, y, e.config(sc.plant.Ts))
+            except DriveObsError as exc:
+                raise ScenarioError(f"{sc.source}: [ekf.{e.label}] {exc}") from None
+            timings[e.label] = time.perf_counter() - t0
+            bar.update(len(rec))
+    return estimates
+
+
+def _window_metrics(sc: Scenario, rec: Recording, estimates: Mapping[str, Estimate],
+                    true_ind: Mapping[str, FloatArray], est_ind: Mapping[str, Mapping[str, FloatArray]]
+                    ) -> tuple[dict[str, str], dict[str, dict[str, Any]]]:  # fmt: skip
+    """Per window: the estimation errors of each filter and the indicators' statistics (true and estimated),
+    and the units of the quantities."""
+    windows = sc.windows
+    units: dict[str, str] = {}
+    per_window: dict[str, dict[str, Any]] = {
+        w.name: {"t": [w.t0, w.t1], "description": w.description, "errors": {}, "indicators": {}} for w in windows
+    }
+    for e in sc.ekfs:
+        est = estimates[e.label]
+        truth = {s: rec[s] for s in est.state_names}
+        angles = [v.name for v in e.model.states if v.angle]
+        errs = error_metrics(rec.t, {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}, truth, windows,
+                             angles=angles)  # fmt: skip
+        for w in windows:
+            per_window[w.name]["errors"][e.label] = errs[w.name]
+        units.update({v.name: v.unit for v in e.model.states})
+    if true_ind:
+        sources = {"true": true_ind, **est_ind}
+        for src, values in sources.items():
+            stats = indicator_metrics(rec.t, values, windows)
+            for w in windows:
+                per_window[w.name]["indicators"][src] = stats[w.name]
+        units.update({k: INDICATOR_UNITS.get(k, "") for k in true_ind})
+    for w in windows:
+        per_window[w.name]["samples"] = int(window_mask(rec.t, w).sum())
+    return units, per_window
 
 
 def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
@@ -258,36 +316,9 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
     t0 = time.perf_counter()
     rec = sc.simulate()
     timings["simulate"] = time.perf_counter() - t0
-    plant = sc.plant.model
-
-    # true values of every estimated (and indicator) state; derived ones become channels of the recording
-    extra: dict[str, FloatArray] = {}
-    extra_units: dict[str, str] = {}
-    models = [e.model for e in sc.ekfs] + ([sc.indicators.model] if sc.indicators is not None else [])
-    for m in models:
-        for v, (name, trajectory) in zip(m.states, true_states(m, plant, rec).items(), strict=True):
-            if name not in rec and name not in extra:
-                extra[name] = trajectory
-                extra_units[name] = v.unit
-    if extra:
-        rec = rec.with_channels(extra, extra_units)
-
-    estimates: dict[str, Estimate] = {}
+    rec = _with_true_states(sc, rec)
     timings["ekf"] = {}
-    total = len(rec) * len(sc.ekfs)
-    with tqdm(total=total, desc=f"{sc.name}: EKF", unit="step", unit_scale=True, disable=not progress,
-              file=sys.stderr, leave=True, dynamic_ncols=True) as bar:  # fmt: skip
-        for e in sc.ekfs:
-            bar.set_postfix_str(e.label)
-            t0 = time.perf_counter()
-            u = _stack(rec, e.model.input_names)
-            y = _stack(rec, tuple(e.measurement_channel(o, rec) for o in e.model.output_names))
-            try:
-                estimates[e.label] = run_ekf(e.model, rec.t, u, y, e.config(sc.plant.Ts))
-            except DriveObsError as exc:
-                raise ScenarioError(f"{sc.source}: [ekf.{e.label}] {exc}") from None
-            timings["ekf"][e.label] = time.perf_counter() - t0
-            bar.update(len(rec))
+    estimates = _run_filters(sc, rec, timings["ekf"], progress)
 
     t0 = time.perf_counter()
     true_ind: dict[str, FloatArray] = {}
@@ -318,31 +349,7 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
         rec = watched.apply(rec)
     timings["monitor"] = time.perf_counter() - t0
 
-    # metrics
-    windows = sc.windows
-    units: dict[str, str] = {}
-    per_window: dict[str, dict[str, Any]] = {
-        w.name: {"t": [w.t0, w.t1], "description": w.description, "errors": {}, "indicators": {}} for w in windows
-    }
-    for e in sc.ekfs:
-        est = estimates[e.label]
-        truth = {s: rec[s] for s in est.state_names}
-        angles = [v.name for v in e.model.states if v.angle]
-        errs = error_metrics(rec.t, {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}, truth, windows,
-                             angles=angles)  # fmt: skip
-        for w in windows:
-            per_window[w.name]["errors"][e.label] = errs[w.name]
-        units.update({v.name: v.unit for v in e.model.states})
-    if true_ind:
-        sources = {"true": true_ind, **est_ind}
-        for src, values in sources.items():
-            stats = indicator_metrics(rec.t, values, windows)
-            for w in windows:
-                per_window[w.name]["indicators"][src] = stats[w.name]
-        units.update({k: INDICATOR_UNITS.get(k, "") for k in true_ind})
-    for w in windows:
-        per_window[w.name]["samples"] = int(window_mask(rec.t, w).sum())
-
+    units, per_window = _window_metrics(sc, rec, estimates, true_ind, est_ind)
     summary: dict[str, Any] = {
         "scenario": sc.name,
         "title": sc.title,
@@ -384,19 +391,8 @@ def _save_indicators(path: Path, t: FloatArray, values: Mapping[str, FloatArray]
     flux vanishes, at the start of a run from standstill); units and metadata go into the schema metadata
     under the same keys as a recording's.
     """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    names = ["t", *values]
-    arrays = [pa.array(np.asarray(t, dtype=float))] + [pa.array(np.asarray(v, dtype=float)) for v in values.values()]
-    units = {"t": "s", **{k: INDICATOR_UNITS.get(k, "") for k in values}}
-    table = pa.Table.from_arrays(arrays, names=names).replace_schema_metadata(
-        {b"driveobs.units": json.dumps(units).encode(), b"driveobs.metadata": json.dumps(json_safe(meta)).encode()}
-    )
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
-    return path
+    units = {k: INDICATOR_UNITS.get(k, "") for k in values}
+    return write_parquet(path, np.asarray(t, dtype=float), values, units, json_safe(meta), tag=False)
 
 
 def write_run(run: Run, out: Path, *, started: float | None = None) -> list[Path]:

@@ -45,11 +45,13 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .errors import DriveObsError
+from .errors import DriveObsError, ScenarioError
 from .estimation import EKFConfig
+from .figspec import FigureSpec, PanelSpec
 from .machines import get_machine
 from .metrics import Window
 from .model import Model
+from .modelfile import load_model
 from .names import check_label, check_text
 from .recording import Recording
 from .simulation import (
@@ -88,10 +90,6 @@ __all__ = [
 
 IndicatorKind = Literal["observability_vector", "induction"]
 _REQUIRED = object()
-
-
-class ScenarioError(DriveObsError):
-    """A scenario cannot be found or its file is wrong; the message names the file and the field."""
 
 
 # ---------------------------------------------------------------------------------------------- dataclasses
@@ -203,79 +201,6 @@ class IndicatorSpec:
 
     kind: IndicatorKind
     model: Model
-
-
-@dataclass(frozen=True)
-class PanelSpec:
-    """One set of axes of a figure; every listed signal is drawn on it.
-
-    Attributes
-    ----------
-    recording
-        Recording channels (true signals).
-    states
-        States drawn true and as estimated by each EKF (of ``ekfs``).
-    errors
-        States whose estimation error ``x_hat - x`` is drawn for each EKF (angles wrapped).
-    indicators
-        Indicators drawn from the true signals and from each EKF's estimates.
-    ekfs
-        EKF labels to draw (empty: all).
-    ylabel, title
-        Axis label (with the unit) and panel title; default from the signals.
-    ylim
-        ``(low, high)`` or empty (automatic).
-    t
-        Time range of this panel, s, or empty (the figure's).
-    wrap
-        Draw angles wrapped to (-pi, pi].
-    line
-        Draw the IM unobservability line ``omega_e(T_m)`` (section 4.4, figure ``obsv_line_im``) and the
-        trajectory of the operating point in the ``(T_m, omega_e)`` plane instead of time signals.
-    """
-
-    recording: tuple[str, ...] = ()
-    states: tuple[str, ...] = ()
-    errors: tuple[str, ...] = ()
-    indicators: tuple[str, ...] = ()
-    ekfs: tuple[str, ...] = ()
-    ylabel: str = ""
-    title: str = ""
-    ylim: tuple[float, ...] = ()
-    t: tuple[float, ...] = ()
-    wrap: bool = False
-    line: bool = False
-
-
-@dataclass(frozen=True)
-class FigureSpec:
-    """A figure (``figures/<file>.png``), equivalent to one figure of the paper's section 5.
-
-    Attributes
-    ----------
-    file
-        File stem.
-    title
-        Figure title.
-    paper
-        The paper's figure it stands for (label), or empty.
-    t
-        Time range, s, or empty (the whole run).
-    shade
-        Time windows to highlight (e.g. the injection), s.
-    shade_label
-        Legend text of the highlighted windows.
-    panels
-        The axes, top to bottom.
-    """
-
-    file: str
-    title: str
-    paper: str
-    t: tuple[float, ...]
-    shade: tuple[tuple[float, float], ...]
-    shade_label: str
-    panels: tuple[PanelSpec, ...]
 
 
 @dataclass(frozen=True)
@@ -585,7 +510,7 @@ class _Loader:
         else:
             file = Path(tab.string("model_file")).expanduser()
             file = file if file.is_absolute() else self.path.parent / file
-            model = self.wrap(tab.where, "model_file", lambda: Model.load(file))
+            model = self.wrap(tab.where, "model_file", lambda: load_model(file))
         params = tab.table("parameters", None)
         if params is not None:
             values = {k: params.number(k) for k in list(params.data)}

@@ -45,7 +45,8 @@ import numpy as np
 import numpy.typing as npt
 import sympy as sp
 
-from ..errors import DriveObsError
+from ..errors import EstimationError
+from ..frames import wrap_angle
 from ..kernels import (
     Kernels,
     SourcePolicy,
@@ -60,10 +61,6 @@ from ..model import Model
 
 if TYPE_CHECKING:
     import pandas as pd
-
-
-class EstimationError(DriveObsError):
-    """An estimator got inconsistent inputs or diverged (NaN state, covariance not positive definite)."""
 
 
 QKind = Literal["discrete", "continuous"]
@@ -744,12 +741,6 @@ class EKFConfig:
 
 
 # ---------------------------------------------------------------------------------------------- results
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to (-pi, pi]."""
-    w = np.mod(np.asarray(a, dtype=float) + np.pi, 2 * np.pi) - np.pi
-    return np.where(w == -np.pi, np.pi, w)
-
-
 @dataclass(frozen=True, eq=False)
 class Estimate:
     """The output of one EKF run.

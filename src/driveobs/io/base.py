@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..recording import RecordingError
+from ..errors import RecordingError, RecordingFileError
 
 __all__ = [
     "DEFAULT_LIMITS",
@@ -56,11 +56,6 @@ Chunks = Iterator[tuple[int, dict[str, FloatArray]]]
 
 #: format tag of the files driveobs writes (as in :mod:`driveobs.recording`)
 FORMAT_TAG = "driveobs.recording/1"
-
-
-class RecordingFileError(RecordingError):
-    """A recorded file cannot be read or is refused (missing or duplicated column, non-numeric cell, NaN,
-    time not increasing, gap, truncated file, ...); the message names the file, the column and the row."""
 
 
 #: bytes any file may claim beyond ``max_expansion`` times its size (headers of a small file)

@@ -77,7 +77,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import DriveObsError
+from ..errors import DriveObsError, MappingError
 from ..names import check_identifier, check_text
 from .units import Unit, UnitError, known_units, parse_unit, quantity_of
 
@@ -87,10 +87,6 @@ __all__ = ["FORMATS", "FileOptions", "MappingError", "RecordingMapping", "Repair
 FORMATS = ("csv", "parquet", "mat", "hdf5")
 #: largest mapping file read, bytes
 MAX_MAPPING_BYTES = 1 << 20
-
-
-class MappingError(DriveObsError):
-    """A mapping file is not valid (TOML syntax, unknown key, unit or value); the message names the key."""
 
 
 @dataclass(frozen=True)

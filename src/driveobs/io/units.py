@@ -31,16 +31,12 @@ import unicodedata
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import DriveObsError
+from ..errors import UnitError
 
 __all__ = ["QUANTITIES", "Quantity", "Unit", "UnitError", "find_unit", "known_units", "parse_unit", "quantity_of"]
 
 #: longest unit spelling accepted
 MAX_UNIT_LENGTH = 40
-
-
-class UnitError(DriveObsError):
-    """A unit spelling cannot be read, or is not of a quantity a recording holds."""
 
 
 @dataclass(frozen=True)

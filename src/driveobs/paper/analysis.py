@@ -31,6 +31,7 @@ from typing import Literal, TypeAlias
 import sympy as sp
 
 from ..atomic import write_text
+from ..latex import latex
 from ..machines import get_machine
 from ..model import Model
 from ..observability.conditions import observability_vector
@@ -573,52 +574,6 @@ class Counts:
             f"{self.definition_checks} checks of definitions, {self.definitions_agreeing} agree; "
             f"{self.mismatches} mismatches"
         )
-
-
-# ------------------------------------------------------------------------------------------ LaTeX
-_LATEX_NAMES = {
-    "i_sa": r"i_{s\alpha}",
-    "i_sb": r"i_{s\beta}",
-    "v_sa": r"v_{s\alpha}",
-    "v_sb": r"v_{s\beta}",
-    "psi_ra": r"\psi_{r\alpha}",
-    "psi_rb": r"\psi_{r\beta}",
-    "it_sa": r"\tilde{i}_{s\alpha}",
-    "it_sb": r"\tilde{i}_{s\beta}",
-    "psit_ra": r"\tilde{\psi}_{r\alpha}",
-    "psit_rb": r"\tilde{\psi}_{r\beta}",
-    "di_sd": r"\dot{i}_{sd}",
-    "di_sq": r"\dot{i}_{sq}",
-    "di_f": r"\dot{i}_f",
-    "di_sa": r"\dot{i}_{s\alpha}",
-    "di_sb": r"\dot{i}_{s\beta}",
-    "dv_sa": r"\dot{v}_{s\alpha}",
-    "dv_sb": r"\dot{v}_{s\beta}",
-    "omega_e": r"\omega_e",
-    "tau_r": r"\tau_r",
-    "L_sigma": r"L_\sigma",
-    "R_sigma": r"R_\sigma",
-    "psi_r": r"\psi_r",
-    "psi_rd": r"\psi_{rd}",
-    "T_m": "T_m",
-    "T_r": "T_r",
-    "T_l": "T_l",
-}
-
-
-def _display(e: Form) -> Form:
-    """A readable form for the report: small expressions simplified (the comparison used the raw ones)."""
-    if isinstance(e, sp.MatrixBase):
-        return e.applyfunc(_display)
-    if len(sp.sstr(e)) > 300:
-        return e
-    return sp.factor(e)
-
-
-def latex(e: Form) -> str:
-    e = _display(e)
-    names = {s: _LATEX_NAMES[s.name] for s in e.free_symbols if isinstance(s, sp.Symbol) and s.name in _LATEX_NAMES}
-    return sp.latex(e, symbol_names=names)
 
 
 # ------------------------------------------------------------------------------- beyond the paper

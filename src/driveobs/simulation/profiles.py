@@ -22,7 +22,7 @@ from typing import Any, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import DriveObsError
+from ..errors import SimulationError
 
 __all__ = [
     "Constant",
@@ -36,11 +36,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-
-class SimulationError(DriveObsError):
-    """A simulation was set up inconsistently (unknown state or input, bad sample time, undriven input, ...)
-    or failed (non-finite state); the message names the field or the time."""
 
 
 def _finite(where: str, value: Any) -> float:
