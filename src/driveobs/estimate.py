@@ -1171,7 +1171,7 @@ NIS_TOLERANCE = 0.1
 
 def _consistency(run: _Run, window_s: float) -> dict[str, Any]:
     """NIS of every filter per window (:mod:`driveobs.estimation.consistency`) and the warnings it implies."""
-    from .estimation import nis_windows, output_errors, output_fit, output_residuals
+    from .estimation.consistency import nis_windows, output_errors, output_fit, residual_statistic
 
     out: dict[str, Any] = {}
     for f in run.filters:
@@ -1180,9 +1180,10 @@ def _consistency(run: _Run, window_s: float) -> dict[str, Any]:
         s = nis_windows(e.t, e.nis, p, window=window_s)
         row = s.to_json(NIS_TOLERANCE)
         y = stack(run.rec, f.model.output_names)
-        res = output_residuals(f.model, e.x_hat, y, f.config.R)
+        errors = output_errors(f.model, e.x_hat, y)
+        res = residual_statistic(errors, f.config.R)
         rj = nis_windows(e.t, res, p, window=window_s).to_json(NIS_TOLERANCE)
-        fit = output_fit(e.t, output_errors(f.model, e.x_hat, y), y, window=window_s, tolerance=NIS_TOLERANCE)
+        fit = output_fit(e.t, errors, y, window=window_s, tolerance=NIS_TOLERANCE)
         row["output_fit"] = fit
         if fit["verdict"] == "does not reproduce":
             run.summary["warnings"].append(

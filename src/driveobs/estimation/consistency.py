@@ -31,7 +31,15 @@ from ..errors import DriveObsError
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["NISSummary", "nis_bounds", "nis_windows", "output_errors", "output_fit", "output_residuals"]
+__all__ = [
+    "NISSummary",
+    "nis_bounds",
+    "nis_windows",
+    "output_errors",
+    "output_fit",
+    "output_residuals",
+    "residual_statistic",
+]
 
 
 def nis_bounds(p: int, n: int, level: float = 0.95) -> tuple[float, float]:
@@ -226,9 +234,16 @@ def output_residuals(model: Any, x_hat: Any, y: Any, R: Any, params: Any = None)
     if X.ndim != 2 or X.shape[1] != m.n or Y.shape != (X.shape[0], p) or RR.shape != (p, p):
         raise DriveObsError(f"output residuals: expected x_hat (N, {m.n}), y (N, {p}), R ({p}, {p}); got "
                             f"{X.shape}, {Y.shape}, {RR.shape}")  # fmt: skip
-    L = np.linalg.cholesky(RR)
-    z = np.linalg.solve(L, output_errors(m, X, Y, params).T)
-    return np.asarray(np.sum(z * z, axis=0), dtype=float)
+    return residual_statistic(output_errors(m, X, Y, params), RR)
+
+
+def residual_statistic(errors: Any, R: Any) -> FloatArray:
+    """``r_k^T R^-1 r_k`` for residuals ``errors`` ``(N, p)``: one ``p x p`` Cholesky factor inverted once,
+    then a matrix product (a solve per call would factor ``R`` against all ``N`` columns)."""
+    E = np.asarray(errors, dtype=float)
+    L_inv = np.linalg.inv(np.linalg.cholesky(np.asarray(R, dtype=float)))
+    z = E @ L_inv.T
+    return np.asarray(np.einsum("ij,ij->i", z, z), dtype=float)
 
 
 def output_errors(model: Any, x_hat: Any, y: Any, params: Any = None) -> FloatArray:
