@@ -877,7 +877,9 @@ def _signals(
     if not np.all(np.isfinite(tt)):
         raise EstimationError(f"{where}: t has NaN or infinite entries")
     if n_t > 1:
-        dev = np.abs(np.diff(tt) - Ts)
+        dev = np.diff(tt)  # |diff - Ts| in place: no extra (N,) temporaries
+        np.subtract(dev, Ts, out=dev)
+        np.abs(dev, out=dev)
         worst = int(np.argmax(dev))
         if dev[worst] > 1e-6 * Ts:
             raise EstimationError(
