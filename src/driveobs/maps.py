@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 from .atomic import atomic_path
 from .errors import MapError
 from .figures import new_figure, save_png
+from .flux import InductionRoles
 from .metrics import finite_rms
 from .model import Model
 from .modelfile import load_model
@@ -402,9 +403,15 @@ def default_im_envelope(model: Model, psi_rd: float | None = None, n: int = 201)
     """All four quadrants: ``T_m`` within +-10 times the nominal resistant torque, ``omega_e`` within +- the
     larger of the nominal speed and twice the unobservability line's speed at the largest torque."""
     psi = _default_psi(model) if psi_rd is None else float(psi_rd)
+    roles = model.flux
+    if not isinstance(roles, InductionRoles):
+        raise MapError(f"model {model.name!r}: the operating map needs the machine's roles ([flux] kind = "
+                       "\"induction\": stator, rotor_flux, speed, torque)")  # fmt: skip
     nominal = {v.name: v.nominal for v in model.states}
-    t_max = 10.0 * nominal.get("T_r", 1.0)
-    w_max = max(nominal.get("omega_e", 100.0), 2.0 * abs(_im_line_slope(model, psi)) * t_max)
+    # the load (resistant torque) states are the states with no electrical role; their nominal sets the torque range
+    loads = [nominal[n] for n in model.state_names if n not in roles.role_names]
+    t_max = 10.0 * (max(loads) if loads else 1.0)
+    w_max = max(nominal[roles.speed], 2.0 * abs(_im_line_slope(model, psi)) * t_max)
     return Axis("omega_e", -w_max, w_max, n, "rad/s"), Axis("T_m", -t_max, t_max, n, "N m")
 
 
