@@ -112,6 +112,7 @@ from numpy.typing import NDArray
 from .errors import DriveObsError, EstimateError
 from .estimation import EKFConfig, Estimate, run_ekf
 from .figures import Line, time_figure
+from .flux import InductionRoles
 from .frames import wrap_angle
 from .io import ReadReport, RecordingMapping, read_recording_report
 from .jsonfile import json_safe, write_json
@@ -1037,8 +1038,15 @@ def _induction(
     spans = _spans_in(run.flags[ref]["spans"], window)
     cores = _cores(t, run.indicators[ref]["condition"], config.analysis, window)
     r = est[ref]
-    names = ("psi_ra", "psi_rb", "omega_e", "T_r")
-    psi_ref = np.hypot(r.state("psi_ra"), r.state("psi_rb"))
+    roles = base.flux
+    if not isinstance(roles, InductionRoles):
+        raise EstimateError(f"{config.source}: the induction machine's analysis needs the roles of the model "
+                            f"{base.name!r} ([flux] kind = \"induction\")")  # fmt: skip
+    fa, fb = roles.rotor_flux
+    speed = roles.speed
+    loads = tuple(n for n in base.state_names if n not in roles.role_names)  # the load (resistant torque) states
+    names = (fa, fb, speed, *loads)
+    psi_ref = np.hypot(r.state(fa), r.state(fb))
     inw = (t >= window[0]) & (t <= window[1])
     obs = _observable_mask(t, spans, config.analysis.settle, window)
     metrics: dict[str, Any] = {"reference": ref, "indicator_source": ref,
@@ -1066,16 +1074,16 @@ def _induction(
         else:
             for n in names:
                 put(n, e.state(n) - r.state(n))
-            put("psi_r", np.hypot(e.state("psi_ra"), e.state("psi_rb")) - psi_ref)
-            put("psi_r_vector", np.hypot(e.state("psi_ra") - r.state("psi_ra"), e.state("psi_rb") - r.state("psi_rb")))
+            put("psi_r", np.hypot(e.state(fa), e.state(fb)) - psi_ref)
+            put("psi_r_vector", np.hypot(e.state(fa) - r.state(fa), e.state(fb) - r.state(fb)))
         out["zero_frequency_cores"] = rows
-        if "omega_e" in rec:
-            ew = e.state("omega_e") - rec["omega_e"]
-            out["omega_e_error_vs_measured"] = {"window": finite_rms(ew, inw), "observable": finite_rms(ew, obs)}
+        if speed in rec:
+            ew = e.state(speed) - rec[speed]
+            out[f"{speed}_error_vs_measured"] = {"window": finite_rms(ew, inw), "observable": finite_rms(ew, obs)}
         per[lab] = out
     metrics["difference_to_reference"] = per
-    metrics["units"] = {"psi_ra": "Wb", "psi_rb": "Wb", "psi_r": "Wb", "psi_r_vector": "Wb", "omega_e": "rad/s",
-                        "T_r": "N m"}
+    state_units = {v.name: v.unit for v in base.states}
+    metrics["units"] = {**{n: state_units[n] for n in names}, "psi_r": state_units[fa], "psi_r_vector": state_units[fa]}
     metrics["meaning"] = ("RMS of (estimate - reference estimate); psi_r: difference of the flux magnitudes, "
                           "psi_r_vector: magnitude of the flux vectors' difference")
     run.summary["metrics"] = metrics
