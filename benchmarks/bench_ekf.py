@@ -61,9 +61,13 @@ def im_case(n_steps: int) -> tuple[Kernels, np.ndarray, np.ndarray, np.ndarray, 
     u = 2.0 * np.stack([np.cos(2 * np.pi * 5 * t), np.sin(2 * np.pi * 5 * t)], axis=1)
     y = _simulate(k, t, u, np.array([0.0, 0.0, 0.0, 0.0, 0.0, 2.0]), np.array([1.0, 1.0]))
     cfg = EKFConfig(
-        Q=np.diag([100.0, 100.0, 0.1, 0.1, 1e5, 1e4]), R=100 * np.eye(2), P0=0.1 * np.eye(6),
-        x0=[0.0, 0.0, -0.02, -0.02, 50.0, 5.0], Ts=Ts, label="im",
-    )  # fmt: skip
+        Q=np.diag([100.0, 100.0, 0.1, 0.1, 1e5, 1e4]),
+        R=100 * np.eye(2),
+        P0=0.1 * np.eye(6),
+        x0=[0.0, 0.0, -0.02, -0.02, 50.0, 5.0],
+        Ts=Ts,
+        label="im",
+    )
     return k, t, u, y, cfg
 
 
@@ -76,8 +80,7 @@ def wrsm_case(n_steps: int) -> tuple[Kernels, np.ndarray, np.ndarray, np.ndarray
     w = 100.0
     u = np.stack([5 * np.cos(w * t), 5 * np.sin(w * t), np.full_like(t, 26.0)], axis=1)
     y = _simulate(k, t, u, np.array([0.0, 0.0, 4.0, w, 0.0]), np.array([0.1, 0.1, 0.05]))
-    cfg = EKFConfig(Q=[1.0, 1.0, 1.0, 200.0, 5.0], R=np.eye(3), P0=np.eye(5), x0=[0, 0, 4, w, 1.0], Ts=Ts,
-                    label="wrsm")  # fmt: skip
+    cfg = EKFConfig(Q=[1.0, 1.0, 1.0, 200.0, 5.0], R=np.eye(3), P0=np.eye(5), x0=[0, 0, 4, w, 1.0], Ts=Ts, label="wrsm")
     return k, t, u, y, cfg
 
 
@@ -115,8 +118,9 @@ def filterpy_run(k: Kernels, u: np.ndarray, y: np.ndarray, cfg: EKFConfig) -> np
     return out
 
 
-def _machine(case: Callable[[int], tuple[Kernels, np.ndarray, np.ndarray, np.ndarray, EKFConfig]],
-             n_ours: int, n_ref: int) -> dict[str, Any]:  # fmt: skip
+def _machine(
+    case: Callable[[int], tuple[Kernels, np.ndarray, np.ndarray, np.ndarray, EKFConfig]], n_ours: int, n_ref: int
+) -> dict[str, Any]:
     k, t, u, y, cfg = case(n_ours)
     rk4 = EKFConfig(Q=cfg.Q, R=cfg.R, P0=cfg.P0, x0=cfg.x0, Ts=cfg.Ts, method="rk4", label=cfg.label)
     run_ekf(k, t[:100], u[:100], y[:100], cfg)  # warm-up: compile or load from the cache

@@ -38,10 +38,24 @@ def run() -> dict[str, object]:
             for budget in ("10", "0"):
                 t0 = time.perf_counter()
                 out = subprocess.run(
-                    [sys.executable, "-m", "driveobs.cli", "analyze", "--model-file", str(path), "--unknown", unknown,
-                     "--budget", budget, "--format", "json"],
-                    capture_output=True, text=True, check=True,
-                )  # fmt: skip
+                    [
+                        sys.executable,
+                        "-m",
+                        "driveobs.cli",
+                        "analyze",
+                        "--model-file",
+                        str(path),
+                        "--unknown",
+                        unknown,
+                        "--budget",
+                        budget,
+                        "--format",
+                        "json",
+                    ],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
                 wall = round(time.perf_counter() - t0, 2)
                 data = json.loads(out.stdout)
                 results[f"{name}_budget_{budget}"] = {

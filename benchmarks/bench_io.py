@@ -47,9 +47,24 @@ TS = 5e-5
 
 def _command(recording: Path, mapping: Path, out: Path, window: tuple[float, float]) -> dict[str, Any]:
     """Run ``driveobs estimate`` in a fresh process; its wall time, peak memory and summary."""
-    args = [sys.executable, "-m", "driveobs.cli", "estimate", str(recording), "--mapping", str(mapping),
-            "--machine", "im_paper", "--config", str(CONFIG), "--window", repr(window[0]), repr(window[1]),
-            "--out", str(out)]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "driveobs.cli",
+        "estimate",
+        str(recording),
+        "--mapping",
+        str(mapping),
+        "--machine",
+        "im_paper",
+        "--config",
+        str(CONFIG),
+        "--window",
+        repr(window[0]),
+        repr(window[1]),
+        "--out",
+        str(out),
+    ]
     t0 = time.perf_counter()
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -59,8 +74,13 @@ def _command(recording: Path, mapping: Path, out: Path, window: tuple[float, flo
     if status != 0:
         raise RuntimeError(f"driveobs estimate failed ({status}): {stderr.strip()}")
     summary = json.loads((out / "summary.json").read_text())
-    return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "peak_rss_bytes": usage.ru_maxrss * 1024,
-            "summary": summary, "stdout": stdout.strip()}
+    return {
+        "wall_s": wall,
+        "cpu_s": usage.ru_utime + usage.ru_stime,
+        "peak_rss_bytes": usage.ru_maxrss * 1024,
+        "summary": summary,
+        "stdout": stdout.strip(),
+    }
 
 
 def _output_bytes(out: Path, n: int) -> dict[str, int]:
@@ -79,8 +99,13 @@ def _ekf_in_memory(n: int = 2_000_000) -> float:
     cfg_file = EstimateConfig.load(CONFIG)
     spec = next(f for f in cfg_file.filters if f.label == "without-speed")
     model = get_machine("im_paper")
-    cfg = EKFConfig(Q=list(spec.Q), R=list(spec.R), P0=list(spec.P0), x0=[float(v) for _, v in spec.x0],  # type: ignore[arg-type]
-                    Ts=spec.Ts)  # fmt: skip
+    cfg = EKFConfig(
+        Q=list(spec.Q),
+        R=list(spec.R),
+        P0=list(spec.P0),
+        x0=[float(v) for _, v in spec.x0],  # type: ignore[arg-type]
+        Ts=spec.Ts,
+    )
     t = np.arange(n, dtype=np.float64) * spec.Ts
     w = 2 * np.pi * 8.0
     u = np.column_stack([2.0 * np.cos(w * t), 2.0 * np.sin(w * t)])
@@ -118,9 +143,14 @@ def run() -> dict[str, Any]:
             s = res["summary"]
             sizes = _output_bytes(d / f"out_{fmt}", n)
             total = sum(sizes.values())
-            stages = {st["stage"]: {"wall_s": round(st["wall_s"], 3), "cpu_s": round(st["cpu_s"], 3),
-                                    "peak_rss_GB": round((st["peak_rss_bytes"] or 0) / 1e9, 3)}
-                      for st in s["stages"]}  # fmt: skip
+            stages = {
+                st["stage"]: {
+                    "wall_s": round(st["wall_s"], 3),
+                    "cpu_s": round(st["cpu_s"], 3),
+                    "peak_rss_GB": round((st["peak_rss_bytes"] or 0) / 1e9, 3),
+                }
+                for st in s["stages"]
+            }
             ekf = {k.split(":", 1)[1]: n / v["wall_s"] for k, v in stages.items() if k.startswith("ekf:")}
             target = 20.0 if fmt == "parquet" else 60.0
             out[fmt] = {

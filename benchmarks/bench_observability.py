@@ -65,8 +65,13 @@ def measure_benchmark(n_samples: int = 200_000) -> dict[str, Any]:
     """The full-order measure along an IM recording of ``n_samples`` samples."""
     model = get_machine("im")
     Ts = 5e-5
-    rec = simulate(model, t_end=n_samples * Ts, Ts=Ts, x0={"T_r": 2.0, "psi_ra": 0.03},
-                   drivers=[v_over_f(5.0, v_per_hz=0.2, v_boost=0.9)])  # fmt: skip
+    rec = simulate(
+        model,
+        t_end=n_samples * Ts,
+        Ts=Ts,
+        x0={"T_r": 2.0, "psi_ra": 0.03},
+        drivers=[v_over_f(5.0, v_per_hz=0.2, v_boost=0.9)],
+    )
     N = len(rec)
     X = np.stack([rec[s] for s in model.state_names], axis=1)
     U = np.stack([rec[s] for s in model.input_names], axis=1)

@@ -60,8 +60,11 @@ def run() -> dict[str, object]:
         data = json.loads((Path(tmp) / "analysis.json").read_text())
     results["derivations_s"] = {r["key"]: r["seconds"] for r in data["results"]}
     results["derive_and_compare_total_s"] = data["total_seconds"]
-    results["targets"] = {"driveobs_paper_wall_s": 20.0, "wrsm_determinant_dq_s": 3.0,
-                          "im_generic_rank_all_parameters_unknown_s": 1.0}
+    results["targets"] = {
+        "driveobs_paper_wall_s": 20.0,
+        "wrsm_determinant_dq_s": 3.0,
+        "im_generic_rank_all_parameters_unknown_s": 1.0,
+    }
     return results
 
 

@@ -30,8 +30,11 @@ def _reproduce_all(out: Path, cache: Path) -> float:
     t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "driveobs.cli", "reproduce", "all", "--out", str(out), "--quiet"],
-        env=env, capture_output=True, text=True, check=False,
-    )  # fmt: skip
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"driveobs reproduce all failed ({proc.returncode}): {proc.stderr.strip()}")

@@ -46,17 +46,32 @@ def wrsm_case(substeps: int) -> dict[str, Any]:
     speed = PiecewiseLinear.from_points([(0, 0), (2, 0), (2.5, 100), (3.5, 100), (4, 0), (6, 0)])
     w_c = 2 * math.pi * 200  # stator loops: k_p = L w_c, integral zero at w_c / 4
     cur = CurrentPI(
-        2.0, 15.0, L_D * w_c, L_D * w_c**2 / 4, L_Q * w_c, L_Q * w_c**2 / 4,
-        v_max=100.0, decoupling=True, L_d=L_D, L_q=L_Q, M_f=M_F,
-    )  # fmt: skip
+        2.0,
+        15.0,
+        L_D * w_c,
+        L_D * w_c**2 / 4,
+        L_Q * w_c,
+        L_Q * w_c**2 / 4,
+        v_max=100.0,
+        decoupling=True,
+        L_d=L_D,
+        L_q=L_Q,
+        M_f=M_F,
+    )
     # field loop near the sampling limit (w_c = 0.5/Ts) so that it follows the 1 kHz injection; no voltage
     # limit: 0.5 A at 1 kHz through L_f = 0.85 H takes about 2.7 kV
     fld = FieldPI(4.0, 0.5 * L_F / Ts, 0.5 * R_F / Ts)
     inj = Injection.sine("i_f_ref", 0.5, 1000.0, windows=((1.0, 1.5), (4.5, 5.0)))
     return dict(
-        model=get_machine("wrsm"), t_end=6.0, Ts=Ts, substeps=substeps, x0={"theta": 0.0},
-        drivers=[ImposedSpeed(speed)], controllers=[cur, fld], injections=[inj],
-    )  # fmt: skip
+        model=get_machine("wrsm"),
+        t_end=6.0,
+        Ts=Ts,
+        substeps=substeps,
+        x0={"theta": 0.0},
+        drivers=[ImposedSpeed(speed)],
+        controllers=[cur, fld],
+        injections=[inj],
+    )
 
 
 def im_case(substeps: int) -> dict[str, Any]:
@@ -66,9 +81,12 @@ def im_case(substeps: int) -> dict[str, Any]:
     src = v_over_f(freq, v_per_hz=0.2, v_boost=0.9)
     load = PiecewiseLinear.from_points([(0, 0), (0.5, 0), (1.0, 2.0), (8, 2.0)])
     return dict(
-        model=get_machine("im_plant"), t_end=8.0, Ts=5e-5, substeps=substeps,
+        model=get_machine("im_plant"),
+        t_end=8.0,
+        Ts=5e-5,
+        substeps=substeps,
         drivers=[src, InputProfile("T_l", load)],
-    )  # fmt: skip
+    )
 
 
 def _rate(case: dict[str, Any], repeat: int) -> dict[str, Any]:
@@ -85,10 +103,7 @@ def _rate(case: dict[str, Any], repeat: int) -> dict[str, Any]:
         best = min(best, time.perf_counter() - t0)
     assert rec is not None
     fine = simulate(model, **{**args, "substeps": 4 * args["substeps"]})
-    err = {
-        name: float(np.max(np.abs(rec[name] - fine[name])))
-        for name in model.state_names
-    }
+    err = {name: float(np.max(np.abs(rec[name] - fine[name]))) for name in model.state_names}
     return {
         "model": model.name,
         "t_end_s": args["t_end"],

@@ -15,9 +15,16 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 BENCHES = [
-    "bench_paper", "bench_simulation", "bench_ekf", "bench_reproduce", "bench_observability", "bench_io",
-    "bench_compile", "bench_engine", "bench_variants",
-]  # fmt: skip
+    "bench_paper",
+    "bench_simulation",
+    "bench_ekf",
+    "bench_reproduce",
+    "bench_observability",
+    "bench_io",
+    "bench_compile",
+    "bench_engine",
+    "bench_variants",
+]
 
 
 def main(argv: list[str]) -> int:

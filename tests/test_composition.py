@@ -67,8 +67,9 @@ class ArmaturePI:
 
 def locked_dc(controller: Any, **kw: Any) -> Any:
     """The PM DC machine with its rotor locked (``Omega = 0``) under ``controller``."""
-    return simulate(get_machine("pm_dc"), t_end=0.1, Ts=TS, drivers=[ImposedState("Omega", 0.0)],
-                    controllers=[controller], **kw)  # fmt: skip
+    return simulate(
+        get_machine("pm_dc"), t_end=0.1, Ts=TS, drivers=[ImposedState("Omega", 0.0)], controllers=[controller], **kw
+    )
 
 
 def test_a_new_controller_class_closes_the_loop_without_touching_simulate() -> None:
@@ -112,8 +113,13 @@ def test_pieces_are_checked_for_the_protocol_and_their_place() -> None:
     with pytest.raises(SimulationError, match=r"LoopStep.step: expected a numba-compiled function"):
         locked_dc(ArmaturePI(1.0, 1.0, 0.0, step=lambda *a: None))
     with pytest.raises(SimulationError, match=r"controllers\[0\] \(ArmaturePI\): input 'v' is already driven"):
-        simulate(get_machine("pm_dc"), t_end=0.01, Ts=TS, drivers=[InputProfile("v", 1.0)],
-                 controllers=[ArmaturePI(1.0, 1.0, 0.0)])  # fmt: skip
+        simulate(
+            get_machine("pm_dc"),
+            t_end=0.01,
+            Ts=TS,
+            drivers=[InputProfile("v", 1.0)],
+            controllers=[ArmaturePI(1.0, 1.0, 0.0)],
+        )
 
 
 # ---------------------------------------------------------------------------------------------- mechanics

@@ -18,8 +18,9 @@ from driveobs.machines import get_machine
 NOISE = 0.05  # A, standard deviation of the current measurement
 
 
-def _pm_dc(n_steps: int, params: np.ndarray | None = None, seed: int = 3) -> tuple[Kernels, np.ndarray, np.ndarray,
-                                                                                     np.ndarray]:  # fmt: skip
+def _pm_dc(
+    n_steps: int, params: np.ndarray | None = None, seed: int = 3
+) -> tuple[Kernels, np.ndarray, np.ndarray, np.ndarray]:
     """PM-DC machine (true parameters ``params``) on a varying voltage, noisy armature current."""
     k = compile_model(get_machine("pm_dc"))
     p = k.params if params is None else params

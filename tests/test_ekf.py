@@ -112,8 +112,9 @@ def test_agrees_with_filterpy_over_10k_steps(case: str, method: str, implementat
         cfg = EKFConfig(Q=IM_Q, R=100 * np.eye(3), P0=0.1 * np.eye(6), x0=IM_X0, Ts=5e-5, method=method)  # type: ignore[arg-type]
     else:
         k, t, u, _x, y = pm_dc_recording(n)
-        cfg = EKFConfig(Q=[1e-2, 1.0, 1e-3], R=[0.05**2], P0=[1.0, 1e4, 1.0], x0=[0.0, 50.0, 0.0], Ts=1e-4,
-                        method=method)  # type: ignore[arg-type]  # fmt: skip
+        cfg = EKFConfig(
+            Q=[1e-2, 1.0, 1e-3], R=[0.05**2], P0=[1.0, 1e4, 1.0], x0=[0.0, 50.0, 0.0], Ts=1e-4, method=method
+        )  # type: ignore[arg-type]
     est = run_ekf(k, t, u, y, cfg, implementation=implementation)  # type: ignore[arg-type]
     ref = _Reference(k, cfg)
     ref_x, ref_p = ref.run(u, y)

@@ -124,8 +124,7 @@ def test_nested_functions_answer(fn: str) -> None:
     e = "x2"
     for _ in range(40):
         e = f"{fn}({e})"
-    m = Model.build("nested", states=["x1", "x2"], dynamics={"x1": e, "x2": "-x1"}, outputs={"y": "x1"},
-                    parameters=[])  # fmt: skip
+    m = Model.build("nested", states=["x1", "x2"], dynamics={"x1": e, "x2": "-x1"}, outputs={"y": "x1"}, parameters=[])
     a = analyze(m, budget=5)
     assert a.generic.rank == 2 and a.generic.method == "exact mod P"
 
@@ -139,8 +138,13 @@ def test_nested_functions_answer(fn: str) -> None:
     ],
 )
 def test_point_outside_the_domain_is_named(dyn: str, point: dict[str, float], message: str) -> None:
-    m = Model.build("dom", states=["x1", "x2"], dynamics={"x1": dyn, "x2": "-x1"}, outputs={"y": "x1"},
-                    parameters=[Parameter("k", 0.5)])  # fmt: skip
+    m = Model.build(
+        "dom",
+        states=["x1", "x2"],
+        dynamics={"x1": dyn, "x2": "-x1"},
+        outputs={"y": "x1"},
+        parameters=[Parameter("k", 0.5)],
+    )
     with pytest.raises(AnalysisError, match="at the point x1=1, x2=") as exc:
         analyze(m, at=point, budget=0)
     assert message in str(exc.value)
@@ -173,8 +177,9 @@ def test_unknown_and_budget_options(capsys: pytest.CaptureFixture[str]) -> None:
 def test_machine_conditions_are_derived_or_their_absence_explained() -> None:
     """No silent fallback: a model without machine roles says why there is no observability vector; the IM
     condition printed is the expression derived from the model."""
-    m = Model.build("plain", states=["x1", "x2"], dynamics={"x1": "x2", "x2": "-x1"}, outputs={"y": "x1"},
-                    parameters=[])  # fmt: skip
+    m = Model.build(
+        "plain", states=["x1", "x2"], dynamics={"x1": "x2", "x2": "-x1"}, outputs={"y": "x1"}, parameters=[]
+    )
     a = analyze(m)
     status, reason = _stage(a, "machine conditions")
     assert status == "skipped" and "declares no machine roles" in reason
@@ -223,5 +228,8 @@ def test_the_rank_is_cross_checked_in_high_precision() -> None:
     assert a.cross_check is not None and a.cross_check.rank == a.generic.rank == 8
     assert "the same rank in 100-digit floating point" in a.to_text()
     assert a.to_json()["rank_cross_check"] == {
-        "rank": 8, "method": a.cross_check.method, "digits": 100, "tolerance": 1e-40
-    }  # fmt: skip
+        "rank": 8,
+        "method": a.cross_check.method,
+        "digits": 100,
+        "tolerance": 1e-40,
+    }

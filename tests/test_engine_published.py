@@ -23,8 +23,14 @@ from driveobs.machines import get_machine
 from driveobs.observability.rank import rank_at
 
 
-def _model(name: str, states: list[str], dyn: dict[str, str], outs: dict[str, str], params: dict[str, float],
-           inputs: tuple[str, ...] = ()) -> Model:  # fmt: skip
+def _model(
+    name: str,
+    states: list[str],
+    dyn: dict[str, str],
+    outs: dict[str, str],
+    params: dict[str, float],
+    inputs: tuple[str, ...] = (),
+) -> Model:
     return Model.build(
         name,
         states=states,
@@ -212,8 +218,18 @@ CASES = [
     (pendulum, "g l b", 4, {"g", "l"}, [{"g": 1, "l": 1}]),
     (two_mass_drive, "J2 ks", 6, set(), []),
 ]
-IDS = ["lotka_volterra", "seir", "compartment", "compartment_2_eliminations", "pharmacokinetic", "goodwin",
-       "hiv_immune", "hiv_xia_moog", "pendulum", "two_mass_drive"]  # fmt: skip
+IDS = [
+    "lotka_volterra",
+    "seir",
+    "compartment",
+    "compartment_2_eliminations",
+    "pharmacokinetic",
+    "goodwin",
+    "hiv_immune",
+    "hiv_xia_moog",
+    "pendulum",
+    "two_mass_drive",
+]
 
 
 @pytest.mark.parametrize("make, unknown, rank, unobservable, scalings", CASES, ids=IDS)
@@ -314,9 +330,12 @@ def test_pendulum_with_squared_cosine_gets_a_finite_singular_set() -> None:
     """cos(theta)^2 used to end in a sympy PolynomialError; measured by w cos(theta)^2, the pendulum is
     observable except where cos(theta) = 0."""
     m = _model(
-        "pendulum_c2", ["theta", "w"], {"theta": "w", "w": "-g*sin(theta) - b*w"}, {"y": "w*cos(theta)**2"},
+        "pendulum_c2",
+        ["theta", "w"],
+        {"theta": "w", "w": "-g*sin(theta) - b*w"},
+        {"y": "w*cos(theta)**2"},
         {"g": 9.81, "b": 0.1},
-    )  # fmt: skip
+    )
     a = analyze(m)
     assert a.generic.rank == 2 and a.determinant is not None and a.determinant != 0
     assert "cos(theta) = 0" in a.conditions

@@ -29,8 +29,13 @@ CFG = ROOT / "examples" / "configs"
 @pytest.fixture(scope="module")
 def wrsm_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
     out = tmp_path_factory.mktemp("wrsm")
-    s = estimate(REC / "wrsm_bench.parquet", mapping=REC / "wrsm_bench.toml", model=get_machine("wrsm"),
-                 config=EstimateConfig.load(CFG / "wrsm-6.1.toml"), out=out)  # fmt: skip
+    s = estimate(
+        REC / "wrsm_bench.parquet",
+        mapping=REC / "wrsm_bench.toml",
+        model=get_machine("wrsm"),
+        config=EstimateConfig.load(CFG / "wrsm-6.1.toml"),
+        out=out,
+    )
     return s, out
 
 
@@ -38,8 +43,13 @@ def wrsm_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], 
 def im_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
     out = tmp_path_factory.mktemp("im")
     # the shipped IM log was simulated with the paper's torque convention (driveobs.benchlike): im_paper
-    s = estimate(REC / "im_bench.csv.gz", mapping=REC / "im_bench.toml", model=get_machine("im", torque="paper"),
-                 config=EstimateConfig.load(CFG / "im-6.2.toml"), out=out)  # fmt: skip
+    s = estimate(
+        REC / "im_bench.csv.gz",
+        mapping=REC / "im_bench.toml",
+        model=get_machine("im", torque="paper"),
+        config=EstimateConfig.load(CFG / "im-6.2.toml"),
+        out=out,
+    )
     return s, out
 
 
@@ -81,12 +91,32 @@ def test_wrsm_position_error_follows_omega_minus_omega_O(wrsm_run: tuple[dict[st
 def test_wrsm_outputs(wrsm_run: tuple[dict[str, Any], Path]) -> None:
     _s, out = wrsm_run
     figures = {p.stem for p in (out / "figures").glob("*.png")}
-    assert figures == {"currents_dq", "speed", "position", "position_error", "omega_minus_omega_O", "zoom",
-                       "zoom_speed_error", "zoom_position_error", "zoom_omega_minus_omega_O",
-                       "truth_errors"}  # fmt: skip
+    assert figures == {
+        "currents_dq",
+        "speed",
+        "position",
+        "position_error",
+        "omega_minus_omega_O",
+        "zoom",
+        "zoom_speed_error",
+        "zoom_position_error",
+        "zoom_omega_minus_omega_O",
+        "truth_errors",
+    }
     est = Recording.load_parquet(out / "ekf" / "estimates.parquet")
-    assert est.names == ("i_sa", "i_sb", "i_f", "omega", "theta", "P_i_sa", "P_i_sb", "P_i_f", "P_omega", "P_theta",
-                         "nis")
+    assert est.names == (
+        "i_sa",
+        "i_sb",
+        "i_f",
+        "omega",
+        "theta",
+        "P_i_sa",
+        "P_i_sb",
+        "P_i_f",
+        "P_omega",
+        "P_theta",
+        "nis",
+    )
     assert est.unit("theta") == "rad" and est.unit("P_omega") == "(rad/s)^2"
     assert len(est) == 80001
     rec = Recording.load_parquet(out / "recording.parquet")
@@ -106,8 +136,14 @@ def test_wrsm_outputs(wrsm_run: tuple[dict[str, Any], Path]) -> None:
 def test_wrsm_paper_tuning_runs_and_is_reported(tmp_path: Path) -> None:
     """The section-6.1 matrices, verbatim, in SI units: the filter runs but hardly corrects the speed (the
     finding that wrsm-6.1.toml documents)."""
-    s = estimate(REC / "wrsm_bench.parquet", mapping=REC / "wrsm_bench.toml", model=get_machine("wrsm"),
-                 config=EstimateConfig.load(CFG / "wrsm-6.1-paper.toml"), out=tmp_path, figures=False)  # fmt: skip
+    s = estimate(
+        REC / "wrsm_bench.parquet",
+        mapping=REC / "wrsm_bench.toml",
+        model=get_machine("wrsm"),
+        config=EstimateConfig.load(CFG / "wrsm-6.1-paper.toml"),
+        out=tmp_path,
+        figures=False,
+    )
     assert s["filters"]["ekf"]["Q"] == [1e10, 1e10, 0.02, 2.0, 1e-8]
     assert s["metrics"]["filters"]["ekf"]["observable"]["omega_error_rms"] > 30.0
 
@@ -165,8 +201,22 @@ def _cli(args: list[Any], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
 
 
 def test_cli_runs_with_the_built_in_configuration(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = _cli([REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--machine", "wrsm",
-                           "--out", tmp_path / "o", "--no-figures", "--zoom", "5.5", "6.5"], capsys)  # fmt: skip
+    code, out, err = _cli(
+        [
+            REC / "wrsm_bench.parquet",
+            "--mapping",
+            REC / "wrsm_bench.toml",
+            "--machine",
+            "wrsm",
+            "--out",
+            tmp_path / "o",
+            "--no-figures",
+            "--zoom",
+            "5.5",
+            "6.5",
+        ],
+        capsys,
+    )
     assert code == 0, err
     # the note that the library's (paper appendix) values are used, once
     notes = [ln for ln in err.splitlines() if "library's values" in ln]
@@ -181,8 +231,18 @@ def test_cli_model_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     common = [REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--model-file", model]
     code, _, err = _cli([*common, "--config", CFG / "wrsm-6.1.toml", "--out", tmp_path / "o", "--no-figures"], capsys)
     assert code == 0, err
-    code, _, err = _cli([REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--model-file", model,
-                         "--out", tmp_path / "p"], capsys)  # fmt: skip
+    code, _, err = _cli(
+        [
+            REC / "wrsm_bench.parquet",
+            "--mapping",
+            REC / "wrsm_bench.toml",
+            "--model-file",
+            model,
+            "--out",
+            tmp_path / "p",
+        ],
+        capsys,
+    )
     assert code == 2 and "--model-file needs --config" in err
 
 
@@ -207,31 +267,58 @@ def test_cli_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     wmap = ["--mapping", REC / "wrsm_bench.toml"]
     cases: list[tuple[list[Any], str]] = [
         # a recording whose sample time is not the configuration's
-        ([*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "Ts = 1e-4", "Ts = 5e-5")],
-         "wrsm_bench.parquet: the sample time is 0.0001 s, but the filter 'ekf' of"),
+        (
+            [*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "Ts = 1e-4", "Ts = 5e-5")],
+            "wrsm_bench.parquet: the sample time is 0.0001 s, but the filter 'ekf' of",
+        ),
         # a file with a wrong mapping (the IM's)
-        ([*wrsm, "--mapping", REC / "im_bench.toml"],
-         "wrsm_bench.parquet: no column 'ia_adc' (mapping"),
+        ([*wrsm, "--mapping", REC / "im_bench.toml"], "wrsm_bench.parquet: no column 'ia_adc' (mapping"),
         # a mapping with a wrong unit for a model variable
-        ([*wrsm, "--mapping", _mapping(tmp_path, "wrsm_bench.toml", 'column = "if_mA"\nunit = "mA"',
-                                       'column = "if_mA"\nunit = "mV"')],
-         "[signals.i_f] unit: 'mV' is a voltage (V), but channel 'i_f' is a current (A) in the model"),
+        (
+            [
+                *wrsm,
+                "--mapping",
+                _mapping(tmp_path, "wrsm_bench.toml", 'column = "if_mA"\nunit = "mA"', 'column = "if_mA"\nunit = "mV"'),
+            ],
+            "[signals.i_f] unit: 'mV' is a voltage (V), but channel 'i_f' is a current (A) in the model",
+        ),
         # a mapping that leaves out an input of the model
-        ([*wrsm, "--mapping", _mapping(tmp_path, "wrsm_bench.toml", '[signals.v_f]\ncolumn = "vf_mV"\nunit = "mV"\n',
-                                       "")],
-         "no channel 'v_f' (input of the model 'wrsm' used by filter 'ekf')"),
+        (
+            [
+                *wrsm,
+                "--mapping",
+                _mapping(tmp_path, "wrsm_bench.toml", '[signals.v_f]\ncolumn = "vf_mV"\nunit = "mV"\n', ""),
+            ],
+            "no channel 'v_f' (input of the model 'wrsm' used by filter 'ekf')",
+        ),
         # configurations
-        ([*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "settle = 0.5", "setle = 0.5")],
-         "[analysis] setle: unknown key"),
-        ([*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "R = [1.0, 1.0, 1.0]", "R = [1.0, 1.0]")],
-         "Q and P0 must be 5 x 5 and x0 5 long"),
-        ([*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "theta = 0.0 }",
-                                                  "theta = 0.0, psi = 1.0 }")],
-         "x0: 'psi' is not a state of"),
-        ([REC / "im_bench.csv.gz", "--machine", "wrsm", "--mapping", REC / "im_bench.toml"],
-         "no channel 'v_f' (input of the model 'wrsm' used by filter 'ekf')"),
-        ([*wrsm, *wmap, "--config", CFG / "im-6.2.toml"],
-         "im-6.2.toml is written for the machine 'im', not 'wrsm'"),
+        (
+            [*wrsm, *wmap, "--config", _write_config(tmp_path, "wrsm-6.1.toml", "settle = 0.5", "setle = 0.5")],
+            "[analysis] setle: unknown key",
+        ),
+        (
+            [
+                *wrsm,
+                *wmap,
+                "--config",
+                _write_config(tmp_path, "wrsm-6.1.toml", "R = [1.0, 1.0, 1.0]", "R = [1.0, 1.0]"),
+            ],
+            "Q and P0 must be 5 x 5 and x0 5 long",
+        ),
+        (
+            [
+                *wrsm,
+                *wmap,
+                "--config",
+                _write_config(tmp_path, "wrsm-6.1.toml", "theta = 0.0 }", "theta = 0.0, psi = 1.0 }"),
+            ],
+            "x0: 'psi' is not a state of",
+        ),
+        (
+            [REC / "im_bench.csv.gz", "--machine", "wrsm", "--mapping", REC / "im_bench.toml"],
+            "no channel 'v_f' (input of the model 'wrsm' used by filter 'ekf')",
+        ),
+        ([*wrsm, *wmap, "--config", CFG / "im-6.2.toml"], "im-6.2.toml is written for the machine 'im', not 'wrsm'"),
         ([*wrsm, *wmap, "--window", "20", "30"], "the window [20, 30] s does not meet the recording"),
         ([*wrsm, *wmap, "--window", "3", "2"], "--window 3 2: expected T0 < T1"),
         ([REC / "wrsm_bench.parquet", *wmap], "give the filters' model: --machine NAME"),
@@ -254,8 +341,15 @@ def test_divergence_is_one_line_and_writes_nothing(tmp_path: Path, capsys: pytes
     n = 2000
     t = np.arange(n, dtype=np.float64) * 1e-4
     huge = np.full(n, 1e200)
-    channels = {"i_sa": np.zeros(n), "i_sb": np.zeros(n), "i_f": np.full(n, 4.0), "omega": np.zeros(n),
-                "v_sa": huge, "v_sb": huge, "v_f": huge}
+    channels = {
+        "i_sa": np.zeros(n),
+        "i_sb": np.zeros(n),
+        "i_f": np.full(n, 4.0),
+        "omega": np.zeros(n),
+        "v_sa": huge,
+        "v_sb": huge,
+        "v_f": huge,
+    }
     units = {"i_sa": "A", "i_sb": "A", "i_f": "A", "omega": "rad/s", "v_sa": "V", "v_sb": "V", "v_f": "V"}
     rec = Recording(t, channels, units)
     path = write_recording(rec, tmp_path / "bad.parquet")
@@ -309,8 +403,14 @@ def _im_recording(tmp: Path, scale: float) -> Path:
     p = m.parameter_array().copy()
     for n in ("R_s", "R_r", "L_s", "L_r", "M"):
         p[names.index(n)] *= scale
-    rec = simulate(m, t_end=0.6, Ts=5e-5, x0={"T_r": 2.0}, params=p,
-                   drivers=[v_over_f(PiecewiseLinear((0.0, 0.6), (5.0, 5.0)), v_per_hz=0.2, v_boost=0.9)])  # fmt: skip
+    rec = simulate(
+        m,
+        t_end=0.6,
+        Ts=5e-5,
+        x0={"T_r": 2.0},
+        params=p,
+        drivers=[v_over_f(PiecewiseLinear((0.0, 0.6), (5.0, 5.0)), v_per_hz=0.2, v_boost=0.9)],
+    )
     return write_recording(rec, tmp / f"im_x{scale:g}.parquet")
 
 
@@ -318,8 +418,9 @@ def _im_recording(tmp: Path, scale: float) -> Path:
 def im_fits(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
     tmp = tmp_path_factory.mktemp("im_fits")
     out = tmp / "out"
-    s = estimate(_im_recording(tmp, 1.0), model=get_machine("im"), config=default_config("im"), out=out,
-                 window=(0.0, 0.6))  # fmt: skip
+    s = estimate(
+        _im_recording(tmp, 1.0), model=get_machine("im"), config=default_config("im"), out=out, window=(0.0, 0.6)
+    )
     return s, out
 
 
@@ -371,8 +472,14 @@ def test_euler_bias_is_warned_with_what_rk4_changes(im_fits: tuple[dict[str, Any
 def test_an_rk4_filter_is_not_warned_for_euler(tmp_path: Path) -> None:
     cfg = default_config("im")
     rk4 = dataclasses.replace(cfg, filters=tuple(dataclasses.replace(f, method="rk4") for f in cfg.filters))
-    s = estimate(_im_recording(tmp_path, 1.0), model=get_machine("im"), config=rk4, out=tmp_path / "out",
-                 window=(0.0, 0.6), figures=False)  # fmt: skip
+    s = estimate(
+        _im_recording(tmp_path, 1.0),
+        model=get_machine("im"),
+        config=rk4,
+        out=tmp_path / "out",
+        window=(0.0, 0.6),
+        figures=False,
+    )
     assert not any("forward-Euler" in w for w in s["warnings"])
     assert all(p["method"] == "rk4" for p in s["prediction"].values())
 

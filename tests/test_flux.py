@@ -48,8 +48,15 @@ def _user_spmsm() -> Model:
     return model_from_toml(text.replace('name = "spmsm"', 'name = "my_spmsm"'), source="my_spmsm.toml")
 
 
-def _model_from_flux(name: str, psi_sd: sp.Expr, psi_sq: sp.Expr, rotor: list[tuple[str, sp.Expr]],
-                     params: list[tuple[str, float]], *, via_toml: bool = True) -> Model:  # fmt: skip
+def _model_from_flux(
+    name: str,
+    psi_sd: sp.Expr,
+    psi_sq: sp.Expr,
+    rotor: list[tuple[str, sp.Expr]],
+    params: list[tuple[str, float]],
+    *,
+    via_toml: bool = True,
+) -> Model:
     """A user's synchronous machine written from its flux linkages, ``V = R I + dPhi/dt`` in the stationary
     frame (``Phi_s = R(theta) psi_dq(R(theta)^T i_s, i_r)``), with a [flux] table, through a TOML file
     (``via_toml``; the wound rotor's expressions exceed the model files' size limit)."""
@@ -66,11 +73,23 @@ def _model_from_flux(name: str, psi_sd: sp.Expr, psi_sq: sp.Expr, rotor: list[tu
     states = ["i_sa", "i_sb", *rotor_names]
     dyn: dict[str, sp.Expr] = {n: didt[k] for k, n in enumerate(states)}
     dyn.update({"omega": sp.Integer(0), "theta": omega})
-    m = Model.build(name, states=[*states, "omega", Variable("theta", "rad", angle=True)],
-                    inputs=[str(v) for v in V], dynamics=dyn, outputs=states,
-                    parameters=[Parameter(n, v, constraint="positive") for n, v in params],
-                    flux={"kind": "synchronous", "stator": ["i_sa", "i_sb"], "angle": "theta", "speed": "omega",
-                          "psi_sd": psi_sd, "psi_sq": psi_sq, "rotor": dict(rotor)})  # fmt: skip
+    m = Model.build(
+        name,
+        states=[*states, "omega", Variable("theta", "rad", angle=True)],
+        inputs=[str(v) for v in V],
+        dynamics=dyn,
+        outputs=states,
+        parameters=[Parameter(n, v, constraint="positive") for n, v in params],
+        flux={
+            "kind": "synchronous",
+            "stator": ["i_sa", "i_sb"],
+            "angle": "theta",
+            "speed": "omega",
+            "psi_sd": psi_sd,
+            "psi_sq": psi_sq,
+            "rotor": dict(rotor),
+        },
+    )
     return model_from_toml(model_to_toml(m), source=f"{name}.toml") if via_toml else m
 
 
@@ -95,8 +114,13 @@ def _engine_determinant_at(m: Model, seed: int) -> list[tuple[sp.Expr, dict[sp.S
         idq = R.T * sp.Matrix([vals[m.sym("i_sa")], vals[m.sym("i_sb")]])
         didq = R.T * sp.Matrix(fv[:2]) - vals[w] * J * idq
         d = vec.symbols
-        sig: dict[sp.Symbol, sp.Expr] = {d["i_sd"]: idq[0], d["i_sq"]: idq[1], d["di_sd"]: didq[0],
-                                         d["di_sq"]: didq[1], w: vals[w]}  # fmt: skip
+        sig: dict[sp.Symbol, sp.Expr] = {
+            d["i_sd"]: idq[0],
+            d["i_sq"]: idq[1],
+            d["di_sd"]: didq[0],
+            d["di_sq"]: didq[1],
+            w: vals[w],
+        }
         sig.update({p.symbol: vals[p.symbol] for p in m.parameters})
         for n in vec.flux.rotor_currents:
             sig[d[n]] = vals[m.sym(n)]
@@ -162,8 +186,9 @@ def test_user_spmsm_with_psi_m_gets_its_own_vector() -> None:
     assert isinstance(m.flux, SynchronousFlux) and "psi_r" not in m.parameter_names
     vec = observability_vector(m)
     assert vec.psi_Od == m.sym("psi_m") and vec.psi_Oq == 0
-    out = vec.numeric()({"i_sd": np.zeros(3), "i_sq": np.ones(3), "di_sd": np.zeros(3), "di_sq": np.zeros(3),
-                         "omega": np.full(3, 5.0)})  # fmt: skip
+    out = vec.numeric()(
+        {"i_sd": np.zeros(3), "i_sq": np.ones(3), "di_sd": np.zeros(3), "di_sq": np.zeros(3), "omega": np.full(3, 5.0)}
+    )
     np.testing.assert_allclose(out["psi_Od"], m.parameter("psi_m").value)
     np.testing.assert_allclose(out["omega_minus_omega_O"], 5.0)
     engine = rotor_frame_determinant(observability_matrix(m, _rows(m)))
@@ -177,8 +202,13 @@ def test_saturated_ipmsm_flux_determinant_is_the_engines() -> None:
     """Nonlinear flux linkages (cubic d-axis, saturating q-axis): the same derivation, exact at random points;
     the brushless identity with the incremental inductance holds too."""
     L_d, L_q, psi_m, a, b = (sp.Symbol(n, positive=True) for n in ("L_d", "L_q", "psi_m", "a", "b"))
-    m = _model_from_flux("sat_ipmsm", psi_m + L_d * I_SD + a * I_SD**3, L_q * I_SQ / (1 + b * I_SQ**2), [],
-                         [("L_d", 1e-3), ("L_q", 2e-3), ("psi_m", 0.05), ("a", 1e-6), ("b", 1e-4), ("R_s", 0.1)])
+    m = _model_from_flux(
+        "sat_ipmsm",
+        psi_m + L_d * I_SD + a * I_SD**3,
+        L_q * I_SQ / (1 + b * I_SQ**2),
+        [],
+        [("L_d", 1e-3), ("L_q", 2e-3), ("psi_m", 0.05), ("a", 1e-6), ("b", 1e-4), ("R_s", 0.1)],
+    )
     vec = observability_vector(m)
     assert vec.psi_Od.has(a) and vec.psi_Oq.has(b)  # the saturation enters the vector
     for det, sig in _engine_determinant_at(m, seed=1):
@@ -193,9 +223,14 @@ def test_saturated_wound_rotor_flux_determinant_is_the_engines() -> None:
     determinant is exact, and Delta vanishes at omega = k omega_O with k derived from the flux linkages."""
     L_d, L_q, L_f, M_f, a = (sp.Symbol(n, positive=True) for n in ("L_d", "L_q", "L_f", "M_f", "a"))
     W = L_d * I_SD**2 / 2 + L_q * I_SQ**2 / 2 + L_f * I_F**2 / 2 + M_f * I_SD * I_F + a * (I_SD + I_F) ** 4 / 4
-    m = _model_from_flux("sat_wrsm", sp.diff(W, I_SD), sp.diff(W, I_SQ), [("i_f", sp.diff(W, I_F))],
-                         [("L_d", 1e-3), ("L_q", 2e-3), ("L_f", 0.8), ("M_f", 5e-3), ("a", 1e-6), ("R_s", 0.1),
-                          ("R_i_f", 5.0)], via_toml=False)  # fmt: skip
+    m = _model_from_flux(
+        "sat_wrsm",
+        sp.diff(W, I_SD),
+        sp.diff(W, I_SQ),
+        [("i_f", sp.diff(W, I_F))],
+        [("L_d", 1e-3), ("L_q", 2e-3), ("L_f", 0.8), ("M_f", 5e-3), ("a", 1e-6), ("R_s", 0.1), ("R_i_f", 5.0)],
+        via_toml=False,
+    )
     vec = observability_vector(m)
     w = m.sym("omega")
     for det, sig in _engine_determinant_at(m, seed=4):

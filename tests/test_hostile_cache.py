@@ -178,8 +178,9 @@ def test_load_generated_module_checks_any_source_against_its_policy(
     marker = tmp_path / "marker"
     monkeypatch.setenv("DRIVEOBS_CACHE", str(tmp_path / "cache"))
     policy = kernels_module.source_policy(["def f(x):\n    return math.sin(x)\n"])
-    ok = load_generated_module("driveobs_test_policy_ok", "import math\n\n\ndef f(x):\n    return math.sin(x)\n",
-                               key="1" * 64, policy=policy)  # fmt: skip
+    ok = load_generated_module(
+        "driveobs_test_policy_ok", "import math\n\n\ndef f(x):\n    return math.sin(x)\n", key="1" * 64, policy=policy
+    )
     assert ok.f(0.5) == np.sin(0.5)
     for i, bad in enumerate(
         [

@@ -93,8 +93,9 @@ def test_estimate_filter_labels_are_refused_where_read(label: str) -> None:
     assert "\x00" not in msg
 
 
-def test_estimate_bad_label_writes_nothing(tmp_path: Path, small_recording: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_estimate_bad_label_writes_nothing(
+    tmp_path: Path, small_recording: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     cfg = tmp_path / "cfg.toml"
     cfg.write_text(_wrsm_config(label='"../../escape"'))
     out = tmp_path / "out"
@@ -184,8 +185,9 @@ def test_config_file_encoding_and_size(tmp_path: Path) -> None:
         EstimateConfig.load(big)
 
 
-def test_bad_config_value_writes_nothing(tmp_path: Path, small_recording: Path,
-                                         capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_bad_config_value_writes_nothing(
+    tmp_path: Path, small_recording: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     cfg = tmp_path / "cfg.toml"
     cfg.write_text(_wrsm_config() + "[paper]\nwhen = 1979-05-27T07:32:00Z\n")
     out = tmp_path / "out"
@@ -196,8 +198,9 @@ def test_bad_config_value_writes_nothing(tmp_path: Path, small_recording: Path,
 
 
 # ---------------------------------------------------------------------------------------------- output folders
-def test_out_that_is_a_file_fails_before_the_run(tmp_path: Path, small_recording: Path,
-                                                 capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_out_that_is_a_file_fails_before_the_run(
+    tmp_path: Path, small_recording: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "a-file"
     out.write_text("mine")
     t0 = time.perf_counter()
@@ -212,8 +215,9 @@ def test_out_that_is_a_file_fails_before_the_run(tmp_path: Path, small_recording
 
 
 @pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux /proc")
-def test_out_in_a_folder_nobody_can_write_fails_before_the_run(tmp_path: Path, small_recording: Path,
-                                                               capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_out_in_a_folder_nobody_can_write_fails_before_the_run(
+    tmp_path: Path, small_recording: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     code, _, err = _cli(capsys, "estimate", small_recording, "--machine", "wrsm", "--out", "/proc/driveobs-x/out")
     _one_line_error(code, err)
     assert "--out /proc/driveobs-x/out: cannot write in /proc" in err
@@ -231,8 +235,9 @@ def test_out_not_writable_fails_before_the_run(tmp_path: Path) -> None:
         ro.chmod(0o700)
 
 
-def test_the_recording_is_never_overwritten(tmp_path: Path, small_recording: Path,
-                                            capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_the_recording_is_never_overwritten(
+    tmp_path: Path, small_recording: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     folder = tmp_path / "d"
     folder.mkdir()
     raw = folder / "recording.parquet"
@@ -321,8 +326,13 @@ def test_no_copies_of_the_atomic_writer_left() -> None:
 
 def test_ctrl_c_exits_130_and_leaves_no_partial_file(tmp_path: Path) -> None:
     out = tmp_path / "paper"
-    proc = subprocess.Popen([sys.executable, "-m", "driveobs.cli", "paper", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "driveobs.cli", "paper", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
     time.sleep(4.0)
     if proc.poll() is not None:
         pytest.fail(f"the command ended before the signal (exit {proc.returncode})")
@@ -338,8 +348,19 @@ def test_ctrl_c_during_estimate_writes_nothing(tmp_path: Path) -> None:
     """Interrupted before its writing stage (here: while reading or filtering the 80,001-sample bench
     recording), ``estimate`` has created nothing: not even the output folder."""
     out = tmp_path / "o"
-    cmd = [sys.executable, "-m", "driveobs.cli", "estimate", str(REC / "wrsm_bench.parquet"), "--mapping",
-           str(REC / "wrsm_bench.toml"), "--machine", "wrsm", "--out", str(out)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "driveobs.cli",
+        "estimate",
+        str(REC / "wrsm_bench.parquet"),
+        "--mapping",
+        str(REC / "wrsm_bench.toml"),
+        "--machine",
+        "wrsm",
+        "--out",
+        str(out),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     time.sleep(3.0)
     if proc.poll() is not None:
@@ -371,8 +392,10 @@ def test_argparse_errors_are_one_line(args: list[str]) -> None:
 
 def test_math_domain_error_at_a_point_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     model = tmp_path / "m.toml"
-    model.write_text('[model]\nname = "m"\nstates = ["x1", "x2"]\ninputs = []\n[dynamics]\n'
-                     'x1 = "-x1 + log(x2) + 1/x2"\nx2 = "-x2"\n[outputs]\ny = "x1"\n')  # fmt: skip
+    model.write_text(
+        '[model]\nname = "m"\nstates = ["x1", "x2"]\ninputs = []\n[dynamics]\n'
+        'x1 = "-x1 + log(x2) + 1/x2"\nx2 = "-x2"\n[outputs]\ny = "x1"\n'
+    )
     code, _, err = _cli(capsys, "analyze", "--model-file", model, "--at", "x1=1", "--at", "x2=0")
     _one_line_error(code, err)
     assert "x1=1, x2=0" in err  # the point is named (by the engine or by the CLI)
@@ -446,8 +469,22 @@ def test_estimate_records_every_parameter_and_says_when_the_library_is_used(
     text = _wrsm_config(x0_offset="{ theta = 0.5 }")
     cfg.write_text(text.replace('machine = "wrsm"', 'machine = "wrsm"\nstart = 0.2\nsettle = 0.1'))
     out = tmp_path / "o"
-    code, stdout, err = _cli(capsys, "estimate", small_recording, "--machine", "wrsm", "--config", cfg, "--out", out,
-                             "--no-figures", "--params", params, "--param", "L_f=0.9")  # fmt: skip
+    code, stdout, err = _cli(
+        capsys,
+        "estimate",
+        small_recording,
+        "--machine",
+        "wrsm",
+        "--config",
+        cfg,
+        "--out",
+        out,
+        "--no-figures",
+        "--params",
+        params,
+        "--param",
+        "L_f=0.9",
+    )
     assert code == 0, err
     notes = [ln for ln in err.splitlines() if "library's values" in ln]
     assert len(notes) == 1 and notes[0].startswith("driveobs: note: the library's values of 4 parameters")
@@ -456,8 +493,13 @@ def test_estimate_records_every_parameter_and_says_when_the_library_is_used(
     rows = {r["name"]: r for r in s["parameters"]}
     m = get_machine("wrsm")
     assert set(rows) == set(m.parameter_names)
-    assert rows["R_s"] == {"name": "R_s", "value": 0.3, "unit": m.parameter("R_s").unit, "source": "--params",
-                           "file": str(params)}  # fmt: skip
+    assert rows["R_s"] == {
+        "name": "R_s",
+        "value": 0.3,
+        "unit": m.parameter("R_s").unit,
+        "source": "--params",
+        "file": str(params),
+    }
     assert rows["L_f"]["source"] == "--param" and rows["L_f"]["value"] == 0.9
     assert all(r["source"] == "library" for k, r in rows.items() if k not in ("R_s", "L_f"))
     assert any("library's values" in n for n in s["notes"])
@@ -533,8 +575,9 @@ def test_print_config(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_export_nominals_follow_the_users_parameters(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = _cli(capsys, "export", "spmsm", "--param", "psi_r=0.2", "--nominal", "i_sa=7", "--nominal",
-                          "i_sb=7")  # fmt: skip
+    code, out, err = _cli(
+        capsys, "export", "spmsm", "--param", "psi_r=0.2", "--nominal", "i_sa=7", "--nominal", "i_sb=7"
+    )
     assert code == 0, err
     m = model_from_toml(out)
     nominal = {v.name: v.nominal for v in m.states}

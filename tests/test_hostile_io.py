@@ -88,8 +88,9 @@ def test_external_storage_of_the_driveobs_header_is_refused(tmp_path: Path) -> N
     secret.write_bytes(SECRET)
     path = write_mat73({"t": np.arange(3.0), "x": np.arange(3.0)}, tmp_path / "r.mat")
     with h5py.File(path, "a") as f:
-        ds = f.create_dataset("driveobs_info", shape=(len(SECRET), 1), dtype="u1",
-                              external=[(str(secret), 0, len(SECRET))])  # fmt: skip
+        ds = f.create_dataset(
+            "driveobs_info", shape=(len(SECRET), 1), dtype="u1", external=[(str(secret), 0, len(SECRET))]
+        )
         ds.attrs["MATLAB_class"] = np.bytes_("char")
     with pytest.raises(RecordingFileError, match="dataset 'driveobs_info' is stored externally") as err:
         read_recording(path)
@@ -203,8 +204,9 @@ def test_limits_max_rows_and_expansion(tmp_path: Path) -> None:
 
 def _mat5_with_claimed_rows(path: Path, rows: int) -> Path:
     """A v5 MAT-file of two 5-element column vectors whose headers claim ``rows`` x 1."""
-    scipy.io.savemat(path, {"t": np.arange(5.0).reshape(-1, 1), "x": np.arange(5.0).reshape(-1, 1)},
-                     do_compression=False)  # fmt: skip
+    scipy.io.savemat(
+        path, {"t": np.arange(5.0).reshape(-1, 1), "x": np.arange(5.0).reshape(-1, 1)}, do_compression=False
+    )
     data = bytearray(path.read_bytes())
     dims = struct.pack("<iiii", 5, 8, 5, 1)  # miINT32, 8 bytes, 5 x 1
     at = data.find(dims)
@@ -246,8 +248,9 @@ def test_csv_gzip_of_too_many_rows_is_refused_while_streaming(tmp_path: Path) ->
     with gzip.open(path, "wb", compresslevel=9) as g:
         g.write(b"t,x\n" + b"0,0\n" * 2_000_000)
     size = path.stat().st_size
-    text = _refused(path, "data rows from", f"{size} bytes", "ReadLimits.max_expansion",
-                    limits=ReadLimits(max_expansion=8.0))  # fmt: skip
+    text = _refused(
+        path, "data rows from", f"{size} bytes", "ReadLimits.max_expansion", limits=ReadLimits(max_expansion=8.0)
+    )
     assert "more than" in text
     _refused(path, "more than 1000 data rows", limits=ReadLimits(max_rows=1000))
 
@@ -260,8 +263,9 @@ def test_csv_header_longer_than_a_megabyte_is_refused(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- truncated files
-@pytest.mark.parametrize(("fmt", "ext"), [("mat", ".mat"), ("mat73", ".mat"), ("hdf5", ".h5"),
-                                          ("parquet", ".parquet"), ("csv", ".csv.gz")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("fmt", "ext"), [("mat", ".mat"), ("mat73", ".mat"), ("hdf5", ".h5"), ("parquet", ".parquet"), ("csv", ".csv.gz")]
+)
 def test_truncated_files_are_reported_as_truncated(tmp_path: Path, fmt: str, ext: str) -> None:
     rng = np.random.default_rng(3)
     rec = Recording(np.arange(3000) * 1e-4, {"x": rng.normal(size=3000), "y": np.arange(3000.0)})
@@ -279,8 +283,10 @@ def test_truncated_files_are_reported_as_truncated(tmp_path: Path, fmt: str, ext
             assert "no column" not in text  # the truncated MAT file used to be "no column 'y'"
 
 
-@pytest.mark.parametrize(("fmt", "ext"), [("mat", ".mat"), ("mat73", ".mat"), ("hdf5", ".h5"),
-                                          ("parquet", ".parquet"), ("csv", ".csv.gz"), ("csv", ".csv")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("fmt", "ext"),
+    [("mat", ".mat"), ("mat73", ".mat"), ("hdf5", ".h5"), ("parquet", ".parquet"), ("csv", ".csv.gz"), ("csv", ".csv")],
+)
 def test_corrupted_bytes_give_a_one_line_error_or_a_valid_recording(tmp_path: Path, fmt: str, ext: str) -> None:
     rng = np.random.default_rng(7)
     rec = Recording(np.arange(2000) * 1e-4, {"x": rng.normal(size=2000), "y": np.arange(2000.0)})
@@ -361,8 +367,10 @@ def test_phase_targets_are_identifiers() -> None:
         ("offset = [1, 2]\n", "offset: expected a number, got an array of 2"),
         ("offset = " + "9" * 401 + "\n", "offset: the integer is too large (more than 1e308)"),
         ("description = 1979-05-27\n", "description: expected a string, got a TOML date/time (1979-05-27)"),
-        ('description = "ok\\u001b[32m observable: yes"\n', "description: text 'ok\\x1b[32m observable: yes' contains "
-                                                            "the control character U+001B"),
+        (
+            'description = "ok\\u001b[32m observable: yes"\n',
+            "description: text 'ok\\x1b[32m observable: yes' contains the control character U+001B",
+        ),
     ],
 )
 def test_values_of_the_wrong_type_are_refused_naming_the_key(extra: str, message: str) -> None:
@@ -374,38 +382,71 @@ def test_values_of_the_wrong_type_are_refused_naming_the_key(extra: str, message
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ('[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = { a = 1 }\n',
-         "[signals.x] unit: unit: expected a string such as 'A' or 'rad/s', got dict"),
-        ('[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = 1\n',
-         "[signals.x] unit: unit: expected a string"),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = { a = 1 }\n',
+            "[signals.x] unit: unit: expected a string such as 'A' or 'rad/s', got dict",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = 1\n',
+            "[signals.x] unit: unit: expected a string",
+        ),
         ('[time]\nsample_time = 0\n[signals.x]\ncolumn = "a"\nunit = "A"\n', "[time] sample_time: must be positive"),
-        ('[time]\nsample_time = -1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n',
-         "[time] sample_time: must be positive"),
-        ('[time]\nsample_time = 1979-05-27\n[signals.x]\ncolumn = "a"\nunit = "A"\n',
-         "[time] sample_time: expected a number, got a TOML date/time"),
-        ('[time]\ncolumn = "t"\nunit = "s"\ntolerance = true\n[signals.x]\ncolumn = "a"\nunit = "A"\n',
-         "[time] tolerance: expected a number, got a boolean"),
-        ('[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = "a"\nunit = "deg"\nmechanical = true\n'
-         'pole_pairs = 2.5\n',
-         "[signals.theta] pole_pairs: must be a whole number, got 2.5"),
-        ('[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = "a"\nunit = "deg"\nmechanical = true\npole_pairs = 0\n',
-         "[signals.theta] pole_pairs: must be positive"),
-        ('[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = "a"\nunit = "count"\nmechanical = false\n'
-         "counts_per_revolution = -4096\n", "counts_per_revolution: must be positive"),
-        ('[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = "a"\nunit = "deg"\nmechanical = "no"\n',
-         "[signals.theta] mechanical: expected true or false, got the string 'no'"),
-        ('[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a\\u0000b"\nunit = "A"\n',
-         "[signals.x] column: text 'a\\x00b' contains the control character U+0000"),
-        ('[file]\ngroup = "/g\\u0007"\n[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n',
-         "[file] group: text '/g\\x07' contains the control character U+0007"),
-        ('[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n[metadata]\nwhen = 1979-05-27T07:32:00\n',
-         "[metadata].when: a TOML date/time (1979-05-27T07:32:00) cannot be stored in the metadata"),
-        ('[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n[metadata]\nbench = "\\u001b[2J"\n',
-         "[metadata].bench: text '\\x1b[2J' contains the control character U+001B"),
-        ('[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n[metadata]\nlimits = [1.0, nan]\n',
-         "[metadata].limits[1]: nan is not a finite number"),
-        ('[time]\nsample_time = 1e-4\n[signals."x\\u001b"]\ncolumn = "a"\nunit = "A"\n',
-         "[signals] channel name: name 'x\\x1b' is not an ASCII identifier"),
+        (
+            '[time]\nsample_time = -1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n',
+            "[time] sample_time: must be positive",
+        ),
+        (
+            '[time]\nsample_time = 1979-05-27\n[signals.x]\ncolumn = "a"\nunit = "A"\n',
+            "[time] sample_time: expected a number, got a TOML date/time",
+        ),
+        (
+            '[time]\ncolumn = "t"\nunit = "s"\ntolerance = true\n[signals.x]\ncolumn = "a"\nunit = "A"\n',
+            "[time] tolerance: expected a number, got a boolean",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = "a"\nunit = "deg"\nmechanical = true\n'
+            "pole_pairs = 2.5\n",
+            "[signals.theta] pole_pairs: must be a whole number, got 2.5",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = "a"\nunit = "deg"\nmechanical = true\n'
+            "pole_pairs = 0\n",
+            "[signals.theta] pole_pairs: must be positive",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = "a"\nunit = "count"\nmechanical = false\n'
+            "counts_per_revolution = -4096\n",
+            "counts_per_revolution: must be positive",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = "a"\nunit = "deg"\nmechanical = "no"\n',
+            "[signals.theta] mechanical: expected true or false, got the string 'no'",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a\\u0000b"\nunit = "A"\n',
+            "[signals.x] column: text 'a\\x00b' contains the control character U+0000",
+        ),
+        (
+            '[file]\ngroup = "/g\\u0007"\n[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n',
+            "[file] group: text '/g\\x07' contains the control character U+0007",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n'
+            "[metadata]\nwhen = 1979-05-27T07:32:00\n",
+            "[metadata].when: a TOML date/time (1979-05-27T07:32:00) cannot be stored in the metadata",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n[metadata]\nbench = "\\u001b[2J"\n',
+            "[metadata].bench: text '\\x1b[2J' contains the control character U+001B",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = "a"\nunit = "A"\n[metadata]\nlimits = [1.0, nan]\n',
+            "[metadata].limits[1]: nan is not a finite number",
+        ),
+        (
+            '[time]\nsample_time = 1e-4\n[signals."x\\u001b"]\ncolumn = "a"\nunit = "A"\n',
+            "[signals] channel name: name 'x\\x1b' is not an ASCII identifier",
+        ),
     ],
 )
 def test_bad_values_refused_naming_the_key(text: str, message: str) -> None:
@@ -419,9 +460,11 @@ def test_bad_values_refused_naming_the_key(text: str, message: str) -> None:
 def test_negative_scale_flips_a_sensor_and_metadata_is_kept(tmp_path: Path) -> None:
     path = tmp_path / "log.csv"
     path.write_text("t,a\n0,1\n1,2\n", encoding="utf-8")
-    m = RecordingMapping.from_toml('[time]\ncolumn = "t"\nunit = "s"\n[signals.x]\ncolumn = "a"\nunit = "mA"\n'
-                                   'scale = -1\n[metadata]\nbench = "Prüfstand 3"\nnested = { a = [1, 2.5, true] }\n',
-                                   source="map.toml")  # fmt: skip
+    m = RecordingMapping.from_toml(
+        '[time]\ncolumn = "t"\nunit = "s"\n[signals.x]\ncolumn = "a"\nunit = "mA"\n'
+        'scale = -1\n[metadata]\nbench = "Prüfstand 3"\nnested = { a = [1, 2.5, true] }\n',
+        source="map.toml",
+    )
     rec = read_recording(path, m)
     assert np.allclose(rec["x"], [-1e-3, -2e-3])
     assert rec.metadata["bench"] == "Prüfstand 3" and rec.metadata["nested"] == {"a": [1, 2.5, True]}
@@ -505,16 +548,20 @@ def test_bad_units_are_refused(spelling: str, message: str) -> None:
 def test_unit_of_the_wrong_quantity_for_the_model_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "log.csv"
     path.write_text("t,psi_raw,w\n0,1,10\n1,2,20\n", encoding="utf-8")
-    text = ('[time]\ncolumn = "t"\nunit = "s"\n[signals.psi]\ncolumn = "psi_raw"\nunit = "{unit}"\n'
-            '[signals.omega]\ncolumn = "w"\nunit = "{speed}"\nmechanical = false\n')  # fmt: skip
+    text = (
+        '[time]\ncolumn = "t"\nunit = "s"\n[signals.psi]\ncolumn = "psi_raw"\nunit = "{unit}"\n'
+        '[signals.omega]\ncolumn = "w"\nunit = "{speed}"\nmechanical = false\n'
+    )
     expected = {"psi": "V*s", "omega": "rad/s", "other": "A"}
     m = RecordingMapping.from_toml(text.format(unit="A", speed="rpm"), source="map.toml")
     with pytest.raises(MappingError) as err:
         read_recording(path, m, expected_units=expected)
-    assert str(err.value) == ("map.toml: [signals.psi] unit: 'A' is a current (A), but channel 'psi' is a flux "
-                              "linkage (Wb) in the model")  # fmt: skip
-    m = RecordingMapping.from_toml(text.format(unit="mV s", speed="Hz").replace("mechanical = false\n", ""),
-                                   source="map.toml")  # fmt: skip
+    assert str(err.value) == (
+        "map.toml: [signals.psi] unit: 'A' is a current (A), but channel 'psi' is a flux linkage (Wb) in the model"
+    )
+    m = RecordingMapping.from_toml(
+        text.format(unit="mV s", speed="Hz").replace("mechanical = false\n", ""), source="map.toml"
+    )
     with pytest.raises(MappingError, match=r"'Hz' is a frequency \(Hz\), but channel 'omega' is an angular speed"):
         m.check_units(expected)
     m = RecordingMapping.from_toml(text.format(unit="mV s", speed="rpm"), source="map.toml")
@@ -538,8 +585,9 @@ def test_parquet_column_chunk_claiming_more_than_the_limit_is_refused(tmp_path: 
 def test_datetime_metadata_cannot_break_a_later_write(tmp_path: Path) -> None:
     # TOML dates in [metadata] used to pass the mapping and crash the summary writer after the EKF ran
     with pytest.raises(MappingError, match="cannot be stored in the metadata"):
-        RecordingMapping.from_toml(MAP + f"[metadata]\nday = {datetime.date(2024, 1, 2).isoformat()}\n",
-                                   source="map.toml")  # fmt: skip
+        RecordingMapping.from_toml(
+            MAP + f"[metadata]\nday = {datetime.date(2024, 1, 2).isoformat()}\n", source="map.toml"
+        )
 
 
 def test_control_characters_in_channel_names_are_neither_written_nor_read(tmp_path: Path) -> None:
@@ -551,8 +599,11 @@ def test_control_characters_in_channel_names_are_neither_written_nor_read(tmp_pa
     with pytest.raises(RecordingFileError, match="unit of channel 'x': text 'A\\\\x07' contains the control"):
         write_recording(rec, tmp_path / "r.h5")
     path = tmp_path / "forged.csv"
-    path.write_text('# driveobs: {"format":"driveobs.recording/1","time":"t","channels":[["x\\u001b[1A","x"]],'
-                    '"units":{},"metadata":{}}\nt,x\n0,1\n1,2\n', encoding="utf-8")  # fmt: skip
+    path.write_text(
+        '# driveobs: {"format":"driveobs.recording/1","time":"t","channels":[["x\\u001b[1A","x"]],'
+        '"units":{},"metadata":{}}\nt,x\n0,1\n1,2\n',
+        encoding="utf-8",
+    )
     with pytest.raises(RecordingFileError) as err:
         read_recording(path)
     assert "contains the control character U+001B" in str(err.value) and "\x1b" not in str(err.value)
@@ -589,8 +640,11 @@ def test_forged_driveobs_headers_are_refused(tmp_path: Path) -> None:
     _refused(path, "corrupt driveobs header")
     path = tmp_path / "deep.parquet"
     table = pa.table({"t": [0.0, 1.0], "x": [1.0, 2.0]})
-    for units, message in ((deep.encode(), "nested too deeply"), (b"[1, 2]", "must be JSON objects"),
-                           (b"\xff", "corrupt driveobs metadata")):  # fmt: skip
+    for units, message in (
+        (deep.encode(), "nested too deeply"),
+        (b"[1, 2]", "must be JSON objects"),
+        (b"\xff", "corrupt driveobs metadata"),
+    ):
         pq.write_table(table.replace_schema_metadata({b"driveobs.units": units}), path)
         with pytest.raises(RecordingFileError, match=message):
             read_recording(path)

@@ -510,6 +510,11 @@ def test_a_derived_quantity_undefined_at_the_parameter_values_is_refused() -> No
         m.with_parameters(b=2.0)
     with pytest.raises(ModelError, match=r"m.toml: the derived quantity 'd' is not a finite number"):
         Model.build(
-            "m", states=["x"], dynamics={"x": "-d*x"}, outputs=["x"], parameters=[Parameter("a", 2.0),
-            Parameter("b", 2.0)], derived={"d": "1/(a - b)"}, source="m.toml",
-        )  # fmt: skip
+            "m",
+            states=["x"],
+            dynamics={"x": "-d*x"},
+            outputs=["x"],
+            parameters=[Parameter("a", 2.0), Parameter("b", 2.0)],
+            derived={"d": "1/(a - b)"},
+            source="m.toml",
+        )

@@ -56,10 +56,14 @@ def test_reproduce_evaluates_the_monitors_indicators(spmsm_rec) -> None:  # type
     currents) give the same observability-vector indicators."""
     m = get_machine("spmsm")
     rec = spmsm_rec
-    ours = indicators("observability_vector", m, {s: rec[s] for s in m.state_names},
-                      {s: rec[s] for s in m.input_names})  # fmt: skip
-    ref = monitor_recording(rec, m, MonitorConfig(Ts=1e-5, derivatives="model", windowed=False),
-                            measured={o: o for o in m.output_names}, determinant=False)  # fmt: skip
+    ours = indicators("observability_vector", m, {s: rec[s] for s in m.state_names}, {s: rec[s] for s in m.input_names})
+    ref = monitor_recording(
+        rec,
+        m,
+        MonitorConfig(Ts=1e-5, derivatives="model", windowed=False),
+        measured={o: o for o in m.output_names},
+        determinant=False,
+    )
     for k in ("psi_Od", "psi_Oq", "theta_O", "omega_O", "omega_minus_omega_O"):
         assert np.allclose(ours[k], ref.indicators[k], rtol=1e-12, atol=1e-12, equal_nan=True), k
     # omega_O of a PMSM at constant flux: Psi_O turns with the rotor, omega - omega_O is the slip of Psi_O only
@@ -78,8 +82,13 @@ def test_induction_indicators_in_blocks_and_their_definition() -> None:
     """The IM indicators do not depend on the block size; ``condition = darctan + omega_s``; a zero flux gives
     NaN for ``omega_s`` (never 0); an unknown name is refused."""
     m = get_machine("im")
-    rec = simulate(m, t_end=0.05, Ts=5e-5, x0={"T_r": 2.0},
-                   drivers=[v_over_f(PiecewiseLinear((0.0, 0.05), (5.0, 5.0)), v_per_hz=0.2, v_boost=0.9)])  # fmt: skip
+    rec = simulate(
+        m,
+        t_end=0.05,
+        Ts=5e-5,
+        x0={"T_r": 2.0},
+        drivers=[v_over_f(PiecewiseLinear((0.0, 0.05), (5.0, 5.0)), v_per_hz=0.2, v_boost=0.9)],
+    )
     sig = {s: rec[s] for s in (*m.state_names, *m.input_names)}
     whole = induction_indicators(m, sig, chunk=1 << 20)
     small = induction_indicators(m, sig, chunk=7)

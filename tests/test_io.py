@@ -86,8 +86,12 @@ def test_roundtrip_is_exact(fmt: str, rec: Recording) -> None:
 
 def test_roundtrip_special_values_all_formats(tmp_path: Path) -> None:
     v = np.array([0.1, 1 / 3, 1e-300, 5e-324, -0.0, 1.7976931348623157e308, -2.5e-8, 123456789.123456789])
-    rec = Recording(_grid_t(v.size, 0.25), {"i_sa": v, "a, \"quoted\" name": v[::-1].copy(), "ω": v * 0.5},
-                    {"i_sa": "A", "ω": "rad/s"}, {"seed": 1, "nested": {"x": [1, 2.5, None]}, "ü": "é"})  # fmt: skip
+    rec = Recording(
+        _grid_t(v.size, 0.25),
+        {"i_sa": v, 'a, "quoted" name': v[::-1].copy(), "ω": v * 0.5},
+        {"i_sa": "A", "ω": "rad/s"},
+        {"seed": 1, "nested": {"x": [1, 2.5, None]}, "ü": "é"},
+    )
     for fmt, ext in FORMATS.items():
         path = tmp_path / f"r_{fmt.replace('.', '_')}{ext}"
         write_recording(rec, path, format=fmt if fmt != "csv.gz" else None)
@@ -194,8 +198,14 @@ def test_mapping_converts_units_clarke_and_pole_pairs(tmp_path: Path) -> None:
 
 
 def test_mapping_balanced_two_phases_scale_offset_sample_time(tmp_path: Path) -> None:
-    path = write_parquet({"a": np.array([2148, 1948], dtype=np.int16), "b": np.array([2048, 2148], dtype=np.int16),
-                          "v": np.array([1500, -1500], dtype=np.int32)}, tmp_path / "x.parquet")  # fmt: skip
+    path = write_parquet(
+        {
+            "a": np.array([2148, 1948], dtype=np.int16),
+            "b": np.array([2048, 2148], dtype=np.int16),
+            "v": np.array([1500, -1500], dtype=np.int32),
+        },
+        tmp_path / "x.parquet",
+    )
     m = RecordingMapping.from_toml("""
 [time]
 sample_time = 5e-5
@@ -223,25 +233,42 @@ unit = "mV"
     [
         ("[time]\nsample_time = 1e-4\n", "[signals] is missing"),
         ("[signals.x]\ncolumn = 'a'\nunit = 'A'\n", "[time] is missing"),
-        ("[time]\ncolumn = 't'\nunit = 's'\n[signals.x]\ncolumn = 'a'\nunit = 'furlong'\n",
-         "unit 'furlong' has the dimension [length]"),
+        (
+            "[time]\ncolumn = 't'\nunit = 's'\n[signals.x]\ncolumn = 'a'\nunit = 'furlong'\n",
+            "unit 'furlong' has the dimension [length]",
+        ),
         ("[time]\ncolumn = 't'\nunit = 'A'\n[signals.x]\ncolumn = 'a'\nunit = 'A'\n", "'A' is not a unit of time"),
-        ("[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = 'a'\nunit = 'deg'\n",
-         "[signals.theta] mechanical: missing"),
-        ("[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = 'a'\nunit = 'deg'\nmechanical = true\n",
-         "[signals.theta] pole_pairs: missing: a mechanical column feeds an electrical channel 'theta'"),
-        ("[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = 'a'\nunit = 'count'\nmechanical = false\n",
-         "counts_per_revolution: missing"),
-        ("[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = 'a'\nunit = 'A'\ncolum = 'b'\n",
-         "[signals.x] colum: unknown key"),
-        ("[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = 'a'\nunit = 'A'\npole_pairs = 2\n",
-         "only for angles and speeds"),
+        (
+            "[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = 'a'\nunit = 'deg'\n",
+            "[signals.theta] mechanical: missing",
+        ),
+        (
+            "[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = 'a'\nunit = 'deg'\nmechanical = true\n",
+            "[signals.theta] pole_pairs: missing: a mechanical column feeds an electrical channel 'theta'",
+        ),
+        (
+            "[time]\nsample_time = 1e-4\n[signals.theta]\ncolumn = 'a'\nunit = 'count'\nmechanical = false\n",
+            "counts_per_revolution: missing",
+        ),
+        (
+            "[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = 'a'\nunit = 'A'\ncolum = 'b'\n",
+            "[signals.x] colum: unknown key",
+        ),
+        (
+            "[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = 'a'\nunit = 'A'\npole_pairs = 2\n",
+            "only for angles and speeds",
+        ),
         ("[time]\nsample_time = 1e-4\n[signals.i_s]\nphases = ['a', 'b']\nunit = 'A'\n", "need balanced = true"),
-        ("[time]\nsample_time = 1e-4\n[signals.i_s]\nphases = ['a', 'b', 'c']\nunit = 'A'\n"
-         "[signals.i_sa]\ncolumn = 'd'\nunit = 'A'\n", "makes channel 'i_sa', already made by [signals.i_s]"),
+        (
+            "[time]\nsample_time = 1e-4\n[signals.i_s]\nphases = ['a', 'b', 'c']\nunit = 'A'\n"
+            "[signals.i_sa]\ncolumn = 'd'\nunit = 'A'\n",
+            "makes channel 'i_sa', already made by [signals.i_s]",
+        ),
         ("[time]\nsample_time = -1\n[signals.x]\ncolumn = 'a'\nunit = 'A'\n", "sample_time: must be positive"),
-        ("[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = 'a'\nunit = 'A'\n[repairs]\ndrop_leading_rows = -2\n",
-         "drop_leading_rows: expected a non-negative integer"),
+        (
+            "[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = 'a'\nunit = 'A'\n[repairs]\ndrop_leading_rows = -2\n",
+            "drop_leading_rows: expected a non-negative integer",
+        ),
         ("[time\nsample_time = 1e-4\n", "not valid TOML"),
         ("[time]\nsample_time = 1e-4\n[signals.x]\ncolumn = 'a'\nunit = 'A'\n[extra]\n", "extra: unknown key"),
     ],
@@ -272,8 +299,9 @@ unit = "A"
 """
 
 
-def _simple(tmp_path: Path, rows: list[str], *, header: str = "t_s,x,y", repairs: str = "", tolerance: str = ""
-            ) -> tuple[Path, RecordingMapping]:  # fmt: skip
+def _simple(
+    tmp_path: Path, rows: list[str], *, header: str = "t_s,x,y", repairs: str = "", tolerance: str = ""
+) -> tuple[Path, RecordingMapping]:
     csv = _write_text(tmp_path / "data.csv", header + "\n" + "\n".join(rows) + "\n")
     m = RecordingMapping.from_toml(SIMPLE_MAP.format(repairs=repairs, tolerance=tolerance), source="map.toml")
     return csv, m
@@ -285,8 +313,9 @@ def _grid(n: int, x: Any = None) -> list[str]:
 
 def test_missing_column_named_with_suggestions(tmp_path: Path) -> None:
     csv, _ = _simple(tmp_path, _grid(3))
-    m = RecordingMapping.from_toml(SIMPLE_MAP.format(repairs="", tolerance="").replace('"x"', '"X1"'),
-                                   source="map.toml")  # fmt: skip
+    m = RecordingMapping.from_toml(
+        SIMPLE_MAP.format(repairs="", tolerance="").replace('"x"', '"X1"'), source="map.toml"
+    )
     with pytest.raises(RecordingFileError) as err:
         read_recording(csv, m)
     text = str(err.value)
@@ -296,8 +325,11 @@ def test_missing_column_named_with_suggestions(tmp_path: Path) -> None:
 
 def test_duplicated_column_refused(tmp_path: Path) -> None:
     csv, m = _simple(tmp_path, ["0.0,1,2,3", "0.1,1,2,3"], header="t_s,x,y,x")
-    with pytest.raises(RecordingFileError, match=r"column 'x' \(mapping map.toml, \[signals.x\]\) appears 2 times "
-                                                 r"\(columns 2, 4\)"):  # fmt: skip
+    with pytest.raises(
+        RecordingFileError,
+        match=r"column 'x' \(mapping map.toml, \[signals.x\]\) appears 2 times "
+        r"\(columns 2, 4\)",
+    ):
         read_recording(csv, m)
 
 
@@ -329,8 +361,11 @@ def test_nan_text_is_missing_and_two_in_a_row_are_refused(tmp_path: Path) -> Non
     rows[2] = "0.2,NaN,-2"
     rows[3] = "0.30000000000000004,nan,-3"
     csv, m = _simple(tmp_path, rows, repairs="[repairs]\ninterpolate_single_missing = true")
-    with pytest.raises(RecordingFileError, match=r"column 'x', row 3 \(line 4\): missing values in consecutive rows "
-                                                 r"3 and 4: only single missing samples are interpolated"):  # fmt: skip
+    with pytest.raises(
+        RecordingFileError,
+        match=r"column 'x', row 3 \(line 4\): missing values in consecutive rows "
+        r"3 and 4: only single missing samples are interpolated",
+    ):
         read_recording(csv, m)
 
 
@@ -362,8 +397,11 @@ def test_time_not_increasing_refused(tmp_path: Path) -> None:
 def test_sample_time_varying_beyond_tolerance_refused(tmp_path: Path) -> None:
     rows = [f"{t!r},{k},0" for k, t in enumerate([0.0, 0.1, 0.2, 0.33, 0.4])]
     csv, m = _simple(tmp_path, rows)
-    with pytest.raises(RecordingFileError, match=r"column 't_s', row 4 \(line 5\): time step t\[3\] - t\[2\] = "
-                                                 r"0.13.* s differs from the sample time Ts = 0.1 s"):  # fmt: skip
+    with pytest.raises(
+        RecordingFileError,
+        match=r"column 't_s', row 4 \(line 5\): time step t\[3\] - t\[2\] = "
+        r"0.13.* s differs from the sample time Ts = 0.1 s",
+    ):
         read_recording(csv, m)
     csv, m = _simple(tmp_path, rows, tolerance="tolerance = 0.35")
     _rec, report = read_recording_report(csv, m)
@@ -373,8 +411,11 @@ def test_sample_time_varying_beyond_tolerance_refused(tmp_path: Path) -> None:
 def test_gap_refused_and_single_missing_step_inserted(tmp_path: Path) -> None:
     rows = [f"{t!r},{10 * t!r},0" for t in [0.0, 0.1, 0.2, 0.4, 0.5]]
     csv, m = _simple(tmp_path, rows)
-    with pytest.raises(RecordingFileError, match=r"row 4 \(line 5\): gap: 1 sample\(s\) missing between rows 3 and 4 "
-                                                 r"\(t = 0.2 .. 0.4 s"):  # fmt: skip
+    with pytest.raises(
+        RecordingFileError,
+        match=r"row 4 \(line 5\): gap: 1 sample\(s\) missing between rows 3 and 4 "
+        r"\(t = 0.2 .. 0.4 s",
+    ):
         read_recording(csv, m)
     csv, m = _simple(tmp_path, rows, repairs="[repairs]\ninterpolate_single_missing = true")
     rec, report = read_recording_report(csv, m)
@@ -402,21 +443,29 @@ def test_truncated_csv_refused(tmp_path: Path) -> None:
     text = "t_s,x,y\n" + "\n".join(_grid(200)) + "\n"
     m = RecordingMapping.from_toml(SIMPLE_MAP.format(repairs="", tolerance=""))
     csv = _write_text(tmp_path / "data.csv", text[: len(text) - 10])  # cut inside the last row: fields missing
-    with pytest.raises(RecordingFileError, match=r"row 200 \(line 201\) has 1 field\(s\), the header has 3; the file "
-                                                 r"ends there: it looks truncated"):  # fmt: skip
+    with pytest.raises(
+        RecordingFileError,
+        match=r"row 200 \(line 201\) has 1 field\(s\), the header has 3; the file "
+        r"ends there: it looks truncated",
+    ):
         read_recording(csv, m)
     csv = _write_text(tmp_path / "data.csv", text[: len(text) - 3])  # cut inside the last value
-    with pytest.raises(RecordingFileError, match=r"the last line \(line 201\) has no line end: the file looks "
-                                                 r"truncated"):  # fmt: skip
+    with pytest.raises(
+        RecordingFileError,
+        match=r"the last line \(line 201\) has no line end: the file looks "
+        r"truncated",
+    ):
         read_recording(csv, m)
 
 
 def test_truncated_binary_files_refused(tmp_path: Path) -> None:
     rec = Recording(_grid_t(5000, 1e-4), {"x": np.random.default_rng(0).normal(size=5000)})
-    for fmt, ext, text in (("parquet", ".parquet", "not a readable Parquet file"),
-                           ("hdf5", ".h5", "not a readable HDF5 file"),
-                           ("mat", ".mat", "truncated MAT file: it ends inside its variable number"),
-                           ("mat73", ".mat", "not a readable MAT v7.3 file")):  # fmt: skip
+    for fmt, ext, text in (
+        ("parquet", ".parquet", "not a readable Parquet file"),
+        ("hdf5", ".h5", "not a readable HDF5 file"),
+        ("mat", ".mat", "truncated MAT file: it ends inside its variable number"),
+        ("mat73", ".mat", "not a readable MAT v7.3 file"),
+    ):
         path = write_recording(rec, tmp_path / f"r_{fmt}{ext}", format=fmt)
         data = path.read_bytes()
         path.write_bytes(data[: len(data) // 2])
@@ -478,8 +527,9 @@ def test_hdf5_lengths_and_text_datasets(tmp_path: Path) -> None:
     m = RecordingMapping.from_toml(SIMPLE_MAP.format(repairs="", tolerance="") + '\n[file]\ngroup = "g"\n')
     with pytest.raises(RecordingFileError, match=r"dataset 'x' has 3 rows but 't_s' has 4"):
         read_recording(path, m)
-    m2 = RecordingMapping.from_toml(SIMPLE_MAP.format(repairs="", tolerance="").replace('"x"', '"y"')
-                                    + '\n[file]\ngroup = "g"\n')  # fmt: skip
+    m2 = RecordingMapping.from_toml(
+        SIMPLE_MAP.format(repairs="", tolerance="").replace('"x"', '"y"') + '\n[file]\ngroup = "g"\n'
+    )
     with pytest.raises(RecordingFileError, match=r"column 'y', row 1: 'a' is not a number"):
         read_recording(path, m2)
     m3 = RecordingMapping.from_toml(SIMPLE_MAP.format(repairs="", tolerance="") + '\n[file]\ngroup = "nope"\n')
@@ -513,8 +563,9 @@ def test_unknown_format_and_missing_file(tmp_path: Path) -> None:
 
 def test_european_csv(tmp_path: Path) -> None:
     csv = _write_text(tmp_path / "eu.csv", "t_s;x;y\n0;1,5;2\n0,1;2,5;3\n")
-    m = RecordingMapping.from_toml(SIMPLE_MAP.format(repairs="", tolerance="")
-                                   + '\n[file]\ndelimiter = ";"\ndecimal = ","\n')  # fmt: skip
+    m = RecordingMapping.from_toml(
+        SIMPLE_MAP.format(repairs="", tolerance="") + '\n[file]\ndelimiter = ";"\ndecimal = ","\n'
+    )
     rec = read_recording(csv, m)
     assert np.allclose(rec["x"], [1.5, 2.5]) and np.allclose(rec.t, [0.0, 0.1])
 
@@ -530,8 +581,9 @@ def test_chunked_reading_equals_whole_reading(tmp_path: Path) -> None:
     write_hdf5(cols, tmp_path / "big.h5")
     write_mat5(cols, tmp_path / "big.mat")
     write_mat73(cols, tmp_path / "big73.mat")
-    m = RecordingMapping.from_toml(SIMPLE_MAP.format(repairs="[repairs]\ninterpolate_single_missing = true",
-                                                     tolerance=""))  # fmt: skip
+    m = RecordingMapping.from_toml(
+        SIMPLE_MAP.format(repairs="[repairs]\ninterpolate_single_missing = true", tolerance="")
+    )
     ref = None
     for name in ("big.csv", "big.parquet", "big.h5", "big.mat", "big73.mat"):
         for chunk in (2500, 7, 1 << 20):

@@ -115,8 +115,9 @@ def test_dq_map_collapses_where_the_observability_vector_vanishes() -> None:
     """IPMSM at speed: Psi_O = 0 at i_sd = psi_r / (L_q - L_d), i_sq = 0; there Delta = 0 and the numeric
     measure collapses; around it both grow."""
     model = get_machine("ipmsm")
-    mp = sm_dq_map(model, i_sd=Axis("i_sd", 150.0, 250.0, 11, "A"), i_sq=Axis("i_sq", -50.0, 50.0, 11, "A"),
-                   omega=100.0)  # fmt: skip
+    mp = sm_dq_map(
+        model, i_sd=Axis("i_sd", 150.0, 250.0, 11, "A"), i_sq=Axis("i_sq", -50.0, 50.0, 11, "A"), omega=100.0
+    )
     zero = mp.info["psi_O_zero"]
     assert zero["i_sd"] == pytest.approx(0.06 / (0.5e-3 - 0.2e-3)) and zero["i_sq"] == 0.0
     s = mp.grid("sigma_min") / mp.grid("sigma_max")
@@ -132,8 +133,12 @@ def test_injection_recovers_observability_at_standstill() -> None:
     """WRSM at standstill: no injection, no observability (lambda_min = 0, the position is lost); the field
     injection's Gramian grows with the amplitude (quadratically for small ones), as does omega - omega_O."""
     model = get_machine("wrsm")
-    mp = sm_injection_map(model, amplitude=Axis("I_HF", 0.0, 0.5, 6, "A"),
-                          frequency=Axis("f_HF", 250.0, 1000.0, 3, "Hz", log=True), axes=("f", "q"))  # fmt: skip
+    mp = sm_injection_map(
+        model,
+        amplitude=Axis("I_HF", 0.0, 0.5, 6, "A"),
+        frequency=Axis("f_HF", 250.0, 1000.0, 3, "Hz", log=True),
+        axes=("f", "q"),
+    )
     assert mp.shape == (2, 1, 6, 3)
     df = mp.to_frame()
     f_inj = df[(df["axis"] == "f") & (df["f_HF"] == 1000.0)].sort_values("I_HF")
@@ -176,8 +181,25 @@ def test_cli_synchronous_maps(tmp_path: Path) -> None:
     assert main(["map", "spmsm", "--envelope", "I_HF=0:1:3", "f_HF=100:400:2", "--out", str(tmp_path / "a")]) == 0
     df = pd.read_parquet(tmp_path / "a" / "map.parquet")
     assert list(df.columns[:4]) == ["axis", "omega", "I_HF", "f_HF"] and len(df) == 2 * 3 * 2
-    assert main(["map", "syrm", "--kind", "dq", "--envelope", "i_sd=-20:20:5", "i_sq=-20:20:5", "--speed", "50",
-                 "--out", str(tmp_path / "b"), "--no-figures"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "map",
+                "syrm",
+                "--kind",
+                "dq",
+                "--envelope",
+                "i_sd=-20:20:5",
+                "i_sq=-20:20:5",
+                "--speed",
+                "50",
+                "--out",
+                str(tmp_path / "b"),
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
     df = pd.read_parquet(tmp_path / "b" / "map.parquet")
     assert list(df.columns[:2]) == ["i_sd", "i_sq"] and not (tmp_path / "b" / "map.png").exists()
     # the SyRM loses observability at zero current (Psi_O = L_Delta i = 0)
@@ -203,8 +225,9 @@ def test_cli_synchronous_maps(tmp_path: Path) -> None:
         (["map", "nosuchmachine"], "unknown machine"),
     ],
 )
-def test_cli_bad_options_name_the_option(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str],
-                                         message: str) -> None:  # fmt: skip
+def test_cli_bad_options_name_the_option(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
     assert main([*argv, "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("driveobs: error:") and message in err

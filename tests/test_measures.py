@@ -346,9 +346,14 @@ def test_sliding_gramians_see_standstill_and_motion() -> None:
 
     model = get_machine("spmsm")
     cur = CurrentPI.from_bandwidth(2 * math.pi * 200, R_s=0.5, L_d=2e-3, L_q=2e-3, i_d_ref=0.0, i_q_ref=5.0)
-    rec = simulate(model, t_end=0.4, Ts=1e-4, x0={"i_sb": 5.0},
-                   drivers=[ImposedSpeed(PiecewiseLinear((0.0, 0.2, 0.25, 0.4), (0.0, 0.0, 100.0, 100.0)))],
-                   controllers=[cur])  # fmt: skip
+    rec = simulate(
+        model,
+        t_end=0.4,
+        Ts=1e-4,
+        x0={"i_sb": 5.0},
+        drivers=[ImposedSpeed(PiecewiseLinear((0.0, 0.2, 0.25, 0.4), (0.0, 0.0, 100.0, 100.0)))],
+        controllers=[cur],
+    )
     gs = sliding_gramians(rec, model, window=0.05, step=0.05)
     assert len(gs) == 8 and gs.W.shape == (8, 4, 4) and gs.t1[-1] == pytest.approx(0.4)
     still, moving = gs.lambda_min[:4], gs.lambda_min[-3:]

@@ -109,20 +109,44 @@ def _wrsm_recording(t_end: float = 0.35) -> Recording:
     """Appendix WRSM at standstill (i_d = 2 A, i_q = 15 A, i_f = 4 A), 1 kHz field injection on [0.1, 0.2] s,
     then a speed ramp to 50 rad/s from 0.25 s (as the paper's scenario, section 5.1, shortened)."""
     model = get_machine("wrsm")
-    cur = CurrentPI(2.0, 15.0, 1.0053, 315.8, 0.8796, 276.3, v_max=100.0, decoupling=True, L_d=0.8e-3, L_q=0.7e-3,
-                    M_f=5.7e-3, v_init=(0.02, 0.15))  # fmt: skip
+    cur = CurrentPI(
+        2.0,
+        15.0,
+        1.0053,
+        315.8,
+        0.8796,
+        276.3,
+        v_max=100.0,
+        decoupling=True,
+        L_d=0.8e-3,
+        L_q=0.7e-3,
+        M_f=5.7e-3,
+        v_init=(0.02, 0.15),
+    )
     fld = FieldPI(4.0, 4250.0, 32500.0, v_init=26.0)
     speed = PiecewiseLinear((0.0, 0.25, 0.3, t_end), (0.0, 0.0, 50.0, 50.0))
-    return simulate(model, t_end=t_end, Ts=TS_SM, substeps=2, x0={"i_sa": 2.0, "i_sb": 15.0, "i_f": 4.0},
-                    drivers=[ImposedSpeed(speed)], controllers=[cur, fld],
-                    injections=[Injection.sine("i_f_ref", 0.5, 1000.0, windows=((0.1, 0.2),))])  # fmt: skip
+    return simulate(
+        model,
+        t_end=t_end,
+        Ts=TS_SM,
+        substeps=2,
+        x0={"i_sa": 2.0, "i_sb": 15.0, "i_f": 4.0},
+        drivers=[ImposedSpeed(speed)],
+        controllers=[cur, fld],
+        injections=[Injection.sine("i_f_ref", 0.5, 1000.0, windows=((0.1, 0.2),))],
+    )
 
 
 def _im_recording() -> Recording:
     """Appendix IM with V/f voltages, 5 Hz then a ramp to 0 Hz (DC) on [0.3, 0.5] s, back to 5 Hz from 0.8 s."""
     f = PiecewiseLinear((0.0, 0.3, 0.5, 0.8, 1.0, 1.2), (5.0, 5.0, 0.0, 0.0, 5.0, 5.0))
-    return simulate(get_machine("im"), t_end=1.2, Ts=TS_IM, x0={"T_r": 2.0, "psi_ra": 0.03},
-                    drivers=[v_over_f(f, v_per_hz=0.2, v_boost=0.9)])  # fmt: skip
+    return simulate(
+        get_machine("im"),
+        t_end=1.2,
+        Ts=TS_IM,
+        x0={"T_r": 2.0, "psi_ra": 0.03},
+        drivers=[v_over_f(f, v_per_hz=0.2, v_boost=0.9)],
+    )
 
 
 @pytest.fixture(scope="module")
@@ -151,8 +175,19 @@ def test_batch_and_sample_by_sample_agree_wrsm(wrsm_rec: Recording, derivatives:
     cfg = MonitorConfig(Ts=TS_SM, derivatives=derivatives)  # type: ignore[arg-type]
     batch = monitor_recording(wrsm_rec, get_machine("wrsm"), cfg)
     online, mon = _online("wrsm", wrsm_rec, cfg)
-    for key in ("i_sd", "di_sd", "di_f", "psi_Od", "psi_Oq", "theta_O", "omega_O", "omega_minus_omega_O", "delta",
-                "indicator", "flag"):  # fmt: skip
+    for key in (
+        "i_sd",
+        "di_sd",
+        "di_f",
+        "psi_Od",
+        "psi_Oq",
+        "theta_O",
+        "omega_O",
+        "omega_minus_omega_O",
+        "delta",
+        "indicator",
+        "flag",
+    ):
         b = batch.indicators[key]
         np.testing.assert_allclose(online[key], b, rtol=1e-9, atol=1e-9 * max(1.0, float(np.max(np.abs(b)))))
     assert mon.spans == batch.spans
@@ -177,8 +212,9 @@ def test_monitor_is_causal(wrsm_rec: Recording) -> None:
     """A change of the currents after t = 0.15 s changes none of the indicators before it."""
     model = get_machine("wrsm")
     k0 = 1500
-    changed = wrsm_rec.with_channels({"i_sa": np.where(np.arange(len(wrsm_rec)) > k0, wrsm_rec["i_sa"] + 3.0,
-                                                       wrsm_rec["i_sa"])})  # fmt: skip
+    changed = wrsm_rec.with_channels(
+        {"i_sa": np.where(np.arange(len(wrsm_rec)) > k0, wrsm_rec["i_sa"] + 3.0, wrsm_rec["i_sa"])}
+    )
     a = monitor_recording(wrsm_rec, model)
     b = monitor_recording(changed, model)
     for key, v in a.indicators.items():
@@ -203,8 +239,7 @@ def test_flag_threshold_and_hysteresis() -> None:
     Ts = 1e-4
     t = np.arange(40_000) * Ts
     # standstill, up to 20 rad/s, down to 7.5 rad/s (between threshold 5 and release 10), up, down to 0
-    omega = np.interp(t, [0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0],
-                      [0, 0, 20, 20, 7.5, 7.5, 20, 20, 0])  # fmt: skip
+    omega = np.interp(t, [0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0], [0, 0, 20, 20, 7.5, 7.5, 20, 20, 0])
     # the RMS level's hysteresis alone (the windowed measure, which sees the speed's emf, is tested below)
     cfg = MonitorConfig(Ts=Ts, threshold=5.0, release=10.0, tau=1e-3, windowed=False)
     mon = ObservabilityMonitor(get_machine("spmsm"), cfg)
@@ -227,8 +262,9 @@ def test_flag_threshold_and_hysteresis() -> None:
     # without hysteresis the same levels would chatter on a noisy signal at the threshold
     rng = np.random.default_rng(0)
     noisy = 5.0 + 0.5 * rng.standard_normal(t.size)
-    mon2 = ObservabilityMonitor(get_machine("spmsm"), MonitorConfig(Ts=Ts, threshold=5.0, release=8.0, tau=1e-3,
-                                                                    windowed=False))
+    mon2 = ObservabilityMonitor(
+        get_machine("spmsm"), MonitorConfig(Ts=Ts, threshold=5.0, release=8.0, tau=1e-3, windowed=False)
+    )
     _, xs2, us2 = _spmsm_samples(noisy, Ts)
     f2 = np.array([mon2.update(float(ti), x, u)["flag"] for ti, x, u in zip(t, xs2, us2)])
     assert np.count_nonzero(np.diff(f2)) <= 1
@@ -345,8 +381,13 @@ def _standstill(name: str, injection: bool, t_end: float = 0.2) -> Recording:
     at half the sample rate on the alpha axis (a sine at f_s/2 sampled at its peaks: +1, -1, ... held over each
     sample)."""
     v_a = Sinusoid(1.0, F_INJ, math.pi / 2) if injection else 0.0
-    return simulate(get_machine(name), t_end=t_end, Ts=TS_INJ, x0={"theta": 0.5},
-                    drivers=[ImposedSpeed(0.0), InputProfile("v_sa", v_a), InputProfile("v_sb", 0.1)])  # fmt: skip
+    return simulate(
+        get_machine(name),
+        t_end=t_end,
+        Ts=TS_INJ,
+        x0={"theta": 0.5},
+        drivers=[ImposedSpeed(0.0), InputProfile("v_sa", v_a), InputProfile("v_sb", 0.1)],
+    )
 
 
 def _ekf_from_one_radian(name: str, rec: Recording) -> tuple[Any, np.ndarray]:
@@ -429,10 +470,15 @@ def test_a_model_without_flux_linkages_uses_the_windowed_measure_and_says_why() 
     assert np.all(r2.indicators["flag"][still.t > 0.15] == 1.0)
     # sample by sample: the same numbers
     mon = ObservabilityMonitor(model, MonitorConfig(Ts=TS_INJ, injection_frequency=F_INJ))
-    rows = [mon.update(float(rec.t[k]), {s: float(rec[s][k]) for s in model.state_names},
-                       {s: float(rec[s][k]) for s in model.input_names}) for k in range(len(rec))]  # fmt: skip
-    np.testing.assert_allclose([r["sigma_window"] for r in rows], res.indicators["sigma_window"], rtol=1e-7,
-                               atol=1e-10)  # fmt: skip
+    rows = [
+        mon.update(
+            float(rec.t[k]),
+            {s: float(rec[s][k]) for s in model.state_names},
+            {s: float(rec[s][k]) for s in model.input_names},
+        )
+        for k in range(len(rec))
+    ]
+    np.testing.assert_allclose([r["sigma_window"] for r in rows], res.indicators["sigma_window"], rtol=1e-7, atol=1e-10)
     np.testing.assert_array_equal([r["flag"] for r in rows], res.indicators["flag"])
     assert mon.spans == res.spans
 
@@ -446,8 +492,14 @@ def test_undefined_indicators_are_nan_and_the_flag_undefined_not_zero() -> None:
     zero = t < 0.02  # zero current, then 5 A on q (Psi_O = psi_r then: defined)
     ia = np.where(zero, 0.0, -5.0 * np.sin(0.3))
     ib = np.where(zero, 0.0, 5.0 * np.cos(0.3))
-    ch = {"i_sa": ia, "i_sb": ib, "omega": np.zeros(N), "theta": np.full(N, 0.3), "v_sa": np.zeros(N),
-          "v_sb": np.zeros(N)}  # fmt: skip
+    ch = {
+        "i_sa": ia,
+        "i_sb": ib,
+        "omega": np.zeros(N),
+        "theta": np.full(N, 0.3),
+        "v_sa": np.zeros(N),
+        "v_sb": np.zeros(N),
+    }
     # a machine without magnets (psi_r = 0): Psi_O = L_Delta i_sd + j L_Delta i_sq vanishes at zero current
     syrm = get_machine("syrm")
     rec = Recording(t, {k: v for k, v in ch.items() if k in (*syrm.state_names, *syrm.input_names)})
@@ -465,8 +517,14 @@ def test_undefined_indicators_are_nan_and_the_flag_undefined_not_zero() -> None:
     assert out.metadata["observability_flag"]["not_written"]["omega_O"]["undefined_samples"] == int(zero.sum())
     # sample by sample: NaN too, the same flag
     mon = ObservabilityMonitor(syrm, cfg)
-    rows = [mon.update(float(t[k]), {s: float(rec[s][k]) for s in syrm.state_names},
-                       {s: float(rec[s][k]) for s in syrm.input_names}) for k in range(N)]  # fmt: skip
+    rows = [
+        mon.update(
+            float(t[k]),
+            {s: float(rec[s][k]) for s in syrm.state_names},
+            {s: float(rec[s][k]) for s in syrm.input_names},
+        )
+        for k in range(N)
+    ]
     assert all(math.isnan(r["omega_O"]) for r, z in zip(rows, zero) if z)
     np.testing.assert_array_equal([r["flag"] for r in rows], f)
     assert mon.undefined_spans == [(0.0, pytest.approx(0.02))]

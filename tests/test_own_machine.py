@@ -51,8 +51,16 @@ def test_export_params_analyze_estimate(tmp_path: Path, capsys: pytest.CaptureFi
     assert "generic rank 5 of 5 (observable)" in out
     assert "omega_O" in out  # the machine condition, derived from the file's [flux] table
 
-    common = [REC / "wrsm_bench.parquet", "--mapping", REC / "wrsm_bench.toml", "--model-file", model_file,
-              "--config", CFG / "wrsm-6.1.toml", "--no-figures"]  # fmt: skip
+    common = [
+        REC / "wrsm_bench.parquet",
+        "--mapping",
+        REC / "wrsm_bench.toml",
+        "--model-file",
+        model_file,
+        "--config",
+        CFG / "wrsm-6.1.toml",
+        "--no-figures",
+    ]
     assert _run(["estimate", *common, "--out", tmp_path / "library"], capsys)[0] == 0
     code, _, err = _run(["estimate", *common, "--params", params, "--out", tmp_path / "mine"], capsys)
     assert code == 0, err

@@ -78,8 +78,7 @@ def test_wrsm_position_converges_with_injection_and_stays_while_moving(wrsm: Run
     after the injection, through the acceleration, the 100 rad/s run and the deceleration (where omega != 0
     makes the machine observable without injection)."""
     s, _ = wrsm
-    for window in ("injection, after 0.3 s", "standstill after injection", "acceleration", "moving",
-                   "deceleration"):  # fmt: skip
+    for window in ("injection, after 0.3 s", "standstill after injection", "acceleration", "moving", "deceleration"):
         assert err(s, window, "ekf", "theta", "max") < 0.05, window
     # the speed estimate follows too; its error "slightly increases with the HF injection" but stays small
     assert err(s, "moving", "ekf", "omega") < 0.5
@@ -170,8 +169,9 @@ def test_im_zero_frequency_is_on_the_unobservability_line(im: Run) -> None:
     assert ind(s, "zero frequency", "true", "omega_e_minus_line") < 0.5
     # omega_e - omega_e,line is omega_s exactly: the slip relation of section 4.4 holds at every instant
     for window in s["windows"]:
-        assert ind(s, window, "true", "omega_e_minus_line") == pytest.approx(ind(s, window, "true", "omega_s"),
-                                                                              rel=1e-9, abs=1e-12)
+        assert ind(s, window, "true", "omega_e_minus_line") == pytest.approx(
+            ind(s, window, "true", "omega_s"), rel=1e-9, abs=1e-12
+        )
     assert ind(s, "5 Hz", "true", "omega_e_minus_line") > 30.0
     assert ind(s, "zero frequency", "true", "T_m", "mean") > 0 > ind(s, "zero frequency", "true", "omega_e", "mean")
     # the determinant of eq. delta_im collapses by orders of magnitude
@@ -196,8 +196,12 @@ def test_output_layout_and_metrics_recomputed_from_the_files(im: Run) -> None:
         est = pd.read_parquet(out / label / "estimates.parquet")
         assert list(est.columns) == ["t", *model.state_names, *(f"P_{n}" for n in model.state_names)]
         assert (est[[f"P_{n}" for n in model.state_names]].to_numpy() > 0).all()
-        again = error_metrics(est["t"].to_numpy(), {n: est[n].to_numpy() for n in model.state_names},
-                              {n: rec[n].to_numpy() for n in model.state_names}, windows)  # fmt: skip
+        again = error_metrics(
+            est["t"].to_numpy(),
+            {n: est[n].to_numpy() for n in model.state_names},
+            {n: rec[n].to_numpy() for n in model.state_names},
+            windows,
+        )
         for w in windows:
             for n in model.state_names:
                 for stat in ("rms", "max"):
@@ -206,9 +210,13 @@ def test_output_layout_and_metrics_recomputed_from_the_files(im: Run) -> None:
     stats = indicator_metrics(ind_true["t"].to_numpy(), {"condition": ind_true["condition"].to_numpy()}, windows)
     assert stats["5 Hz"]["condition"]["mean"] == pytest.approx(ind(s, "5 Hz", "true", "condition", "mean"))
     assert {p.stem for p in (out / "figures").glob("*.png")} >= {
-        "stator_voltages", "speed_estimation", "torque_estimation", "rotor_fluxes", "flux_estimation",
+        "stator_voltages",
+        "speed_estimation",
+        "torque_estimation",
+        "rotor_fluxes",
+        "flux_estimation",
         "observability_indicators",
-    }  # fmt: skip
+    }
     assert not list(out.rglob("*.tmp"))  # atomic writes leave no temporary files
 
 
@@ -221,8 +229,9 @@ def test_wrsm_angles_are_wrapped_in_the_metrics(wrsm: Run) -> None:
     assert rec["theta"].iloc[-1] == pytest.approx(150.0, abs=1e-6)
     w = [Window("end", 5.0, 6.0)]
     raw = error_metrics(rec["t"], {"theta": est["theta"]}, {"theta": rec["theta"] - 4 * math.pi}, w)
-    wrapped = error_metrics(rec["t"], {"theta": est["theta"]}, {"theta": rec["theta"] - 4 * math.pi}, w,
-                            angles=["theta"])  # fmt: skip
+    wrapped = error_metrics(
+        rec["t"], {"theta": est["theta"]}, {"theta": rec["theta"] - 4 * math.pi}, w, angles=["theta"]
+    )
     assert raw["end"]["theta"]["rms"] > 12.0
     assert wrapped["end"]["theta"]["rms"] == pytest.approx(err(s, "end", "ekf", "theta"), abs=1e-9)
 
@@ -250,10 +259,14 @@ def _write(tmp_path: Path, text: str) -> Path:
         ("\n[plant.oops]\nx = 1\n", r"bad\.toml: \[plant\] oops: unknown key"),
         ("\n[[windows]]\nname = 'w'\nt = [1.0]\n", r"bad\.toml: \[windows\[11\]\] t: expected 2 numbers"),
         ("\n[[windows]]\nname = 'w'\nt = [0.0, 1.0]\nfoo = 1\n", r"\[windows\[11\]\] foo: unknown key"),
-        ("\n[[drivers]]\ntype = 'input'\ninput = 'T_l'\nprofile = 0.0\n",
-         r"\[drivers\[1\]\] input: 'T_l' is not an input of model 'wrsm'"),
-        ("\n[[figures]]\nfile = 'x'\ntitle = 'x'\n[[figures.panels]]\nstates = ['theta']\nekfs = ['nope']\n",
-         r"\[figures\[4\]\.panels\[0\]\] ekfs: no EKF 'nope'"),
+        (
+            "\n[[drivers]]\ntype = 'input'\ninput = 'T_l'\nprofile = 0.0\n",
+            r"\[drivers\[1\]\] input: 'T_l' is not an input of model 'wrsm'",
+        ),
+        (
+            "\n[[figures]]\nfile = 'x'\ntitle = 'x'\n[[figures.panels]]\nstates = ['theta']\nekfs = ['nope']\n",
+            r"\[figures\[4\]\.panels\[0\]\] ekfs: no EKF 'nope'",
+        ),
     ],
 )
 def test_bad_scenario_files_name_the_file_and_the_field(tmp_path: Path, extra: str, match: str) -> None:
@@ -267,8 +280,10 @@ def test_bad_values_are_refused_with_the_field_named(tmp_path: Path) -> None:
         (base.replace("t_end = 6.0", "t_end = 'six'"), r"\[plant\] t_end: expected a number, got a string"),
         (base.replace("theta = 1.0 }", "theta = 1.0, psi = 2.0 }"), r"\[ekf\.ekf\.x0\] psi: not a state"),
         (base.replace('tuning = "paper"', 'tuning = "mine"'), r"\[ekf\.ekf\] tuning: no tuning 'mine'"),
-        (base.replace("Q = [1.0, 1.0, 1.0, 200.0, 5.0]", "Q = [1.0, 2.0]", 1),
-         r"\[ekf\.ekf\.tunings\.paper\] Q: expected 5 diagonal entries \(state order: i_sa"),
+        (
+            base.replace("Q = [1.0, 1.0, 1.0, 200.0, 5.0]", "Q = [1.0, 2.0]", 1),
+            r"\[ekf\.ekf\.tunings\.paper\] Q: expected 5 diagonal entries \(state order: i_sa",
+        ),
         (base.replace("R = [1.0, 1.0, 1.0]", "R = [1.0, -1.0, 1.0]", 1), r"R: the matrix is not positive definite"),
         (base.replace('model = "wrsm"', 'model = "wrsm9"', 1), r"\[plant\] model: unknown machine 'wrsm9'"),
         (base + "\n[scenario2]\n", r"\(top level\) scenario2: unknown key"),

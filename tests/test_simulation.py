@@ -136,9 +136,7 @@ def test_simulate_with_compiled_kernels_converges_at_fourth_order_in_the_substep
 
 def test_zero_order_hold_keeps_each_input_constant_over_its_control_period() -> None:
     # dx/dt = u: with u held, x(t_{k+1}) - x(t_k) = Ts u_k exactly (RK4 is exact on a constant slope)
-    rec = simulate(
-        integrator(), t_end=0.05, Ts=1e-3, substeps=7, drivers=[InputProfile("u", Sinusoid(1.0, 37.0, 0.3))]
-    )
+    rec = simulate(integrator(), t_end=0.05, Ts=1e-3, substeps=7, drivers=[InputProfile("u", Sinusoid(1.0, 37.0, 0.3))])
     u = rec["u"]
     np.testing.assert_allclose(u, np.sin(2 * math.pi * 37.0 * rec.t + 0.3), atol=1e-15)
     np.testing.assert_allclose(np.diff(rec["x"]), 1e-3 * u[:-1], rtol=1e-12, atol=1e-17)
@@ -154,10 +152,13 @@ def test_controller_output_is_held_between_samples() -> None:
     model = get_machine("wrsm")
     kp, ki = imc_gains(L_F, R_F, 2 * math.pi * 20)
     rec = simulate(
-        model, t_end=0.02, Ts=TS, substeps=3,
+        model,
+        t_end=0.02,
+        Ts=TS,
+        substeps=3,
         drivers=[ImposedSpeed(0.0), InputProfile("v_sa", 0.0), InputProfile("v_sb", 0.0)],
         controllers=[FieldPI(1.0, kp, ki)],
-    )  # fmt: skip
+    )
     # at standstill (theta = 0) with the stator shorted, (i_d = i_sa, i_f) obey x' = L^-1 (v - R x) with
     # L = [[L_d, M_f], [M_f, L_f]]: the exact solution over each period with v held must match
     L = np.array([[L_D, M_F], [M_F, L_F]])
@@ -190,9 +191,13 @@ def speed_integral(t: np.ndarray) -> np.ndarray:
 
 def test_imposed_speed_integrates_into_theta_exactly() -> None:
     rec = simulate(
-        get_machine("wrsm"), t_end=6.0, Ts=TS, substeps=2, x0={"theta": 0.0},
+        get_machine("wrsm"),
+        t_end=6.0,
+        Ts=TS,
+        substeps=2,
+        x0={"theta": 0.0},
         drivers=[ImposedSpeed(SPEED), InputProfile("v_sa", 0.0), InputProfile("v_sb", 0.0), InputProfile("v_f", 0.0)],
-    )  # fmt: skip
+    )
     np.testing.assert_allclose(rec["omega"], SPEED(rec.t), rtol=0, atol=1e-12)
     np.testing.assert_allclose(rec["theta"], speed_integral(rec.t), rtol=0, atol=1e-9)
     assert rec["theta"][-1] == pytest.approx(150.0, abs=1e-9)
@@ -215,9 +220,13 @@ def test_imposed_load_torque_state_drives_the_mechanics_of_a_mech_model() -> Non
     a, b = v["f_v"] / v["J"], v["p"] / v["J"]
     T_l = PiecewiseLinear.from_points([(0.0, 0.0), (0.01, 0.0), (0.01, 0.5), (0.03, 0.5)])
     rec = simulate(
-        model, t_end=0.03, Ts=TS, substeps=2, x0={"omega": 100.0},
+        model,
+        t_end=0.03,
+        Ts=TS,
+        substeps=2,
+        x0={"omega": 100.0},
         drivers=[ImposedState("T_l", T_l), InputProfile("v_sa", 0.0), InputProfile("v_sb", 0.0)],
-    )  # fmt: skip
+    )
     np.testing.assert_allclose(rec["T_l"], T_l(rec.t), atol=1e-15)
     assert np.max(np.abs(rec["i_sa"])) == 0.0
     t = rec.t
@@ -271,8 +280,7 @@ def test_decoupling_reduces_the_cross_coupling_at_speed() -> None:
     peaks = {}
     for dec in (False, True):
         cur, fld = wrsm_controllers(i_q=i_q, decoupling=dec, M_f=M_F)  # type: ignore[arg-type]
-        rec = simulate(model, t_end=0.3, Ts=TS, drivers=[ImposedSpeed(100.0)], controllers=[cur, fld],
-                       x0={"i_f": 4.0})
+        rec = simulate(model, t_end=0.3, Ts=TS, drivers=[ImposedSpeed(100.0)], controllers=[cur, fld], x0={"i_f": 4.0})
         w = slice(sample(rec, 0.1), None)
         peaks[dec] = float(np.max(np.abs(rec["i_d"][w] - 2.0)))
     assert peaks[True] < 0.2 * peaks[False], peaks
@@ -283,13 +291,19 @@ def test_voltage_limit_and_anti_windup() -> None:
     kp, ki = imc_gains(L_F, R_F, 2 * math.pi * 100)
     results = {}
     # 30 V against the 26 V steady state: the field loop is saturated for about 0.3 s
-    for label, aw, k_aw in (("clamping", "clamping", None), ("none", "back_calculation", 0.0),
-                            ("back", "back_calculation", None)):  # fmt: skip
+    for label, aw, k_aw in (
+        ("clamping", "clamping", None),
+        ("none", "back_calculation", 0.0),
+        ("back", "back_calculation", None),
+    ):
         fld = FieldPI(4.0, kp, ki, v_max=30.0, anti_windup=aw, k_aw=k_aw)  # type: ignore[arg-type]
         rec = simulate(
-            model, t_end=1.5, Ts=TS,
-            drivers=[ImposedSpeed(0.0), InputProfile("v_sa", 0.0), InputProfile("v_sb", 0.0)], controllers=[fld],
-        )  # fmt: skip
+            model,
+            t_end=1.5,
+            Ts=TS,
+            drivers=[ImposedSpeed(0.0), InputProfile("v_sa", 0.0), InputProfile("v_sb", 0.0)],
+            controllers=[fld],
+        )
         assert np.max(rec["v_f"]) <= 30.0 + 1e-12 and np.min(rec["v_f"]) >= -30.0 - 1e-12
         results[label] = float(np.max(rec["i_f"]) - 4.0)
         assert abs(rec["i_f"][-1] - 4.0) < 0.02
@@ -298,8 +312,7 @@ def test_voltage_limit_and_anti_windup() -> None:
     assert results["clamping"] < 0.02 and results["back"] < 0.05
     # the dq voltage vector respects its circular limit
     cur = CurrentPI.from_bandwidth(2 * math.pi * 200, R_s=R_S, L_d=L_D, L_q=L_Q, i_d_ref=2.0, i_q_ref=15.0, v_max=1.0)
-    rec = simulate(model, t_end=0.1, Ts=TS, drivers=[ImposedSpeed(100.0), InputProfile("v_f", 26.0)],
-                   controllers=[cur])
+    rec = simulate(model, t_end=0.1, Ts=TS, drivers=[ImposedSpeed(100.0), InputProfile("v_f", 26.0)], controllers=[cur])
     assert np.max(np.hypot(rec["v_d"], rec["v_q"])) <= 1.0 + 1e-12
     assert np.max(np.hypot(rec["v_sa"], rec["v_sb"])) <= 1.0 + 1e-12
 
@@ -310,8 +323,16 @@ def test_hf_injection_is_added_to_the_field_set_point_on_its_windows() -> None:
     cur, _ = wrsm_controllers()
     fld = FieldPI(4.0, 0.5 * L_F / TS, R_F * 0.5 / TS)  # a fast field loop, near the sampling limit
     inj = Injection.sine("i_f_ref", 0.5, 1000.0, windows=((0.1, 0.15), (0.2, 0.25)))
-    rec = simulate(model, t_end=0.3, Ts=TS, substeps=2, x0={"i_f": 4.0}, drivers=[ImposedSpeed(0.0)],
-                   controllers=[cur, fld], injections=[inj])
+    rec = simulate(
+        model,
+        t_end=0.3,
+        Ts=TS,
+        substeps=2,
+        x0={"i_f": 4.0},
+        drivers=[ImposedSpeed(0.0)],
+        controllers=[cur, fld],
+        injections=[inj],
+    )
     t = rec.t
     on = ((t >= 0.1) & (t < 0.15)) | ((t >= 0.2) & (t < 0.25))
     expected = 4.0 + np.where(on, 0.5 * np.sin(2 * math.pi * 1000.0 * t), 0.0)
@@ -379,8 +400,13 @@ def test_injection_into_an_open_loop_input() -> None:
     on = (t >= 0.01) & (t < 0.02)
     np.testing.assert_allclose(rec["T_l"], 1.0 + np.where(on, 0.2 * np.sin(2 * math.pi * 50.0 * t), 0.0), atol=1e-15)
     with pytest.raises(SimulationError, match=r"injections\[0\]\.target: 'i_f_ref' is neither a set-point"):
-        simulate(model, t_end=0.01, Ts=5e-5, drivers=[src, InputProfile("T_l", 1.0)],
-                 injections=[Injection.sine("i_f_ref", 0.5, 1e3)])
+        simulate(
+            model,
+            t_end=0.01,
+            Ts=5e-5,
+            drivers=[src, InputProfile("T_l", 1.0)],
+            injections=[Injection.sine("i_f_ref", 0.5, 1e3)],
+        )
 
 
 # ---------------------------------------------------------------------------------------------- noise
@@ -433,10 +459,16 @@ def test_simulated_recording_has_every_symbol_and_round_trips_through_parquet(tm
     model = get_machine("wrsm")
     cur, fld = wrsm_controllers()
     rec = simulate(
-        model, t_end=0.05, Ts=TS, drivers=[ImposedSpeed(SPEED)], controllers=[cur, fld],
-        injections=[Injection.sine("i_f_ref", 0.5, 1000.0)], noise=MeasurementNoise(std={"i_sa": 0.1}), seed=3,
+        model,
+        t_end=0.05,
+        Ts=TS,
+        drivers=[ImposedSpeed(SPEED)],
+        controllers=[cur, fld],
+        injections=[Injection.sine("i_f_ref", 0.5, 1000.0)],
+        noise=MeasurementNoise(std={"i_sa": 0.1}),
+        seed=3,
         metadata={"scenario": "test"},
-    )  # fmt: skip
+    )
     assert rec.names[:8] == ("i_sa", "i_sb", "i_f", "omega", "theta", "v_sa", "v_sb", "v_f")
     for name in ("i_d_ref", "i_q_ref", "i_f_ref", "i_d", "i_q", "v_d", "v_q", "i_sa_meas"):
         assert name in rec

@@ -54,8 +54,14 @@ def test_key_ignores_values_and_sees_structure() -> None:
 
 def _rl(constraint: str, value: float = 2.0) -> Model:
     """``di/dt = (v - R i)/L`` with ``R`` under ``constraint``."""
-    return Model.build("rl", states=["i"], inputs=["v"], dynamics={"i": "(v - R*i)/L"}, outputs=["i"],
-                       parameters=[Parameter("R", value, constraint=constraint), Parameter("L", 1e-3)])  # fmt: skip
+    return Model.build(
+        "rl",
+        states=["i"],
+        inputs=["v"],
+        dynamics={"i": "(v - R*i)/L"},
+        outputs=["i"],
+        parameters=[Parameter("R", value, constraint=constraint), Parameter("L", 1e-3)],
+    )
 
 
 def test_a_sign_assumption_is_structure() -> None:
@@ -68,9 +74,15 @@ def test_wrsm_variants_share_the_vector_and_follow_their_parameters() -> None:
     base = get_machine("wrsm")
     vec0 = observability_vector(base)
     misses = conditions._VECTORS.misses
-    sig = {"i_sd": np.array([1.0, -2.0]), "i_sq": np.array([3.0, 0.5]), "i_f": np.array([4.0, 2.0]),
-           "di_sd": np.array([10.0, 0.0]), "di_sq": np.array([-5.0, 1.0]), "di_f": np.array([1.0, 3.0]),
-           "omega": np.array([50.0, -20.0])}  # fmt: skip
+    sig = {
+        "i_sd": np.array([1.0, -2.0]),
+        "i_sq": np.array([3.0, 0.5]),
+        "i_f": np.array([4.0, 2.0]),
+        "di_sd": np.array([10.0, 0.0]),
+        "di_sq": np.array([-5.0, 1.0]),
+        "di_f": np.array([1.0, 3.0]),
+        "omega": np.array([50.0, -20.0]),
+    }
     seen = set()
     for m in [base.with_parameters(L_d=1.1e-3), *_variants(base, 5, seed=3)]:
         vec = observability_vector(m)
@@ -106,8 +118,10 @@ def test_rotor_frame_determinant_is_derived_once_per_structure() -> None:
     assert determinant._ROTOR_DETERMINANTS.misses == misses
     # the cached symbolic determinant evaluated at two variants' values gives their own numbers
     a, b = _variants(base, 2, seed=6)
-    point = {s: sp.Rational(k + 2, 3) for k, s in enumerate(sorted(d0.free_symbols - set(base.sym(p) for p in
-             base.parameter_names), key=str))}  # fmt: skip
+    point = {
+        s: sp.Rational(k + 2, 3)
+        for k, s in enumerate(sorted(d0.free_symbols - set(base.sym(p) for p in base.parameter_names), key=str))
+    }
     va = d0.xreplace(point).xreplace(a.numeric_substitution())
     vb = d0.xreplace(point).xreplace(b.numeric_substitution())
     assert va != vb
@@ -225,10 +239,19 @@ def test_monitor_of_a_variant_from_the_cache_equals_a_fresh_derivation() -> None
     base = get_machine("wrsm")
     variant = base.with_parameters(L_d=1.15e-3, M_f=5.0e-3, R_s=0.012)
     rng = np.random.default_rng(21)
-    samples = [({"i_sa": rng.uniform(-10, 10), "i_sb": rng.uniform(-10, 10), "i_f": rng.uniform(1, 5),
-                 "omega": rng.uniform(-50, 50), "theta": rng.uniform(-3, 3)},
-                {"v_sa": rng.uniform(-5, 5), "v_sb": rng.uniform(-5, 5), "v_f": rng.uniform(0, 30)})
-               for _ in range(12)]  # fmt: skip
+    samples = [
+        (
+            {
+                "i_sa": rng.uniform(-10, 10),
+                "i_sb": rng.uniform(-10, 10),
+                "i_f": rng.uniform(1, 5),
+                "omega": rng.uniform(-50, 50),
+                "theta": rng.uniform(-3, 3),
+            },
+            {"v_sa": rng.uniform(-5, 5), "v_sb": rng.uniform(-5, 5), "v_f": rng.uniform(0, 30)},
+        )
+        for _ in range(12)
+    ]
     cfg = MonitorConfig(Ts=1e-4)
 
     def run(model: Model) -> dict[str, np.ndarray]:

@@ -32,8 +32,9 @@ def _three_phase_power(v_a: float, v_b: float, i_a: float, i_b: float) -> float:
     return float(np.sum(v * i))
 
 
-def _energy_rate(psi: sp.Expr, i_k: sp.Symbol, currents: dict[sp.Symbol, float], rates: list[float],
-                 vals: dict[sp.Symbol, float]) -> float:  # fmt: skip
+def _energy_rate(
+    psi: sp.Expr, i_k: sp.Symbol, currents: dict[sp.Symbol, float], rates: list[float], vals: dict[sp.Symbol, float]
+) -> float:
     """d/dt of 1/2 i_k (psi_k - psi_k(0)) along the current derivatives ``rates`` (in ``currents``' order)."""
     W = sp.Rational(1, 2) * i_k * (psi - psi.xreplace({c: 0 for c in currents}))
     sub = {**vals, **currents}

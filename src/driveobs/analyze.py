@@ -301,10 +301,13 @@ def _symbolic_stages(job: _Job) -> Iterator[tuple[str, Any]]:
             guess = size * size // previous if previous and k < K else 0
             if size > job.max_ops or guess > job.max_ops:
                 what = f"have more than {job.max_ops}" if size > job.max_ops else f"would have about {guess}"
-                yield "skipped", (
-                    "Lie derivatives",
-                    f"expression size limit: the Lie derivatives of order {k + (size <= job.max_ops)} {what} "
-                    f"operations (limit {job.max_ops} operations)",
+                yield (
+                    "skipped",
+                    (
+                        "Lie derivatives",
+                        f"expression size limit: the Lie derivatives of order {k + (size <= job.max_ops)} {what} "
+                        f"operations (limit {job.max_ops} operations)",
+                    ),
                 )
                 return
             previous = max(size, 1)
@@ -340,10 +343,14 @@ def _machine_stages(model: Model, note: str = "") -> Iterator[tuple[str, Any]]:
     roles = model.flux
     lines: list[str] = []
     if roles is None:
-        yield "skipped", (
-            "machine conditions",
-            note or "the model declares no machine roles (a [flux] table, see driveobs.flux); the determinant and "
-            "the generic rank are the answer",
+        yield (
+            "skipped",
+            (
+                "machine conditions",
+                note
+                or "the model declares no machine roles (a [flux] table, see driveobs.flux); the determinant and "
+                "the generic rank are the answer",
+            ),
         )
     elif isinstance(roles, SynchronousFlux):
         try:
@@ -357,10 +364,7 @@ def _machine_stages(model: Model, note: str = "") -> Iterator[tuple[str, Any]]:
     elif isinstance(roles, InductionRoles):
         try:
             ic = cond.induction_conditions(model)
-            text = (
-                f"omega_s + d/dt arctan(tau_r {roles.speed}) = {sp.sstr(ic.condition)} != 0 "
-                "(paper eq. cond_obsv_im)"
-            )
+            text = f"omega_s + d/dt arctan(tau_r {roles.speed}) = {sp.sstr(ic.condition)} != 0 (paper eq. cond_obsv_im)"
             try:
                 line = cond.unobservability_line(ic)
                 text += f"; unobservability line {roles.speed} = {sp.sstr(line.slope)}*T_m"
@@ -589,9 +593,25 @@ def analyze(
     if det is not None:
         det, conds = _check_determinant(det, conds, g, len(sel), parameters, model)
     return Analysis(
-        model, sel, K, g, kernel, lie, matrix, det, det_dq, conds, nonvan, machine, point, partial,
-        tuple(stages), unknown, budget, check,
-    )  # fmt: skip
+        model,
+        sel,
+        K,
+        g,
+        kernel,
+        lie,
+        matrix,
+        det,
+        det_dq,
+        conds,
+        nonvan,
+        machine,
+        point,
+        partial,
+        tuple(stages),
+        unknown,
+        budget,
+        check,
+    )
 
 
 def _check_determinant(

@@ -108,9 +108,14 @@ class Sensor:
             raise BenchError("Sensor.counts needs a quantisation step lsb > 0")
         return np.rint(self.read(x, rng) / self.lsb).astype(np.int64)
 
-    def describe(self) -> dict[str, float]:
-        return {"noise": self.noise, "offset": self.offset, "gain_error": self.gain_error, "lsb": self.lsb,
-                "full_scale": self.full_scale if math.isfinite(self.full_scale) else None}  # type: ignore[dict-item]  # fmt: skip
+    def describe(self) -> dict[str, float | None]:
+        return {
+            "noise": self.noise,
+            "offset": self.offset,
+            "gain_error": self.gain_error,
+            "lsb": self.lsb,
+            "full_scale": self.full_scale if math.isfinite(self.full_scale) else None,
+        }
 
 
 @dataclass(frozen=True)
@@ -189,8 +194,10 @@ class BenchRecording:
 
         out = Path(directory)
         files: list[Path] = []
-        comments = [f"{self.name}: bench-like recording made by driveobs.benchlike (seed {self.spec.seed})",
-                    "see " + f"{self.name}.toml for the columns, units and scales"]  # fmt: skip
+        comments = [
+            f"{self.name}: bench-like recording made by driveobs.benchlike (seed {self.spec.seed})",
+            "see " + f"{self.name}.toml for the columns, units and scales",
+        ]
         for fmt in formats:
             if fmt in ("csv", "csv.gz"):
                 files.append(write_csv(self.columns, out / f"{self.name}.{fmt}", comments=comments))
@@ -243,9 +250,11 @@ def with_dead_time(
     dva = sp.Rational(2, 3) * (d1 - d2 / 2 - d3 / 2)
     dvb = (d2 - d3) / sp.sqrt(3)
     sub = {va: va + dva, vb: vb + dvb}
-    params = (*model.parameters, Parameter("V_dt", V_dt, "V", "inverter voltage error per phase (dead time)",
-                                           "nonnegative"),
-              Parameter("i_dt", i_dt, "A", "current over which the inverter error changes sign"))  # fmt: skip
+    params = (
+        *model.parameters,
+        Parameter("V_dt", V_dt, "V", "inverter voltage error per phase (dead time)", "nonnegative"),
+        Parameter("i_dt", i_dt, "A", "current over which the inverter error changes sign"),
+    )
     return Model(
         name=f"{model.name}_inverter",
         states=model.states,
@@ -350,8 +359,9 @@ paper = "section 6.1"
 """
 
 
-def wrsm_bench(duration: float = 8.0, *, spec: BenchSpec = WRSM_SPEC, name: str = "wrsm_bench",
-               theta0: float = 1.0) -> BenchRecording:  # fmt: skip
+def wrsm_bench(
+    duration: float = 8.0, *, spec: BenchSpec = WRSM_SPEC, name: str = "wrsm_bench", theta0: float = 1.0
+) -> BenchRecording:
     """A bench-like log of the WRSM of section 6.1: shaft driven through standstill, dq current control.
 
     The external machine imposes the electrical speed :data:`WRSM_SPEED`: 100 rad/s until 3 s, a slow ramp
@@ -384,18 +394,33 @@ def wrsm_bench(duration: float = 8.0, *, spec: BenchSpec = WRSM_SPEC, name: str 
     speed = PiecewiseLinear(tuple(a for a, _ in WRSM_SPEED), tuple(b for _, b in WRSM_SPEED))
     i_q = PiecewiseLinear((0.0, 2.25, 2.25, 8.0), (15.0, 15.0, 10.0, 10.0))
     i_d0, i_q0 = 2.0, 15.0
-    cpi = CurrentPI.from_bandwidth(2 * math.pi * 200.0, R_s=pv["R_s"], L_d=pv["L_d"], L_q=pv["L_q"], i_d_ref=i_d0,
-                                   i_q_ref=i_q, decoupling=True, M_f=pv["M_f"], v_max=40.0,
-                                   v_init=(pv["R_s"] * i_d0, pv["R_s"] * i_q0))  # fmt: skip
+    cpi = CurrentPI.from_bandwidth(
+        2 * math.pi * 200.0,
+        R_s=pv["R_s"],
+        L_d=pv["L_d"],
+        L_q=pv["L_q"],
+        i_d_ref=i_d0,
+        i_q_ref=i_q,
+        decoupling=True,
+        M_f=pv["M_f"],
+        v_max=40.0,
+        v_init=(pv["R_s"] * i_d0, pv["R_s"] * i_q0),
+    )
     # start in steady state at standstill: the currents at their set-points, the integrators at R i
     i_a0, i_b0 = inverse_park(i_d0, i_q0, theta0)
     w_f = 2 * math.pi * 20.0
     fpi = FieldPI(4.0, kp=pv["L_f"] * w_f, ki=pv["R_f"] * w_f, v_max=60.0, v_min=-60.0, v_init=pv["R_f"] * 4.0)
-    truth = simulate(plant, t_end=duration, Ts=Ts, substeps=4,
-                     x0={"i_sa": float(i_a0), "i_sb": float(i_b0), "i_f": 4.0, "theta": theta0},
-                     drivers=[ImposedSpeed(speed)], controllers=[cpi, fpi], params=p,
-                     metadata={"bench": spec.describe(), "machine_parameters": dict(zip(plant.parameter_names,
-                                                                                        p.tolist()))})  # fmt: skip
+    truth = simulate(
+        plant,
+        t_end=duration,
+        Ts=Ts,
+        substeps=4,
+        x0={"i_sa": float(i_a0), "i_sb": float(i_b0), "i_f": 4.0, "theta": theta0},
+        drivers=[ImposedSpeed(speed)],
+        controllers=[cpi, fpi],
+        params=p,
+        metadata={"bench": spec.describe(), "machine_parameters": dict(zip(plant.parameter_names, p.tolist()))},
+    )
     rng = np.random.default_rng(spec.seed)
     t = truth.t
     n = t.size
@@ -417,9 +442,11 @@ def wrsm_bench(duration: float = 8.0, *, spec: BenchSpec = WRSM_SPEC, name: str 
     rpm = jittered(t, truth["omega"], delta) / pp * 60.0 / (2 * math.pi)
     cols["speed_01rpm"] = np.rint(WRSM_SPEED_SENSOR.read(rpm, rng) * 10).astype(np.int32)
     text = _WRSM_MAPPING.format(name=name, cpr=WRSM_ENCODER_COUNTS, p=pp)
-    desc = ("WRSM (appendix) with its shaft driven through standstill (section 6.1): speed "
-            f"{list(WRSM_SPEED)} rad/s electrical; i_d = 2 A, i_q = 15 A then 10 A from 2.25 s, i_f = 4 A; "
-            f"Ts = {Ts} s, {duration} s")  # fmt: skip
+    desc = (
+        "WRSM (appendix) with its shaft driven through standstill (section 6.1): speed "
+        f"{list(WRSM_SPEED)} rad/s electrical; i_d = 2 A, i_q = 15 A then 10 A from 2.25 s, i_f = 4 A; "
+        f"Ts = {Ts} s, {duration} s"
+    )
     return BenchRecording(name, cols, text, truth, spec, desc)
 
 
@@ -502,8 +529,14 @@ def _tiled(points: Sequence[tuple[float, float]], start: float, end: float) -> t
     return tuple(out)
 
 
-def im_bench(duration: float = 8.0, *, spec: BenchSpec = IM_SPEC, name: str = "im_bench",
-             log_start: float = IM_LOG_START, repeat: bool = False) -> BenchRecording:  # fmt: skip
+def im_bench(
+    duration: float = 8.0,
+    *,
+    spec: BenchSpec = IM_SPEC,
+    name: str = "im_bench",
+    log_start: float = IM_LOG_START,
+    repeat: bool = False,
+) -> BenchRecording:
     """A bench-like log of the induction machine of section 6.2: V/f supply through zero frequency.
 
     The machine starts from standstill at t = 0; the stator frequency :data:`IM_FREQUENCY` ramps to 8 Hz,
@@ -530,8 +563,9 @@ def im_bench(duration: float = 8.0, *, spec: BenchSpec = IM_SPEC, name: str = "i
     """
     end = IM_FREQUENCY[-1][0]
     if not (duration > 0 and log_start >= 0 and (log_start + duration <= end + 1e-9 or repeat)):
-        raise BenchError(f"the log [{log_start!r}, {log_start + duration!r}] s must lie in [0, {end}] s "
-                         "(or repeat=True)")  # fmt: skip
+        raise BenchError(
+            f"the log [{log_start!r}, {log_start + duration!r}] s must lie in [0, {end}] s (or repeat=True)"
+        )
     Ts = 5e-5
     model = get_machine("im_plant", torque="paper")  # the shipped recordings: the paper's torque (no 3/2)
     plant = with_dead_time(model, V_dt=spec.dead_time_voltage, i_dt=spec.dead_time_current)
@@ -544,9 +578,19 @@ def im_bench(duration: float = 8.0, *, spec: BenchSpec = IM_SPEC, name: str = "i
     f = PiecewiseLinear(tuple(a for a, _ in f_points), tuple(b for _, b in f_points))
     load = PiecewiseLinear(tuple(a for a, _ in load_points), tuple(b for _, b in load_points))
     source = VoltageSource(VfAmplitude(f, IM_V_PER_HZ, IM_V_BOOST), f)
-    run = simulate(plant, t_end=log_start + duration, Ts=Ts, substeps=2, drivers=[source, InputProfile("T_l", load)],
-                   params=p, metadata={"bench": spec.describe(), "log_start": log_start,
-                                       "machine_parameters": dict(zip(plant.parameter_names, p.tolist()))})  # fmt: skip
+    run = simulate(
+        plant,
+        t_end=log_start + duration,
+        Ts=Ts,
+        substeps=2,
+        drivers=[source, InputProfile("T_l", load)],
+        params=p,
+        metadata={
+            "bench": spec.describe(),
+            "log_start": log_start,
+            "machine_parameters": dict(zip(plant.parameter_names, p.tolist())),
+        },
+    )
     truth = run.window(log_start, log_start + duration)
     rng = np.random.default_rng(spec.seed)
     t = truth.t
@@ -561,11 +605,14 @@ def im_bench(duration: float = 8.0, *, spec: BenchSpec = IM_SPEC, name: str = "i
     pp = int(model.parameter_values["p"])
     rpm = jittered(t, truth["omega_e"], delta) / pp * 60.0 / (2 * math.pi)
     cols["speed_001rpm"] = np.rint(IM_SPEED_SENSOR.read(rpm, rng) * 100).astype(np.int32)
-    text = _IM_MAPPING.format(name=name, lsb=IM_ADC_LSB, offset=-IM_ADC_ZERO * IM_ADC_LSB, p=pp,
-                              start=float(truth.t[0]))  # fmt: skip
-    desc = (f"IM (appendix) on a V/f supply with boost through zero stator frequency (section 6.2): f = "
-            f"{list(IM_FREQUENCY)} Hz, load {list(IM_LOAD)} N m; Ts = {Ts} s, logged on "
-            f"[{log_start}, {log_start + duration}] s")  # fmt: skip
+    text = _IM_MAPPING.format(
+        name=name, lsb=IM_ADC_LSB, offset=-IM_ADC_ZERO * IM_ADC_LSB, p=pp, start=float(truth.t[0])
+    )
+    desc = (
+        f"IM (appendix) on a V/f supply with boost through zero stator frequency (section 6.2): f = "
+        f"{list(IM_FREQUENCY)} Hz, load {list(IM_LOAD)} N m; Ts = {Ts} s, logged on "
+        f"[{log_start}, {log_start + duration}] s"
+    )
     return BenchRecording(name, cols, text, truth, spec, desc)
 
 
@@ -600,4 +647,3 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
-

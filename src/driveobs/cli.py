@@ -138,8 +138,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             raise
         shown = ", ".join(f"{k}={v:g}" for k, v in at.items())
         reason = str(exc) or type(exc).__name__
-        raise AnalysisError(f"--at {shown}: the model {model.name!r} cannot be evaluated at this point ({reason}): "
-                            "choose a point inside the domain of its functions") from None  # fmt: skip
+        raise AnalysisError(
+            f"--at {shown}: the model {model.name!r} cannot be evaluated at this point ({reason}): "
+            "choose a point inside the domain of its functions"
+        ) from None
     if args.format == "json":
         data = result.to_json()
         data["parameters"] = parameter_record(model, given, base=_base_source(args), base_file=args.model_file)
@@ -258,9 +260,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--model-file")
     e.add_argument("--out", help="file to write (default: standard output)")
     add_parameter_arguments(e)
-    e.add_argument("--nominal", action="append", default=[], metavar="NAME=VALUE",
-                   help="nominal (scaling) value of a state or input, SI (default with --param: from a parameter of "
-                        "the same unit where there is one)")
+    e.add_argument(
+        "--nominal",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="nominal (scaling) value of a state or input, SI (default with --param: from a parameter of "
+        "the same unit where there is one)",
+    )
     e.set_defaults(func=cmd_export)
 
     pa = sub.add_parser("paper", help="derive and check every analytic result of the paper (sections 2-4)")

@@ -302,8 +302,14 @@ def _number(source: str, where: str, value: Any, *, positive: bool = False, nonn
 
 def _kind(value: Any) -> str:
     """The TOML type of a value, for messages (a TOML date-time is a ``datetime``)."""
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "an array",
-            dict: "a table"}.get(type(value), f"a TOML {type(value).__name__}")  # fmt: skip
+    return {
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        list: "an array",
+        dict: "a table",
+    }.get(type(value), f"a TOML {type(value).__name__}")
 
 
 def _shown(value: Any) -> str:
@@ -325,8 +331,9 @@ def _plain(source: str, where: str, value: Any, depth: int = 0) -> Any:
     if depth > 8:
         raise EstimateError(f"{source}: {where}: nested too deeply")
     if isinstance(value, dict):
-        return {check_text(k, f"{source}: {where}"): _plain(source, f"{where}.{k}", v, depth + 1)
-                for k, v in value.items()}  # fmt: skip
+        return {
+            check_text(k, f"{source}: {where}"): _plain(source, f"{where}.{k}", v, depth + 1) for k, v in value.items()
+        }
     if isinstance(value, list):
         return [_plain(source, f"{where}[{i}]", v, depth + 1) for i, v in enumerate(value)]
     if isinstance(value, str):
@@ -335,8 +342,9 @@ def _plain(source: str, where: str, value: Any, depth: int = 0) -> Any:
         return value
     if isinstance(value, (int, float)):
         return _number(source, where, value)
-    raise EstimateError(f"{source}: {where}: {_kind(value)} is not allowed here (strings, numbers, booleans, arrays "
-                        "and tables only)")  # fmt: skip
+    raise EstimateError(
+        f"{source}: {where}: {_kind(value)} is not allowed here (strings, numbers, booleans, arrays and tables only)"
+    )
 
 
 def _span(source: str, where: str, value: Any) -> tuple[float, float] | None:
@@ -367,10 +375,13 @@ def _matrix(source: str, where: str, value: Any) -> tuple[Any, ...]:
         n = len(value)
         for i, r in enumerate(value):
             if len(r) != n:
-                raise EstimateError(f"{source}: {where}: row {i + 1} has {len(r)} entries; a matrix of {n} rows needs "
-                                    f"{n} in each (square)")  # fmt: skip
-        return tuple(tuple(_number(source, f"{where}[{i}][{j}]", v) for j, v in enumerate(r))
-                     for i, r in enumerate(value))  # fmt: skip
+                raise EstimateError(
+                    f"{source}: {where}: row {i + 1} has {len(r)} entries; a matrix of {n} rows needs "
+                    f"{n} in each (square)"
+                )
+        return tuple(
+            tuple(_number(source, f"{where}[{i}][{j}]", v) for j, v in enumerate(r)) for i, r in enumerate(value)
+        )
     return tuple(_number(source, f"{where}[{i}]", v) for i, v in enumerate(value))
 
 
@@ -392,10 +403,29 @@ def _state_table(source: str, where: str, value: Any, *, measured: bool) -> list
 
 
 _FILTER_KEYS = ("label", "outputs", "Ts", "q_kind", "method", "Q", "R", "P0", "x0", "x0_offset", "note")
-_ANALYSIS_KEYS = ("machine", "window", "zoom", "reference", "settle", "start", "core_level", "core_smoothing",
-                  "core_min_duration", "description")  # fmt: skip
-_MONITOR_NUMBERS = ("omega_c", "zeta", "threshold", "release", "tau", "injection_frequency", "window",
-                    "window_threshold", "window_release")
+_ANALYSIS_KEYS = (
+    "machine",
+    "window",
+    "zoom",
+    "reference",
+    "settle",
+    "start",
+    "core_level",
+    "core_smoothing",
+    "core_min_duration",
+    "description",
+)
+_MONITOR_NUMBERS = (
+    "omega_c",
+    "zeta",
+    "threshold",
+    "release",
+    "tau",
+    "injection_frequency",
+    "window",
+    "window_threshold",
+    "window_release",
+)
 
 
 def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
@@ -428,8 +458,9 @@ def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
         settle=_number(source, "[analysis] settle", an.get("settle", 0.5), nonnegative=True),
         core_level=_number(source, "[analysis] core_level", an.get("core_level", 1.0), positive=True),
         core_smoothing=_number(source, "[analysis] core_smoothing", an.get("core_smoothing", 0.01), positive=True),
-        core_min_duration=_number(source, "[analysis] core_min_duration", an.get("core_min_duration", 0.1),
-                                  positive=True),
+        core_min_duration=_number(
+            source, "[analysis] core_min_duration", an.get("core_min_duration", 0.1), positive=True
+        ),
         monitor=monitor,
         start=None if start is None else _number(source, "[analysis] start", start),
     )
@@ -454,16 +485,18 @@ def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
         outputs = f.get("outputs")
         if outputs is not None:
             if not isinstance(outputs, list) or not outputs:
-                raise EstimateError(f"{source}: {where} outputs: expected a list of output names, "
-                                    f"got {_shown(outputs)}")  # fmt: skip
+                raise EstimateError(
+                    f"{source}: {where} outputs: expected a list of output names, got {_shown(outputs)}"
+                )
             for o in outputs:
                 check_identifier(o, f"{source}: {where} outputs")
             if len(set(outputs)) != len(outputs):
                 raise EstimateError(f"{source}: {where} outputs: an output is listed twice")
         x0 = f["x0"]
         if isinstance(x0, list):
-            x0_items: list[tuple[str, float | str]] = [(f"#{j}", _number(source, f"{where} x0[{j}]", v))
-                                                       for j, v in enumerate(x0)]  # fmt: skip
+            x0_items: list[tuple[str, float | str]] = [
+                (f"#{j}", _number(source, f"{where} x0[{j}]", v)) for j, v in enumerate(x0)
+            ]
         elif isinstance(x0, dict):
             x0_items = _state_table(source, f"{where} x0", x0, measured=True)
         else:
@@ -471,22 +504,26 @@ def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
         offset = _state_table(source, f"{where} x0_offset", f.get("x0_offset", {}), measured=False)
         q_kind = _string(source, f"{where} q_kind", f.get("q_kind", "discrete"), choices=("discrete", "continuous"))
         method = _string(source, f"{where} method", f.get("method", "euler"), choices=("euler", "rk4"))
-        filters.append(FilterSpec(
-            label=label,
-            outputs=tuple(outputs) if outputs else None,
-            Ts=_number(source, f"{where} Ts", f["Ts"], positive=True),
-            q_kind=q_kind,
-            method=method,
-            Q=_matrix(source, f"{where} Q", f["Q"]),
-            R=_matrix(source, f"{where} R", f["R"]),
-            P0=_matrix(source, f"{where} P0", f["P0"]),
-            x0=tuple(x0_items),
-            note=_string(source, f"{where} note", f.get("note", "")),
-            x0_offset=tuple((n, float(v)) for n, v in offset),
-        ))  # fmt: skip
+        filters.append(
+            FilterSpec(
+                label=label,
+                outputs=tuple(outputs) if outputs else None,
+                Ts=_number(source, f"{where} Ts", f["Ts"], positive=True),
+                q_kind=q_kind,
+                method=method,
+                Q=_matrix(source, f"{where} Q", f["Q"]),
+                R=_matrix(source, f"{where} R", f["R"]),
+                P0=_matrix(source, f"{where} P0", f["P0"]),
+                x0=tuple(x0_items),
+                note=_string(source, f"{where} note", f.get("note", "")),
+                x0_offset=tuple((n, float(v)) for n, v in offset),
+            )
+        )
     if analysis.reference is not None and analysis.reference not in [f.label for f in filters]:
-        raise EstimateError(f"{source}: [analysis] reference: no filter labelled {analysis.reference!r} "
-                            f"(filters: {', '.join(f.label for f in filters)})")  # fmt: skip
+        raise EstimateError(
+            f"{source}: [analysis] reference: no filter labelled {analysis.reference!r} "
+            f"(filters: {', '.join(f.label for f in filters)})"
+        )
     paper = data.get("paper", {})
     if not isinstance(paper, dict):
         raise EstimateError(f"{source}: [paper] must be a table")
@@ -498,8 +535,13 @@ def _parse_config(data: dict[str, Any], source: str) -> EstimateConfig:
 # ---------------------------------------------------------------------------------------------- defaults
 #: the paper's section-6 tunings, verbatim
 PAPER_WRSM = {"Ts": 1e-4, "Q": [1e10, 1e10, 0.02, 2.0, 1e-8], "R": [1e8, 1e8, 1.0]}
-PAPER_IM = {"Ts": 5e-5, "Q": [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4], "R_with_speed": [1e10, 1e10, 1e5],
-            "R_without_speed": [1e10, 1e10]}  # fmt: skip
+PAPER_IM = {
+    "Ts": 5e-5,
+    "Q": [1e5, 1e5, 1e-3, 1e-3, 1e4, 1e4],
+    "R_with_speed": [1e10, 1e10, 1e5],
+    "R_without_speed": [1e10, 1e10],
+}
+
 
 def _config_files() -> dict[str, Any]:
     """Machine name -> the shipped configuration file (package data ``driveobs/configs/<machine>.toml``)."""
@@ -535,10 +577,12 @@ def default_config(machine: str) -> EstimateConfig:
     """
     key = _config_key(machine)
     if key is None:
-        raise EstimateError(f"no built-in configuration for the machine {machine!r} (there is one for "
-                            f"{', '.join(builtin_machines())}): write one and give --config EKF.toml; "
-                            f"'driveobs estimate --machine {machine} --print-config' prints a template for its "
-                            "states and outputs")  # fmt: skip
+        raise EstimateError(
+            f"no built-in configuration for the machine {machine!r} (there is one for "
+            f"{', '.join(builtin_machines())}): write one and give --config EKF.toml; "
+            f"'driveobs estimate --machine {machine} --print-config' prints a template for its "
+            "states and outputs"
+        )
     text = _config_files()[key].read_text(encoding="utf-8")
     return EstimateConfig.from_toml(text, source=f"built-in configuration for {key}")
 
@@ -551,27 +595,29 @@ def config_template(model: Model) -> str:
     units = {v.name: v.unit for v in model.states}
     states = ", ".join(f"{s} ({units[s] or '1'})" for s in model.state_names)
     x0 = ", ".join(f'{s} = "measured"' for s in model.state_names)
-    return "\n".join([
-        f"# driveobs estimate: configuration for the model {model.name!r} -- replace every nan before running",
-        f"# states, in the order of Q and P0: {states}",
-        f"# outputs, in the order of R: {', '.join(model.output_names)}",
-        "[analysis]",
-        "settle = 0.5              # s after the start and after each unobservable span before \"observable\"",
-        "# start = 0.0             # s: the filters start here (x0 \"measured\" is read here)",
-        "",
-        "[[filter]]",
-        'label = "ekf"',
-        f"outputs = [{', '.join(repr(o).replace(chr(39), chr(34)) for o in model.output_names)}]",
-        "Ts = nan                  # s: the recording's sample time",
-        'q_kind = "discrete"       # Q per sample, or "continuous" (a spectral density, Q_d = Q Ts)',
-        'method = "euler"          # or "rk4"',
-        f"Q = [{', '.join(['nan'] * n)}]",
-        f"R = [{', '.join(['nan'] * ny)}]",
-        f"P0 = [{', '.join(['nan'] * n)}]",
-        f"x0 = {{ {x0} }}   # a number where the recording has no such channel",
-        "# x0_offset = { theta = 0.5 }   # added to x0 (e.g. a position error to test convergence)",
-        "",
-    ])
+    return "\n".join(
+        [
+            f"# driveobs estimate: configuration for the model {model.name!r} -- replace every nan before running",
+            f"# states, in the order of Q and P0: {states}",
+            f"# outputs, in the order of R: {', '.join(model.output_names)}",
+            "[analysis]",
+            'settle = 0.5              # s after the start and after each unobservable span before "observable"',
+            '# start = 0.0             # s: the filters start here (x0 "measured" is read here)',
+            "",
+            "[[filter]]",
+            'label = "ekf"',
+            f"outputs = [{', '.join(repr(o).replace(chr(39), chr(34)) for o in model.output_names)}]",
+            "Ts = nan                  # s: the recording's sample time",
+            'q_kind = "discrete"       # Q per sample, or "continuous" (a spectral density, Q_d = Q Ts)',
+            'method = "euler"          # or "rk4"',
+            f"Q = [{', '.join(['nan'] * n)}]",
+            f"R = [{', '.join(['nan'] * ny)}]",
+            f"P0 = [{', '.join(['nan'] * n)}]",
+            f"x0 = {{ {x0} }}   # a number where the recording has no such channel",
+            "# x0_offset = { theta = 0.5 }   # added to x0 (e.g. a position error to test convergence)",
+            "",
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------------------------- stages
@@ -611,8 +657,15 @@ class _Stages:
             yield
         finally:
             peak = _peak_rss()
-            self.items.append({"stage": name, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
-                               "peak_rss_bytes": peak, "peak_is_per_stage": reset})  # fmt: skip
+            self.items.append(
+                {
+                    "stage": name,
+                    "wall_s": time.perf_counter() - t0,
+                    "cpu_s": time.process_time() - c0,
+                    "peak_rss_bytes": peak,
+                    "peak_is_per_stage": reset,
+                }
+            )
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -628,9 +681,11 @@ def _filter_model(base: Model, spec: FilterSpec, source: str) -> Model:
         return base
     for o in spec.outputs:
         if o not in base.output_names and o not in base.state_names:
-            raise EstimateError(f"{source}: [[filter]] {spec.label!r} outputs: {o!r} is neither an output nor a state "
-                                f"of model {base.name!r} (outputs {', '.join(base.output_names)}; states "
-                                f"{', '.join(base.state_names)})")  # fmt: skip
+            raise EstimateError(
+                f"{source}: [[filter]] {spec.label!r} outputs: {o!r} is neither an output nor a state "
+                f"of model {base.name!r} (outputs {', '.join(base.output_names)}; states "
+                f"{', '.join(base.state_names)})"
+            )
     exprs = {o: next((str(x.expr) for x in base.outputs if x.name == o), o) for o in spec.outputs}
     # the variant's name is an identifier (it reaches generated code): the base name and the outputs
     name = f"{base.name}_y_{'_'.join(spec.outputs)}"
@@ -651,8 +706,9 @@ def _x0(spec: FilterSpec, model: Model, rec: Recording, source: str) -> list[flo
     offset = dict(spec.x0_offset)
     if all(k.startswith("#") for k in items):
         if len(items) != len(names):
-            raise EstimateError(f"{where} x0: {len(items)} values, the model has {len(names)} states "
-                                f"({', '.join(names)})")  # fmt: skip
+            raise EstimateError(
+                f"{where} x0: {len(items)} values, the model has {len(names)} states ({', '.join(names)})"
+            )
         return [float(v) + offset.get(n, 0.0) for n, v in zip(names, items.values(), strict=True)]  # type: ignore[arg-type]
     unknown = [k for k in items if k not in names]
     if unknown:
@@ -665,8 +721,10 @@ def _x0(spec: FilterSpec, model: Model, rec: Recording, source: str) -> list[flo
         v = items[n]
         if v == "measured":
             if n not in rec:
-                raise EstimateError(f"{where} x0.{n} = \"measured\", but the recording has no channel {n!r} (it has "
-                                    f"{', '.join(rec.names)}): give a number")  # fmt: skip
+                raise EstimateError(
+                    f'{where} x0.{n} = "measured", but the recording has no channel {n!r} (it has '
+                    f"{', '.join(rec.names)}): give a number"
+                )
             value = float(rec[n][0])
         else:
             value = float(v)
@@ -686,16 +744,26 @@ def _prepare(base: Model, config: EstimateConfig, rec: Recording, report: ReadRe
         where = f"{config.source}: [[filter]] {spec.label!r}"
         x0 = _x0(spec, model, rec, config.source)
         try:
-            cfg = EKFConfig(Q=_matrix_value(spec.Q), R=_matrix_value(spec.R), P0=_matrix_value(spec.P0), x0=x0,
-                            Ts=spec.Ts, q_kind=spec.q_kind, method=spec.method, label=spec.label)  # type: ignore[arg-type]  # fmt: skip
+            cfg = EKFConfig(
+                Q=_matrix_value(spec.Q),
+                R=_matrix_value(spec.R),
+                P0=_matrix_value(spec.P0),
+                x0=x0,
+                Ts=spec.Ts,
+                q_kind=spec.q_kind,  # type: ignore[arg-type]
+                method=spec.method,  # type: ignore[arg-type]
+                label=spec.label,
+            )
         except DriveObsError as exc:
             raise EstimateError(f"{where}: {exc}") from None
         n, ny = len(model.state_names), len(model.output_names)
         if cfg.x0.shape[0] != n or cfg.Q.shape != (n, n) or cfg.P0.shape != (n, n) or cfg.R.shape != (ny, ny):
-            raise EstimateError(f"{where}: Q and P0 must be {n} x {n} and x0 {n} long (states "
-                                f"{', '.join(model.state_names)}), R {ny} x {ny} (outputs "
-                                f"{', '.join(model.output_names)}); got Q {cfg.Q.shape[0]}, P0 {cfg.P0.shape[0]}, "
-                                f"x0 {cfg.x0.shape[0]}, R {cfg.R.shape[0]}")  # fmt: skip
+            raise EstimateError(
+                f"{where}: Q and P0 must be {n} x {n} and x0 {n} long (states "
+                f"{', '.join(model.state_names)}), R {ny} x {ny} (outputs "
+                f"{', '.join(model.output_names)}); got Q {cfg.Q.shape[0]}, P0 {cfg.P0.shape[0]}, "
+                f"x0 {cfg.x0.shape[0]}, R {cfg.R.shape[0]}"
+            )
         out.append(_Filter(spec, model, cfg))
     return out
 
@@ -706,14 +774,18 @@ def _check_channels(rec: Recording, filters: Sequence[tuple[FilterSpec, Model]],
         for kind, names, vars_ in (("input", model.input_names, model.inputs), ("output", model.output_names, None)):
             for k, name in enumerate(names):
                 if name not in rec:
-                    raise EstimateError(f"{src}: no channel {name!r} ({kind} of the model {model.name!r} used by "
-                                        f"filter {spec.label!r}); the recording has {', '.join(rec.names)}: "
-                                        "map it in the mapping file")  # fmt: skip
+                    raise EstimateError(
+                        f"{src}: no channel {name!r} ({kind} of the model {model.name!r} used by "
+                        f"filter {spec.label!r}); the recording has {', '.join(rec.names)}: "
+                        "map it in the mapping file"
+                    )
                 want = vars_[k].unit if vars_ is not None else model.outputs[k].unit
                 have = rec.unit(name)
                 if want and have and want != have:
-                    raise EstimateError(f"{src}: channel {name!r} is in {have!r}, but the {kind} {name!r} of model "
-                                        f"{model.name!r} is in {want!r}: check the mapping's unit")  # fmt: skip
+                    raise EstimateError(
+                        f"{src}: channel {name!r} is in {have!r}, but the {kind} {name!r} of model "
+                        f"{model.name!r} is in {want!r}: check the mapping's unit"
+                    )
 
 
 def _sample_time(rec: Recording) -> float:
@@ -738,15 +810,18 @@ def _clip_window(span: tuple[float, float] | None, t: FloatArray, what: str, not
         return lo, hi
     a, b = span
     if b < lo or a > hi:
-        raise EstimateError(f"the {what} [{a:g}, {b:g}] s does not meet the recording, which spans [{lo:g}, {hi:g}] s; "
-                            f"set [analysis] {what} in the configuration or --{what} T0 T1")  # fmt: skip
+        raise EstimateError(
+            f"the {what} [{a:g}, {b:g}] s does not meet the recording, which spans [{lo:g}, {hi:g}] s; "
+            f"set [analysis] {what} in the configuration or --{what} T0 T1"
+        )
     if a < lo or b > hi:
         notes.append(f"the {what} [{a:g}, {b:g}] s is clipped to the recording: [{max(a, lo):g}, {min(b, hi):g}] s")
     return max(a, lo), min(b, hi)
 
 
-def _observable_mask(t: FloatArray, spans: Sequence[tuple[float, float]], settle: float, window: tuple[float, float]
-                     ) -> NDArray[np.bool_]:  # fmt: skip
+def _observable_mask(
+    t: FloatArray, spans: Sequence[tuple[float, float]], settle: float, window: tuple[float, float]
+) -> NDArray[np.bool_]:
     """Samples in ``window``, out of every span, at least ``settle`` after the start and after every span."""
     mask = np.zeros(t.shape, dtype=bool)
     mask[span_slice(t, max(window[0], float(t[0]) + settle), window[1])] = True
@@ -772,8 +847,9 @@ def _cores(t: FloatArray, q: FloatArray, spec: AnalysisSpec, window: tuple[float
     below = (np.abs(mean) < spec.core_level) & (t >= window[0]) & (t <= window[1])
     edges = np.diff(np.concatenate([[0], below.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
-    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends, strict=True)
-            if t[b] - t[a] >= spec.core_min_duration]  # fmt: skip
+    return [
+        (float(t[a]), float(t[b])) for a, b in zip(starts, ends, strict=True) if t[b] - t[a] >= spec.core_min_duration
+    ]
 
 
 def _value_at(t: FloatArray, v: FloatArray, at: float) -> float:
@@ -821,8 +897,14 @@ def _spans_in(spans: Sequence[Sequence[float]], window: tuple[float, float]) -> 
     return [(float(a), float(b)) for a, b in spans if b >= window[0] and a <= window[1]]
 
 
-def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float], zoom: tuple[float, float] | None,
-                 Ts: float, mcfg: MonitorConfig) -> None:  # fmt: skip
+def _synchronous(
+    run: _Run,
+    config: EstimateConfig,
+    window: tuple[float, float],
+    zoom: tuple[float, float] | None,
+    Ts: float,
+    mcfg: MonitorConfig,
+) -> None:
     """The synchronous machine's analysis: indicators and flags (the monitor, from the measured states when
     the recording has them and along each filter's estimates), error metrics against the measured position
     and speed (whole window, observable part, unobservable cores, by relative speed, zoom), figures."""
@@ -845,22 +927,33 @@ def _synchronous(run: _Run, config: EstimateConfig, window: tuple[float, float],
     spans = _spans_in(run.flags[source]["spans"], window)
     q = run.indicators[source]["omega_minus_omega_O"]
     cores = _cores(t, q, config.analysis, window)
-    metrics: dict[str, Any] = {"indicator_source": source, "unobservable_spans": [list(s) for s in spans],
-                               "unobservable_cores": [list(c) for c in cores]}  # fmt: skip
+    metrics: dict[str, Any] = {
+        "indicator_source": source,
+        "unobservable_spans": [list(s) for s in spans],
+        "unobservable_cores": [list(c) for c in cores],
+    }
     per_filter: dict[str, Any] = {}
     if "theta" in rec and "omega" in rec:
         for f in run.filters:
-            per_filter[f.spec.label] = _sm_errors(rec, run.estimates[f.spec.label], q, spans, cores, config.analysis,
-                                                  window, zoom)  # fmt: skip
+            per_filter[f.spec.label] = _sm_errors(
+                rec, run.estimates[f.spec.label], q, spans, cores, config.analysis, window, zoom
+            )
     metrics["filters"] = per_filter
     run.summary["metrics"] = metrics
     run.figures.extend(_sm_figures(run, window, zoom, spans, measured))
     run.summary["units"] = {"theta": "rad", "omega": "rad/s"}
 
 
-def _sm_errors(rec: Recording, e: Estimate, q: FloatArray, spans: Sequence[tuple[float, float]],
-               cores: Sequence[tuple[float, float]], analysis: AnalysisSpec, window: tuple[float, float],
-               zoom: tuple[float, float] | None) -> dict[str, Any]:  # fmt: skip
+def _sm_errors(
+    rec: Recording,
+    e: Estimate,
+    q: FloatArray,
+    spans: Sequence[tuple[float, float]],
+    cores: Sequence[tuple[float, float]],
+    analysis: AnalysisSpec,
+    window: tuple[float, float],
+    zoom: tuple[float, float] | None,
+) -> dict[str, Any]:
     """The position and speed errors of one filter against the measured ones: in the window, where observable,
     in each unobservable core, binned by ``|omega - omega_O|`` (``q``), and on the zoom."""
     t = rec.t
@@ -869,25 +962,36 @@ def _sm_errors(rec: Recording, e: Estimate, q: FloatArray, spans: Sequence[tuple
     inw = (t >= window[0]) & (t <= window[1])
     obs = _observable_mask(t, spans, analysis.settle, window)
     out: dict[str, Any] = {
-        "window": {"t": list(window), "theta_error_rms": finite_rms(e_th[inw]),
-                   "theta_error_max": finite_max_abs(e_th[inw]),
-                   "omega_error_rms": finite_rms(e_w[inw]), "omega_error_max": finite_max_abs(e_w[inw])},
-        "observable": {"theta_error_rms": finite_rms(e_th[obs]), "omega_error_rms": finite_rms(e_w[obs]),
-                       "samples": int(obs.sum())},
-    }  # fmt: skip
+        "window": {
+            "t": list(window),
+            "theta_error_rms": finite_rms(e_th[inw]),
+            "theta_error_max": finite_max_abs(e_th[inw]),
+            "omega_error_rms": finite_rms(e_w[inw]),
+            "omega_error_max": finite_max_abs(e_w[inw]),
+        },
+        "observable": {
+            "theta_error_rms": finite_rms(e_th[obs]),
+            "omega_error_rms": finite_rms(e_w[obs]),
+            "samples": int(obs.sum()),
+        },
+    }
     span_rows = []
     for a, b in cores:
         sm = span_slice(t, a, b)
         th0, th1 = _value_at(t, e_th, a), _value_at(t, e_th, b)
-        span_rows.append({
-            "t": [a, b], "duration": b - a,
-            "theta_error_start": th0, "theta_error_end": th1,
-            "theta_error_change": float(wrap_angle(np.array(th1 - th0))),
-            "theta_error_mean_abs": float(np.mean(np.abs(e_th[sm]))),
-            "theta_error_min_abs": float(np.min(np.abs(e_th[sm]))),
-            "omega_error_rms": finite_rms(e_w[sm]),
-            "omega_minus_omega_O_rms": finite_rms(q[sm]),
-        })  # fmt: skip
+        span_rows.append(
+            {
+                "t": [a, b],
+                "duration": b - a,
+                "theta_error_start": th0,
+                "theta_error_end": th1,
+                "theta_error_change": float(wrap_angle(np.array(th1 - th0))),
+                "theta_error_mean_abs": float(np.mean(np.abs(e_th[sm]))),
+                "theta_error_min_abs": float(np.min(np.abs(e_th[sm]))),
+                "omega_error_rms": finite_rms(e_w[sm]),
+                "omega_minus_omega_O_rms": finite_rms(q[sm]),
+            }
+        )
     out["unobservable_cores"] = span_rows
     # does the position error follow omega - omega_O? RMS of the error binned by |omega - omega_O|
     edges = [0.0, 2.0, 10.0, 30.0, math.inf]
@@ -896,16 +1000,24 @@ def _sm_errors(rec: Recording, e: Estimate, q: FloatArray, spans: Sequence[tuple
     bins = []
     for lo, hi in itertools.pairwise(edges):
         sel = settled & (aq >= lo) & (aq < hi)
-        bins.append({"abs_omega_minus_omega_O": [lo, hi if math.isfinite(hi) else None],
-                     "samples": int(sel.sum()), "theta_error_rms": finite_rms(e_th[sel]),
-                     "omega_error_rms": finite_rms(e_w[sel])})  # fmt: skip
+        bins.append(
+            {
+                "abs_omega_minus_omega_O": [lo, hi if math.isfinite(hi) else None],
+                "samples": int(sel.sum()),
+                "theta_error_rms": finite_rms(e_th[sel]),
+                "omega_error_rms": finite_rms(e_w[sel]),
+            }
+        )
     out["theta_error_by_relative_speed"] = bins
     if zoom is not None:
         zm = (t >= zoom[0]) & (t <= zoom[1])
-        out["zoom"] = {"t": list(zoom), "theta_error_rms": finite_rms(e_th[zm]),
-                       "theta_error_max": finite_max_abs(e_th[zm]),
-                       "omega_error_rms": finite_rms(e_w[zm]),
-                       "omega_minus_omega_O_rms": finite_rms(q[zm])}  # fmt: skip
+        out["zoom"] = {
+            "t": list(zoom),
+            "theta_error_rms": finite_rms(e_th[zm]),
+            "theta_error_max": finite_max_abs(e_th[zm]),
+            "omega_error_rms": finite_rms(e_w[zm]),
+            "omega_minus_omega_O_rms": finite_rms(q[zm]),
+        }
     return out
 
 
@@ -924,20 +1036,39 @@ def _sm_figures(
 
     def lines_speed() -> list[Line]:
         out = [Line(t, rec["omega"], r"$\omega$ measured", "black", width=1.4)] if "omega" in rec else []
-        out += [Line(t, est[f.spec.label].state("omega"), rf"$\hat\omega$ ({f.spec.label})", colours[k % 4], "--")
-                for k, f in enumerate(run.filters)]  # fmt: skip
+        out += [
+            Line(t, est[f.spec.label].state("omega"), rf"$\hat\omega$ ({f.spec.label})", colours[k % 4], "--")
+            for k, f in enumerate(run.filters)
+        ]
         return out
 
     def lines_theta() -> list[Line]:
         if "theta" not in rec:
-            return [Line(t, est[f.spec.label].state("theta"), rf"$\hat\theta$ ({f.spec.label})", colours[k % 4], "--",
-                          wrapped=True) for k, f in enumerate(run.filters)]  # fmt: skip
+            return [
+                Line(
+                    t,
+                    est[f.spec.label].state("theta"),
+                    rf"$\hat\theta$ ({f.spec.label})",
+                    colours[k % 4],
+                    "--",
+                    wrapped=True,
+                )
+                for k, f in enumerate(run.filters)
+            ]
         shown = np.mod(rec["theta"], 2 * math.pi)
         out = [Line(t, shown, r"$\theta$ measured", "black", width=1.4, breaks=True)]
         # each estimate is drawn as the same angle taken within pi of the measured one (no wrap noise)
-        out += [Line(t, shown + wrap_angle(est[f.spec.label].state("theta") - rec["theta"]),
-                      rf"$\hat\theta$ ({f.spec.label}), within $\pi$ of the measured", colours[k % 4], "--",
-                      breaks=True) for k, f in enumerate(run.filters)]  # fmt: skip
+        out += [
+            Line(
+                t,
+                shown + wrap_angle(est[f.spec.label].state("theta") - rec["theta"]),
+                rf"$\hat\theta$ ({f.spec.label}), within $\pi$ of the measured",
+                colours[k % 4],
+                "--",
+                breaks=True,
+            )
+            for k, f in enumerate(run.filters)
+        ]
         return out
 
     def lines_error(state: str, symbol: str) -> list[Line]:
@@ -954,13 +1085,27 @@ def _sm_figures(
     def lines_q() -> list[Line]:
         out = []
         for k, f in enumerate(run.filters):
-            out.append(Line(t, run.indicators[f.spec.label]["omega_minus_omega_O"],
-                             rf"$\hat\omega - \hat\omega_\mathcal{{O}}$ ({f.spec.label} estimates)", colours[k % 4],
-                             "-", width=0.6))  # fmt: skip
+            out.append(
+                Line(
+                    t,
+                    run.indicators[f.spec.label]["omega_minus_omega_O"],
+                    rf"$\hat\omega - \hat\omega_\mathcal{{O}}$ ({f.spec.label} estimates)",
+                    colours[k % 4],
+                    "-",
+                    width=0.6,
+                )
+            )
         if measured:
-            out.append(Line(t, run.indicators["measured"]["omega_minus_omega_O"],
-                             r"$\omega - \omega_\mathcal{O}$ (measured signals)", "black", width=1.0,
-                             zorder=3.0))  # fmt: skip
+            out.append(
+                Line(
+                    t,
+                    run.indicators["measured"]["omega_minus_omega_O"],
+                    r"$\omega - \omega_\mathcal{O}$ (measured signals)",
+                    "black",
+                    width=1.0,
+                    zorder=3.0,
+                )
+            )
         return out
 
     shade_label = "observability not guaranteed (flag)"
@@ -972,8 +1117,14 @@ def _sm_figures(
     def add(name: str, title: str, panels: list[tuple[str, list[Line]]], span: tuple[float, float]) -> None:
         panels = [p for p in panels if p[1]]
         if panels:
-            figs.append((name, functools.partial(time_figure, title=title, panels=panels, span=span, shade=spans,
-                                                 shade_label=shade_label)))  # fmt: skip
+            figs.append(
+                (
+                    name,
+                    functools.partial(
+                        time_figure, title=title, panels=panels, span=span, shade=spans, shade_label=shade_label
+                    ),
+                )
+            )
 
     if measured:
         i_d = run.indicators["measured"]["i_sd"]
@@ -981,33 +1132,70 @@ def _sm_figures(
         cur = [Line(t, i_d, r"$i_{sd}$", "tab:blue"), Line(t, i_q, r"$i_{sq}$", "tab:orange")]
         if "i_f" in rec:
             cur.append(Line(t, rec["i_f"], r"$i_f$", "tab:green"))
-        add("currents_dq", "Measured currents in the dq frame (measured position; paper figure i_dqf_exp_wrsm)",
-            [(r"current (A)", cur)], window)
-    add("speed", "Rotor speed, measured and estimated (paper figure omega_est_exp_wrsm)",
-        [(ylab_w, lines_speed())], window)
-    add("position", "Rotor position, measured and estimated (paper figure theta_exp_wrsm)",
-        [(ylab_th, lines_theta())], window)
-    add("position_error", "Position estimation error (paper figure theta_er_exp_wrsm)",
-        [(ylab_eth, lines_error("theta", r"$\theta$"))], window)
-    add("omega_minus_omega_O", "Rotor speed minus the observability vector's (paper figure omega_o_exp_wrsm)",
-        [(ylab_q, lines_q())], window)
+        add(
+            "currents_dq",
+            "Measured currents in the dq frame (measured position; paper figure i_dqf_exp_wrsm)",
+            [(r"current (A)", cur)],
+            window,
+        )
+    add(
+        "speed",
+        "Rotor speed, measured and estimated (paper figure omega_est_exp_wrsm)",
+        [(ylab_w, lines_speed())],
+        window,
+    )
+    add(
+        "position",
+        "Rotor position, measured and estimated (paper figure theta_exp_wrsm)",
+        [(ylab_th, lines_theta())],
+        window,
+    )
+    add(
+        "position_error",
+        "Position estimation error (paper figure theta_er_exp_wrsm)",
+        [(ylab_eth, lines_error("theta", r"$\theta$"))],
+        window,
+    )
+    add(
+        "omega_minus_omega_O",
+        "Rotor speed minus the observability vector's (paper figure omega_o_exp_wrsm)",
+        [(ylab_q, lines_q())],
+        window,
+    )
     if zoom is not None:
         z = f"[{zoom[0]:g} s, {zoom[1]:g} s]"
-        add("zoom_speed_error", f"Speed estimation error on {z} (paper figure omega_er_exp_6_wrsm)",
-            [(ylab_ew, lines_error("omega", r"$\omega$"))], zoom)
-        add("zoom_position_error", f"Position estimation error on {z} (paper figure theta_er_exp_6_wrsm)",
-            [(ylab_eth, lines_error("theta", r"$\theta$"))], zoom)
-        add("zoom_omega_minus_omega_O", f"Rotor speed minus the observability vector's on {z} (paper figure "
-            "omega_o_6_wrsm)", [(ylab_q, lines_q())], zoom)
-        add("zoom", f"Estimation errors and omega - omega_O on {z} (the paper's figure on [5 s, 7 s])",
-            [(ylab_ew, lines_error("omega", r"$\omega$")), (ylab_eth, lines_error("theta", r"$\theta$")),
-             (ylab_q, lines_q())], zoom)  # fmt: skip
+        add(
+            "zoom_speed_error",
+            f"Speed estimation error on {z} (paper figure omega_er_exp_6_wrsm)",
+            [(ylab_ew, lines_error("omega", r"$\omega$"))],
+            zoom,
+        )
+        add(
+            "zoom_position_error",
+            f"Position estimation error on {z} (paper figure theta_er_exp_6_wrsm)",
+            [(ylab_eth, lines_error("theta", r"$\theta$"))],
+            zoom,
+        )
+        add(
+            "zoom_omega_minus_omega_O",
+            f"Rotor speed minus the observability vector's on {z} (paper figure omega_o_6_wrsm)",
+            [(ylab_q, lines_q())],
+            zoom,
+        )
+        add(
+            "zoom",
+            f"Estimation errors and omega - omega_O on {z} (the paper's figure on [5 s, 7 s])",
+            [
+                (ylab_ew, lines_error("omega", r"$\omega$")),
+                (ylab_eth, lines_error("theta", r"$\theta$")),
+                (ylab_q, lines_q()),
+            ],
+            zoom,
+        )
     return figs
 
 
-def _induction(
-    run: _Run, config: EstimateConfig, window: tuple[float, float], Ts: float, mcfg: MonitorConfig
-) -> None:
+def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], Ts: float, mcfg: MonitorConfig) -> None:
     """The induction machine's analysis: indicators (along each filter's estimates, the flag and the voltage
     frequency from the reference filter; from the measured states too when the recording has them), each
     filter's difference to the reference filter (window, observable part, zero-frequency cores), figures."""
@@ -1026,8 +1214,13 @@ def _induction(
     # (simulated data, a bench with sensors): the "measured" indicators and their flag
     base = next(f.model for f in run.filters if f.spec.label == ref)
     if all(s in rec for s in base.state_names):
-        truth = Estimate(t=t, x_hat=np.stack([rec[s] for s in base.state_names], axis=1),
-                         P_diag=np.zeros((t.size, base.n)), state_names=base.state_names, label="measured")  # fmt: skip
+        truth = Estimate(
+            t=t,
+            x_hat=np.stack([rec[s] for s in base.state_names], axis=1),
+            P_diag=np.zeros((t.size, base.n)),
+            state_names=base.state_names,
+            label="measured",
+        )
         ind, flag = _im_indicators(base, truth, rec, mcfg, voltage=True, flag=True)
         run.indicators["measured"] = ind
         if flag is not None:
@@ -1040,8 +1233,10 @@ def _induction(
     r = est[ref]
     roles = base.flux
     if not isinstance(roles, InductionRoles):
-        raise EstimateError(f"{config.source}: the induction machine's analysis needs the roles of the model "
-                            f"{base.name!r} ([flux] kind = \"induction\")")  # fmt: skip
+        raise EstimateError(
+            f"{config.source}: the induction machine's analysis needs the roles of the model "
+            f'{base.name!r} ([flux] kind = "induction")'
+        )
     fa, fb = roles.rotor_flux
     speed = roles.speed
     loads = tuple(n for n in base.state_names if n not in roles.role_names)  # the load (resistant torque) states
@@ -1049,10 +1244,13 @@ def _induction(
     psi_ref = np.hypot(r.state(fa), r.state(fb))
     inw = (t >= window[0]) & (t <= window[1])
     obs = _observable_mask(t, spans, config.analysis.settle, window)
-    metrics: dict[str, Any] = {"reference": ref, "indicator_source": ref,
-                               "zero_frequency_spans": [list(s) for s in spans],
-                               "zero_frequency_cores": [list(c) for c in cores],
-                               "observable_samples": int(obs.sum())}  # fmt: skip
+    metrics: dict[str, Any] = {
+        "reference": ref,
+        "indicator_source": ref,
+        "zero_frequency_spans": [list(s) for s in spans],
+        "zero_frequency_cores": [list(c) for c in cores],
+        "observable_samples": int(obs.sum()),
+    }
     per: dict[str, Any] = {}
     core_slices = [(a, b, span_slice(t, a, b)) for a, b in cores]
     for f in run.filters:
@@ -1084,14 +1282,17 @@ def _induction(
     metrics["difference_to_reference"] = per
     state_units = {v.name: v.unit for v in base.states}
     metrics["units"] = {**{n: state_units[n] for n in names}, "psi_r": state_units[fa], "psi_r_vector": state_units[fa]}
-    metrics["meaning"] = ("RMS of (estimate - reference estimate); psi_r: difference of the flux magnitudes, "
-                          "psi_r_vector: magnitude of the flux vectors' difference")
+    metrics["meaning"] = (
+        "RMS of (estimate - reference estimate); psi_r: difference of the flux magnitudes, "
+        "psi_r_vector: magnitude of the flux vectors' difference"
+    )
     run.summary["metrics"] = metrics
     run.figures.extend(_im_figures(run, ref, window, spans))
 
 
-def _im_figures(run: _Run, ref: str, window: tuple[float, float], spans: Sequence[tuple[float, float]]
-                ) -> list[tuple[str, Callable[[Path], Path]]]:  # fmt: skip
+def _im_figures(
+    run: _Run, ref: str, window: tuple[float, float], spans: Sequence[tuple[float, float]]
+) -> list[tuple[str, Callable[[Path], Path]]]:
     """The figures of the induction analysis (the paper's v_sab_exp_im_30, psi_ra_est_exp_im, psi_rb_est_exp_im,
     cr_esti_exp_im, omega_est_exp_im; the stator frequency and the condition), drawn once everything has run."""
     rec, t, est = run.rec, run.rec.t, run.estimates
@@ -1100,8 +1301,16 @@ def _im_figures(run: _Run, ref: str, window: tuple[float, float], spans: Sequenc
 
     def state_lines(name: str, symbol: str, measured: bool = False) -> list[Line]:
         out = [Line(t, rec[name], rf"{symbol} measured", "black", width=1.4)] if measured and name in rec else []
-        out += [Line(t, est[f.spec.label].state(name), rf"$\hat{{{symbol.strip('$')}}}$ ({f.spec.label})",
-                      colours[f.spec.label], styles[f.spec.label]) for f in run.filters]  # fmt: skip
+        out += [
+            Line(
+                t,
+                est[f.spec.label].state(name),
+                rf"$\hat{{{symbol.strip('$')}}}$ ({f.spec.label})",
+                colours[f.spec.label],
+                styles[f.spec.label],
+            )
+            for f in run.filters
+        ]
         return out
 
     shade_label = "observability not guaranteed (flag)"
@@ -1110,37 +1319,104 @@ def _im_figures(run: _Run, ref: str, window: tuple[float, float], spans: Sequenc
     def add(name: str, title: str, panels: list[tuple[str, list[Line]]]) -> None:
         panels = [p for p in panels if p[1]]
         if panels:
-            figs.append((name, functools.partial(time_figure, title=title, panels=panels, span=window, shade=spans,
-                                                 shade_label=shade_label)))  # fmt: skip
+            figs.append(
+                (
+                    name,
+                    functools.partial(
+                        time_figure, title=title, panels=panels, span=window, shade=spans, shade_label=shade_label
+                    ),
+                )
+            )
 
     if "v_sa" in rec and "v_sb" in rec:
-        add("voltages", "Stator voltages in the stationary frame (paper figure v_sab_exp_im_30)",
-            [(r"voltage (V)", [Line(t, rec["v_sa"], r"$v_{s\alpha}$", "tab:blue"),
-                               Line(t, rec["v_sb"], r"$v_{s\beta}$", "tab:orange")])])  # fmt: skip
-    add("psi_ra", r"Rotor flux estimation, alpha axis (paper figure psi_ra_est_exp_im)",
-        [(r"$\psi_{r\alpha}$ (Wb)", state_lines("psi_ra", r"$\psi_{r\alpha}$"))])
-    add("psi_rb", r"Rotor flux estimation, beta axis (paper figure psi_rb_est_exp_im)",
-        [(r"$\psi_{r\beta}$ (Wb)", state_lines("psi_rb", r"$\psi_{r\beta}$"))])
-    add("load_torque", "Load (resistant) torque estimation (paper figure cr_esti_exp_im)",
-        [(r"$T_r$ (N m)", state_lines("T_r", r"$T_r$"))])
-    add("speed", "Rotor speed estimation (paper figure omega_est_exp_im)",
-        [(r"$\omega_e$ (rad/s, electrical)", state_lines("omega_e", r"$\omega_e$", measured=True))])
-    ind_lines = [Line(t, run.indicators[ref]["omega_s_v"], r"$\omega_s$ from the voltage frequency", "0.6", "-",
-                       width=0.5, zorder=1.0)]  # fmt: skip
+        add(
+            "voltages",
+            "Stator voltages in the stationary frame (paper figure v_sab_exp_im_30)",
+            [
+                (
+                    r"voltage (V)",
+                    [
+                        Line(t, rec["v_sa"], r"$v_{s\alpha}$", "tab:blue"),
+                        Line(t, rec["v_sb"], r"$v_{s\beta}$", "tab:orange"),
+                    ],
+                )
+            ],
+        )
+    add(
+        "psi_ra",
+        r"Rotor flux estimation, alpha axis (paper figure psi_ra_est_exp_im)",
+        [(r"$\psi_{r\alpha}$ (Wb)", state_lines("psi_ra", r"$\psi_{r\alpha}$"))],
+    )
+    add(
+        "psi_rb",
+        r"Rotor flux estimation, beta axis (paper figure psi_rb_est_exp_im)",
+        [(r"$\psi_{r\beta}$ (Wb)", state_lines("psi_rb", r"$\psi_{r\beta}$"))],
+    )
+    add(
+        "load_torque",
+        "Load (resistant) torque estimation (paper figure cr_esti_exp_im)",
+        [(r"$T_r$ (N m)", state_lines("T_r", r"$T_r$"))],
+    )
+    add(
+        "speed",
+        "Rotor speed estimation (paper figure omega_est_exp_im)",
+        [(r"$\omega_e$ (rad/s, electrical)", state_lines("omega_e", r"$\omega_e$", measured=True))],
+    )
+    ind_lines = [
+        Line(
+            t,
+            run.indicators[ref]["omega_s_v"],
+            r"$\omega_s$ from the voltage frequency",
+            "0.6",
+            "-",
+            width=0.5,
+            zorder=1.0,
+        )
+    ]
     for f in run.filters:
         ind = run.indicators[f.spec.label]
-        ind_lines.append(Line(t, ind["omega_s"], rf"$\omega_s$ ({f.spec.label} estimates)", colours[f.spec.label],
-                               styles[f.spec.label]))  # fmt: skip
-    add("omega_s", "Stator frequency (observability condition of the IM: omega_s != 0)",
-        [(r"$\omega_s$ (rad/s)", ind_lines),
-         (r"$\frac{d}{dt}\arctan(\tau_r\omega_e) + \omega_s$ (rad/s)",
-          [Line(t, run.indicators[f.spec.label]["condition"], f"condition ({f.spec.label} estimates)",
-                 colours[f.spec.label], styles[f.spec.label]) for f in run.filters])])  # fmt: skip
+        ind_lines.append(
+            Line(
+                t,
+                ind["omega_s"],
+                rf"$\omega_s$ ({f.spec.label} estimates)",
+                colours[f.spec.label],
+                styles[f.spec.label],
+            )
+        )
+    add(
+        "omega_s",
+        "Stator frequency (observability condition of the IM: omega_s != 0)",
+        [
+            (r"$\omega_s$ (rad/s)", ind_lines),
+            (
+                r"$\frac{d}{dt}\arctan(\tau_r\omega_e) + \omega_s$ (rad/s)",
+                [
+                    Line(
+                        t,
+                        run.indicators[f.spec.label]["condition"],
+                        f"condition ({f.spec.label} estimates)",
+                        colours[f.spec.label],
+                        styles[f.spec.label],
+                    )
+                    for f in run.filters
+                ],
+            ),
+        ],
+    )
     return figs
 
 
-def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: MonitorConfig, *, voltage: bool, flag: bool = True,
-                   chunk: int = 1 << 14) -> tuple[dict[str, FloatArray], dict[str, Any] | None]:  # fmt: skip
+def _im_indicators(
+    model: Model,
+    e: Estimate,
+    rec: Recording,
+    mcfg: MonitorConfig,
+    *,
+    voltage: bool,
+    flag: bool = True,
+    chunk: int = 1 << 14,
+) -> tuple[dict[str, FloatArray], dict[str, Any] | None]:
     """The IM indicators of :mod:`driveobs.monitor` along an estimate (``derivatives = "model"``): the
     condition and its parts (:func:`~driveobs.monitor.induction_indicators`, in blocks of ``chunk`` samples),
     ``omega_s_v`` from the voltage frequency (``voltage``; :func:`~driveobs.monitor.voltage_frequency`), the
@@ -1153,16 +1429,19 @@ def _im_indicators(model: Model, e: Estimate, rec: Recording, mcfg: MonitorConfi
     conditions = dataclasses.replace(model, name="conditions", outputs=currents, description="")
     signals: dict[str, Any] = {s: e.x_hat[:, j] for j, s in enumerate(model.state_names)}
     signals.update({u: rec[u] for u in model.input_names})
-    out = induction_indicators(conditions, signals, determinant=False, quantities=("omega_s", "darctan", "condition"),
-                               chunk=chunk)  # fmt: skip
+    out = induction_indicators(
+        conditions, signals, determinant=False, quantities=("omega_s", "darctan", "condition"), chunk=chunk
+    )
     if voltage and {"v_sa", "v_sb"} <= set(rec.names):
         out["omega_s_v"] = voltage_frequency(rec["v_sa"], rec["v_sb"], mcfg.filter)
     if not flag:
         return out, None
     out["indicator"], out["flag"] = flag_levels(out["condition"], mcfg)
-    skipped = {"sigma_min, sigma_window": "estimate evaluates the IM's condition (eq. cond_obsv_im) of the sensorless "
-                                          "machine along the estimates; the windowed measure of a filter's own model "
-                                          "is driveobs.monitor's"}  # fmt: skip
+    skipped = {
+        "sigma_min, sigma_window": "estimate evaluates the IM's condition (eq. cond_obsv_im) of the sensorless "
+        "machine along the estimates; the windowed measure of a filter's own model "
+        "is driveobs.monitor's"
+    }
     summary = flag_summary(dataclasses.replace(mcfg, derivatives="model"), "condition", e.t, out["flag"], skipped)
     summary.setdefault("raised_fraction", None)
     summary["undefined"]["reason"] = "the condition is undefined where the rotor flux vanishes"
@@ -1199,13 +1478,24 @@ def _consistency(run: _Run, window_s: float) -> dict[str, Any]:
                 f"than {100 * fit['level']:.0f} % of the measured signal in {fit['windows_above']} of "
                 f"{fit['windows']} windows (median {100 * fit['median']:.3g} %), whatever R says: the model's "
                 "parameters do not fit this recording (give your machine's with --param / --params), and its "
-                "estimates are not to be trusted")  # fmt: skip
+                "estimates are not to be trusted"
+            )
         row["output_residual"] = {
             "statistic": "mean over a window of r^T R^-1 r, r = y - h(x_k|k) (at most p for a filter that fits)",
-            **{k: rj[k] for k in ("bounds", "windows", "windows_above", "mean", "median_window_mean",
-                                  "max_window_mean", "spans_above")},
+            **{
+                k: rj[k]
+                for k in (
+                    "bounds",
+                    "windows",
+                    "windows_above",
+                    "mean",
+                    "median_window_mean",
+                    "max_window_mean",
+                    "spans_above",
+                )
+            },
             "verdict": "too large" if rj["verdict"] == "too large" else "within R",
-        }  # fmt: skip
+        }
         out[f.spec.label] = row
         if row["output_residual"]["verdict"] == "too large":
             run.summary["warnings"].append(
@@ -1213,21 +1503,24 @@ def _consistency(run: _Run, window_s: float) -> dict[str, Any]:
                 f"r^T R^-1 r (r = y - h(x_hat)) is above {rj['bounds'][1]:.3g} in {rj['windows_above']} of "
                 f"{rj['windows']} windows (median {rj['median_window_mean']:.3g}, at most {p} for a filter that "
                 "fits): the model's parameters do not fit this recording, and its estimates are not to be "
-                "trusted")  # fmt: skip
+                "trusted"
+            )
         if row["verdict"] == "too large":
             run.summary["warnings"].append(
                 f"filter {f.spec.label!r}: the innovations are inconsistent with R: the mean normalised innovation "
                 f"squared is above its 95 % chi-square bound ({row['bounds'][1]:.3g} for {p} outputs over "
                 f"{row['window_samples']} samples) in {row['windows_above']} of {row['windows']} windows "
                 f"(median {row['median_window_mean']:.3g}, expected {p}): the model's parameters, R or Q do not fit "
-                "this recording, and its estimates are not to be trusted")  # fmt: skip
+                "this recording, and its estimates are not to be trusted"
+            )
         elif row["verdict"] == "too small":
             run.summary["notes"].append(
                 f"filter {f.spec.label!r}: the innovations are smaller than R and P say (mean NIS "
                 f"{row['mean']:.3g} for an expected {p}; below the chi-square bound in {row['windows_below']} of "
                 f"{row['windows']} windows): R or Q is a conservative tuning weight, and this test cannot tell "
                 "whether the model fits the data; set R to the measurement noise's variance to make it "
-                "tell")  # fmt: skip
+                "tell"
+            )
     return out
 
 
@@ -1253,24 +1546,37 @@ def _prediction(run: _Run, samples: int = 400) -> dict[str, Any]:
             if np.all(np.isfinite(A)):
                 rho = max(rho, float(np.max(np.abs(np.linalg.eigvals(A)))))
         h = rho * f.config.Ts
-        row = {"method": f.config.method, "rho": rho, "rho_Ts": h, "samples": int(idx.size),
-               "meaning": "rho = max |eigenvalue of df/dx| along the estimate",
-               "euler_error_per_step": h * h / 2, "euler_error_per_time_constant": h / 2,
-               "rk4_error_per_step": h**5 / 120, "rk4_error_per_time_constant": h**4 / 120,
-               "tolerance_per_time_constant": EULER_TOLERANCE}  # fmt: skip
+        row = {
+            "method": f.config.method,
+            "rho": rho,
+            "rho_Ts": h,
+            "samples": int(idx.size),
+            "meaning": "rho = max |eigenvalue of df/dx| along the estimate",
+            "euler_error_per_step": h * h / 2,
+            "euler_error_per_time_constant": h / 2,
+            "rk4_error_per_step": h**5 / 120,
+            "rk4_error_per_time_constant": h**4 / 120,
+            "tolerance_per_time_constant": EULER_TOLERANCE,
+        }
         out[f.spec.label] = row
         if f.config.method == "euler" and h / 2 > EULER_TOLERANCE:
             run.summary["warnings"].append(
                 f"filter {f.spec.label!r}: the forward-Euler prediction is biased at Ts = {f.config.Ts:g} s: the "
                 f"fastest mode of the model along the estimate is {rho:.4g} rad/s (rho Ts = {h:.3g}), so Euler is "
                 f"off by about {100 * h / 2:.2g} % per time constant ((rho Ts)^2/2 = {h * h / 2:.2g} per step; for a "
-                f"rotation an amplitude growth of (omega Ts)^2/2 per step); RK4 (method = \"rk4\") would make it "
-                f"{h**4 / 120:.2g} ({h**5 / 120:.2g} per step)")  # fmt: skip
+                f'rotation an amplitude growth of (omega Ts)^2/2 per step); RK4 (method = "rk4") would make it '
+                f"{h**4 / 120:.2g} ({h**5 / 120:.2g} per step)"
+            )
     return out
 
 
-def _truth(run: _Run, window: tuple[float, float], spans: Sequence[tuple[float, float]], settle: float,
-           zoom: tuple[float, float] | None) -> dict[str, Any]:  # fmt: skip
+def _truth(
+    run: _Run,
+    window: tuple[float, float],
+    spans: Sequence[tuple[float, float]],
+    settle: float,
+    zoom: tuple[float, float] | None,
+) -> dict[str, Any]:
     """Every estimated state that the recording also carries (simulated data, a bench with sensors), compared
     with it: RMS and largest error (angles wrapped) on the study window, where observable, in each span of
     the flag and on the zoom; and a figure of the errors."""
@@ -1290,13 +1596,23 @@ def _truth(run: _Run, window: tuple[float, float], spans: Sequence[tuple[float, 
             if v.angle:
                 err = wrap_angle(err)
             row: dict[str, Any] = {
-                "unit": v.unit, "angle": bool(v.angle),
+                "unit": v.unit,
+                "angle": bool(v.angle),
                 "window": {"rms": finite_rms(err[inw]), "max": finite_max_abs(err[inw])},
-                "observable": {"rms": finite_rms(err[obs]), "max": finite_max_abs(err[obs]) if obs.any() else None,
-                               "samples": int(obs.sum())},
-                "flag_spans": [{"t": [a, b], "rms": finite_rms(err[span_slice(t, a, b)]),
-                                "max": finite_max_abs(err[span_slice(t, a, b)])} for a, b in spans],
-            }  # fmt: skip
+                "observable": {
+                    "rms": finite_rms(err[obs]),
+                    "max": finite_max_abs(err[obs]) if obs.any() else None,
+                    "samples": int(obs.sum()),
+                },
+                "flag_spans": [
+                    {
+                        "t": [a, b],
+                        "rms": finite_rms(err[span_slice(t, a, b)]),
+                        "max": finite_max_abs(err[span_slice(t, a, b)]),
+                    }
+                    for a, b in spans
+                ],
+            }
             if zoom is not None:
                 zm = (t >= zoom[0]) & (t <= zoom[1])
                 row["zoom"] = {"rms": finite_rms(err[zm]), "max": finite_max_abs(err[zm])}
@@ -1305,14 +1621,24 @@ def _truth(run: _Run, window: tuple[float, float], spans: Sequence[tuple[float, 
             rows[v.name] = row
             unit = f" ({v.unit})" if v.unit else ""
             panels.setdefault(f"{v.name} error{unit}", []).append(
-                Line(t, err, f"{v.name}: estimate - truth ({f.spec.label})", colours[k % 4]))
+                Line(t, err, f"{v.name}: estimate - truth ({f.spec.label})", colours[k % 4])
+            )
         if rows:
             out[f.spec.label] = rows
     if panels:
-        run.figures.append(("truth_errors", functools.partial(
-            time_figure, title="Estimation errors against the recording's true states (angles wrapped to (-pi, pi])",
-            panels=list(panels.items()), span=window, shade=list(spans),
-            shade_label="observability not guaranteed (flag)")))  # fmt: skip
+        run.figures.append(
+            (
+                "truth_errors",
+                functools.partial(
+                    time_figure,
+                    title="Estimation errors against the recording's true states (angles wrapped to (-pi, pi])",
+                    panels=list(panels.items()),
+                    span=window,
+                    shade=list(spans),
+                    shade_label="observability not guaranteed (flag)",
+                ),
+            )
+        )
     return out
 
 
@@ -1323,8 +1649,13 @@ def _flag_spans(run: _Run, window: tuple[float, float]) -> list[tuple[float, flo
     return _spans_in(spans, window)
 
 
-def _self_checks(run: _Run, config: EstimateConfig, window: tuple[float, float], zoom: tuple[float, float] | None,
-                 spans: Sequence[tuple[float, float]]) -> None:  # fmt: skip
+def _self_checks(
+    run: _Run,
+    config: EstimateConfig,
+    window: tuple[float, float],
+    zoom: tuple[float, float] | None,
+    spans: Sequence[tuple[float, float]],
+) -> None:
     """What the filters say about themselves (NIS, prediction accuracy) and, where the recording carries the
     true states, how far they are from them: ``summary["consistency"]``, ``["prediction"]``, ``["truth"]``
     and ``["warnings"]``."""
@@ -1333,10 +1664,12 @@ def _self_checks(run: _Run, config: EstimateConfig, window: tuple[float, float],
     window_s = max(config.analysis.monitor.get("tau", 0.02) * 5, duration / 200) if duration > 0 else 0.1
     run.summary["consistency"] = _consistency(run, window_s)
     run.summary["untrusted_filters"] = [
-        label for label, row in run.summary["consistency"].items()
-        if row["verdict"] == "too large" or row["output_residual"]["verdict"] == "too large"
+        label
+        for label, row in run.summary["consistency"].items()
+        if row["verdict"] == "too large"
+        or row["output_residual"]["verdict"] == "too large"
         or row["output_fit"]["verdict"] == "does not reproduce"
-    ]  # fmt: skip
+    ]
     run.summary["prediction"] = _prediction(run)
     run.summary["truth"] = _truth(run, window, spans, config.analysis.settle, zoom)
 
@@ -1401,8 +1734,9 @@ def estimate(
     t_start = time.perf_counter()
     notes: list[str] = [parameter_note] if parameter_note else []
     planned, folders = _outputs(config, write_recording)
-    target = check_output_folder(out, files=planned, folders=folders,
-                                 inputs=_inputs_read(recording, mapping, config, inputs))  # fmt: skip
+    target = check_output_folder(
+        out, files=planned, folders=folders, inputs=_inputs_read(recording, mapping, config, inputs)
+    )
     with stages("read"):
         rec, report = _read(recording, model, mapping)
     if config.analysis.start is not None:
@@ -1416,8 +1750,10 @@ def estimate(
     win, zm = _windows(grid.t, window or config.analysis.window, zoom or config.analysis.zoom, notes)
     mcfg = _monitor_config(config, Ts)
     if kind == "induction" and mcfg.derivatives != "model":
-        raise EstimateError(f"{config.source}: [monitor] derivatives: the induction machine's indicators are taken "
-                            "from the model along the estimates (derivatives = \"model\")")  # fmt: skip
+        raise EstimateError(
+            f"{config.source}: [monitor] derivatives: the induction machine's indicators are taken "
+            'from the model along the estimates (derivatives = "model")'
+        )
     estimates = _run_filters(filters, grid, config, stages)
     summary = _summary_head(rec, report, model, parameters, config, kind, Ts, win, zm, filters, notes)
     run = _Run(grid, report, filters, estimates, kind, {}, {}, {}, summary, [])
@@ -1472,21 +1808,28 @@ def _summary_head(
     return {
         "command": "estimate",
         "recording": report.to_json() if report else {"samples": len(rec)},
-        "model": {"name": model.name, "states": list(model.state_names), "inputs": list(model.input_names),
-                  "outputs": list(model.output_names), "parameters": model.parameter_values},
-        "parameters": [dict(r) for r in parameters] if parameters is not None else
-                      [{"name": p.name, "value": p.value, "unit": p.unit, "source": "model"} for p in model.parameters],
+        "model": {
+            "name": model.name,
+            "states": list(model.state_names),
+            "inputs": list(model.input_names),
+            "outputs": list(model.output_names),
+            "parameters": model.parameter_values,
+        },
+        "parameters": [dict(r) for r in parameters]
+        if parameters is not None
+        else [{"name": p.name, "value": p.value, "unit": p.unit, "source": "model"} for p in model.parameters],
         "start": config.analysis.start,
         "config": config.source,
         "kind": kind,
         "Ts": Ts,
         "window": list(win),
         "zoom": list(zm) if zm else None,
-        "filters": {f.spec.label: {**f.spec.describe(), "model": f.model.name, "x0_used": f.config.x0.tolist()}
-                    for f in filters},
+        "filters": {
+            f.spec.label: {**f.spec.describe(), "model": f.model.name, "x0_used": f.config.x0.tolist()} for f in filters
+        },
         "paper": config.paper or None,
         "notes": notes,
-    }  # fmt: skip
+    }
 
 
 def _read(
@@ -1502,26 +1845,32 @@ def _read(
     return read_recording_report(recording, mapping, expected_units=units)
 
 
-def _grid(rec: Recording, filters: Sequence[_Filter], report: ReadReport | None, config: EstimateConfig,
-          notes: list[str]) -> tuple[float, Recording]:  # fmt: skip
+def _grid(
+    rec: Recording, filters: Sequence[_Filter], report: ReadReport | None, config: EstimateConfig, notes: list[str]
+) -> tuple[float, Recording]:
     """The sample time (that of every filter, or refused) and the recording on the regular grid ``t0 + k Ts``."""
     Ts = _sample_time(rec)
     for f in filters:
         if abs(Ts - f.config.Ts) > 1e-6 * f.config.Ts:
             where = report.path if report else "the recording"
-            raise EstimateError(f"{where}: the sample time is {Ts!r} s, but the filter {f.spec.label!r} of "
-                                f"{config.source} runs at Ts = {f.config.Ts!r} s: resample the recording or set the "
-                                "filter's Ts")  # fmt: skip
+            raise EstimateError(
+                f"{where}: the sample time is {Ts!r} s, but the filter {f.spec.label!r} of "
+                f"{config.source} runs at Ts = {f.config.Ts!r} s: resample the recording or set the "
+                "filter's Ts"
+            )
     deviation = float(np.max(np.abs(np.diff(rec.t) - Ts)) / Ts)
     if deviation <= 1e-9:
         return Ts, rec
-    notes.append(f"the filters run on the regular grid t0 + k Ts; the recording's time stamps deviate from it by "
-                 f"up to {deviation:.3g} Ts between samples")  # fmt: skip
+    notes.append(
+        f"the filters run on the regular grid t0 + k Ts; the recording's time stamps deviate from it by "
+        f"up to {deviation:.3g} Ts between samples"
+    )
     return Ts, _regular(rec, Ts)
 
 
-def _windows(t: FloatArray, window: tuple[float, float] | None, zoom: tuple[float, float] | None, notes: list[str]
-             ) -> tuple[tuple[float, float], tuple[float, float] | None]:  # fmt: skip
+def _windows(
+    t: FloatArray, window: tuple[float, float] | None, zoom: tuple[float, float] | None, notes: list[str]
+) -> tuple[tuple[float, float], tuple[float, float] | None]:
     """The study window and the zoom, clipped to the recording (a zoom that misses it is dropped, with a note)."""
     win = _clip_window(window, t, "window", notes)
     zm = zoom
@@ -1531,8 +1880,9 @@ def _windows(t: FloatArray, window: tuple[float, float] | None, zoom: tuple[floa
     return win, (_clip_window(zm, t, "zoom", notes) if zm is not None else None)
 
 
-def _run_filters(filters: Sequence[_Filter], grid: Recording, config: EstimateConfig, stages: _Stages
-                 ) -> dict[str, Estimate]:  # fmt: skip
+def _run_filters(
+    filters: Sequence[_Filter], grid: Recording, config: EstimateConfig, stages: _Stages
+) -> dict[str, Estimate]:
     """Every filter over the recording (first on two samples, so that the EKF stages time the EKF, not the
     loading or compiling of its kernel)."""
     with stages("setup"):
@@ -1555,8 +1905,7 @@ def _run_filters(filters: Sequence[_Filter], grid: Recording, config: EstimateCo
     return estimates
 
 
-def _write(run: _Run, target: Path, Ts: float, rec: Recording | None, *, figures: bool, stages: _Stages
-           ) -> list[str]:  # fmt: skip
+def _write(run: _Run, target: Path, Ts: float, rec: Recording | None, *, figures: bool, stages: _Stages) -> list[str]:
     """Write the Parquet files (two threads: pyarrow releases the GIL) while the figures are drawn, and the
     recording as read (``rec``, its own time stamps) unless ``None``; the paths written."""
     from concurrent.futures import ThreadPoolExecutor
@@ -1565,27 +1914,55 @@ def _write(run: _Run, target: Path, Ts: float, rec: Recording | None, *, figures
     written: list[str] = []
     jobs: list[dict[str, Any]] = []
     if rec is not None:
-        jobs.append({"path": target / "recording.parquet", "t": rec.t, "columns": dict(rec.channels),
-                     "units": dict(rec.units), "metadata": dict(rec.metadata)})  # fmt: skip
+        jobs.append(
+            {
+                "path": target / "recording.parquet",
+                "t": rec.t,
+                "columns": dict(rec.channels),
+                "units": dict(rec.units),
+                "metadata": dict(rec.metadata),
+            }
+        )
     for f in filters:
         e = estimates[f.spec.label]
         units = {v.name: v.unit for v in f.model.states}
         ch_units = {**units, **{f"P_{s}": f"({units[s]})^2" if units[s] else "" for s in e.state_names}, "nis": "1"}
-        meta = {"filter": f.spec.describe(), "model": f.model.name, "Ts": Ts,
-                "nis": "normalised innovation squared nu^T S^-1 nu of each correction (chi-square, "
-                       f"{len(f.model.output_names)} degrees of freedom, for a filter that fits)"}  # fmt: skip
-        blocks = [(list(e.state_names), e.x_hat), ([f"P_{s}" for s in e.state_names], e.P_diag),
-                  (["nis"], e.nis[:, None])]
-        jobs.append({"path": target / f.spec.label / "estimates.parquet", "t": e.t, "columns": {}, "units": ch_units,
-                     "metadata": meta, "blocks": blocks})  # fmt: skip
+        meta = {
+            "filter": f.spec.describe(),
+            "model": f.model.name,
+            "Ts": Ts,
+            "nis": "normalised innovation squared nu^T S^-1 nu of each correction (chi-square, "
+            f"{len(f.model.output_names)} degrees of freedom, for a filter that fits)",
+        }
+        blocks = [
+            (list(e.state_names), e.x_hat),
+            ([f"P_{s}" for s in e.state_names], e.P_diag),
+            (["nis"], e.nis[:, None]),
+        ]
+        jobs.append(
+            {
+                "path": target / f.spec.label / "estimates.parquet",
+                "t": e.t,
+                "columns": {},
+                "units": ch_units,
+                "metadata": meta,
+                "blocks": blocks,
+            }
+        )
     for label, ind in run.indicators.items():
         path = target / "indicators.parquet" if label == "measured" else target / label / "indicators.parquet"
-        meta = {"source": "measured signals" if label == "measured" else f"estimates of {label}",
-                "observability_flag": run.flags.get(label)}  # fmt: skip
+        meta = {
+            "source": "measured signals" if label == "measured" else f"estimates of {label}",
+            "observability_flag": run.flags.get(label),
+        }
         jobs.append({"path": path, "t": grid.t, "columns": ind, "units": run.indicator_units, "metadata": meta})
     with stages("write"), ThreadPoolExecutor(max_workers=2) as pool:
-        futures = [pool.submit(write_parquet, **{**job, "metadata": json_safe(job["metadata"])},
-                               compression="lz4", dictionary=False) for job in jobs]  # fmt: skip
+        futures = [
+            pool.submit(
+                write_parquet, **{**job, "metadata": json_safe(job["metadata"])}, compression="lz4", dictionary=False
+            )
+            for job in jobs
+        ]
         if figures:
             t_fig = time.perf_counter()
             for name, draw in run.figures:
@@ -1629,10 +2006,18 @@ def _undefined(indicators: Mapping[str, Mapping[str, FloatArray]], t: FloatArray
             ends = stops - 1
             order = np.argsort(starts - ends, kind="stable")[:20]  # the longest runs first
             spans = sorted((float(t[starts[k]]), float(t[ends[k]])) for k in order)
-            rows.append({"source": label, "indicator": name, "samples": n_bad, "of": int(values.size),
-                         "spans": [list(sp) for sp in spans], "n_spans": int(starts.size),
-                         "reason": "a quantity it divides by or takes the angle of vanishes there (e.g. zero flux at "
-                                   "the start)"})  # fmt: skip
+            rows.append(
+                {
+                    "source": label,
+                    "indicator": name,
+                    "samples": n_bad,
+                    "of": int(values.size),
+                    "spans": [list(sp) for sp in spans],
+                    "n_spans": int(starts.size),
+                    "reason": "a quantity it divides by or takes the angle of vanishes there (e.g. zero flux at "
+                    "the start)",
+                }
+            )
     return rows
 
 
@@ -1641,19 +2026,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``driveobs estimate``."""
     from .params import add_parameter_arguments
 
-    parser.add_argument("recording", nargs="?",
-                        help="the recorded file: CSV (or .csv.gz), Parquet, MAT (v5 or v7.3) or HDF5")  # fmt: skip
-    parser.add_argument("--mapping", help="TOML mapping file: which column is which signal, units, time "
-                                          "(not needed for files written by driveobs)")  # fmt: skip
-    parser.add_argument("--machine", help="library model of the filters (any machine of 'driveobs machines'; "
-                                          f"built-in configurations for {', '.join(builtin_machines())}, the "
-                                          "others need --config)")  # fmt: skip
+    parser.add_argument(
+        "recording", nargs="?", help="the recorded file: CSV (or .csv.gz), Parquet, MAT (v5 or v7.3) or HDF5"
+    )
+    parser.add_argument(
+        "--mapping",
+        help="TOML mapping file: which column is which signal, units, time (not needed for files written by driveobs)",
+    )
+    parser.add_argument(
+        "--machine",
+        help="library model of the filters (any machine of 'driveobs machines'; "
+        f"built-in configurations for {', '.join(builtin_machines())}, the "
+        "others need --config)",
+    )
     parser.add_argument("--model-file", help="a TOML model file instead of --machine (needs --config)")
-    parser.add_argument("--config", help="EKF configuration (TOML); default: the built-in one of --machine; "
-                                         "--print-config prints it, or a template for any model")  # fmt: skip
-    parser.add_argument("--print-config", action="store_true",
-                        help="print the built-in configuration of --machine (or a template for the model's states "
-                             "and outputs) and exit")  # fmt: skip
+    parser.add_argument(
+        "--config",
+        help="EKF configuration (TOML); default: the built-in one of --machine; "
+        "--print-config prints it, or a template for any model",
+    )
+    parser.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the built-in configuration of --machine (or a template for the model's states "
+        "and outputs) and exit",
+    )
     add_parameter_arguments(parser)
     parser.add_argument("--out", help="output folder (required unless --print-config)")
     parser.add_argument("--window", nargs=2, type=float, metavar=("T0", "T1"), help="study window, s")
@@ -1706,18 +2103,23 @@ def run(args: argparse.Namespace) -> int:
     elif args.machine:
         config = default_config(args.machine)
     else:
-        raise EstimateError("--model-file needs --config EKF.toml (there is no built-in tuning for a model file; "
-                            "--print-config prints a template for the model)")  # fmt: skip
+        raise EstimateError(
+            "--model-file needs --config EKF.toml (there is no built-in tuning for a model file; "
+            "--print-config prints a template for the model)"
+        )
     if config.machine and args.machine:
         try:
             written_for = get_machine(config.machine)
         except DriveObsError:
-            raise EstimateError(f"{config.source}: [analysis] machine: {config.machine!r} is not a library "
-                                "machine") from None  # fmt: skip
+            raise EstimateError(
+                f"{config.source}: [analysis] machine: {config.machine!r} is not a library machine"
+            ) from None
         if written_for.state_names != model.state_names:
-            raise EstimateError(f"{config.source} is written for the machine {config.machine!r}, not {args.machine!r} "
-                                f"(states {', '.join(written_for.state_names)} against "
-                                f"{', '.join(model.state_names)})")  # fmt: skip
+            raise EstimateError(
+                f"{config.source} is written for the machine {config.machine!r}, not {args.machine!r} "
+                f"(states {', '.join(written_for.state_names)} against "
+                f"{', '.join(model.state_names)})"
+            )
     note = library_note(model, given) if args.machine else None
     base_source = MODEL_FILE_SOURCE if args.model_file else LIBRARY_SOURCE
     summary = estimate(
@@ -1735,8 +2137,10 @@ def run(args: argparse.Namespace) -> int:
         parameter_note=note,
     )
     n_fig = sum(1 for p in summary["outputs"] if p.endswith(".png"))
-    print(f"{args.recording}: {summary['recording'].get('samples')} samples, {len(summary['filters'])} EKF(s), "
-          f"{n_fig} figures -> {args.out} ({summary['total_wall_s']:.1f} s)")  # fmt: skip
+    print(
+        f"{args.recording}: {summary['recording'].get('samples')} samples, {len(summary['filters'])} EKF(s), "
+        f"{n_fig} figures -> {args.out} ({summary['total_wall_s']:.1f} s)"
+    )
     for text in summary["notes"]:
         if text != note:  # said on stderr below
             print(f"note: {text}")

@@ -54,8 +54,9 @@ def save_png(fig: Figure, path: Path, *, dpi: float | None = None, fast: bool = 
     """Write ``fig`` to ``path`` as PNG, atomically; ``dpi`` (default: the figure's), ``fast``: the lowest zlib
     level (larger file, several times quicker for figures with long lines)."""
     with atomic_path(path) as tmp:
-        fig.savefig(str(tmp), format="png", dpi=dpi if dpi else "figure",
-                    pil_kwargs={"compress_level": 1} if fast else None)  # fmt: skip
+        fig.savefig(
+            str(tmp), format="png", dpi=dpi if dpi else "figure", pil_kwargs={"compress_level": 1} if fast else None
+        )
     return path
 
 
@@ -160,8 +161,17 @@ def time_figure(
             ax.plot(x, y, color=ln.colour, linestyle=ln.style, linewidth=ln.width, label=ln.label, zorder=ln.zorder)
         boxes = [[(a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)] for a, b in shade if b >= span[0] and a <= span[1]]
         if boxes:  # one artist for every span (an axvspan each costs a draw call)
-            ax.add_collection(PolyCollection(boxes, transform=ax.get_xaxis_transform(), facecolor="gold",
-                                             alpha=0.25, linewidth=0, zorder=0, label=shade_label or None))  # fmt: skip
+            ax.add_collection(
+                PolyCollection(
+                    boxes,
+                    transform=ax.get_xaxis_transform(),
+                    facecolor="gold",
+                    alpha=0.25,
+                    linewidth=0,
+                    zorder=0,
+                    label=shade_label or None,
+                )
+            )
         ax.axhline(0.0, color="0.6", linewidth=0.5)
         ax.set_xlim(*span)
         ax.set_ylabel(ylabel)

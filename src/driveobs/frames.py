@@ -73,9 +73,7 @@ def clarke(x_1: ArrayLike, x_2: ArrayLike, x_3: ArrayLike) -> tuple[FloatArray, 
     return x_a, x_b, x_0
 
 
-def inverse_clarke(
-    x_a: ArrayLike, x_b: ArrayLike, x_0: ArrayLike = 0.0
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+def inverse_clarke(x_a: ArrayLike, x_b: ArrayLike, x_0: ArrayLike = 0.0) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Inverse of :func:`clarke`: phase quantities from alpha, beta (and zero-sequence) components.
 
     Parameters

@@ -81,11 +81,39 @@ GENERATOR_VERSION = "driveobs-kernels-2"
 
 _ARG_X, _ARG_U, _ARG_P = "x", "u", "p"
 _RESERVED = {
-    "x", "u", "p", "dt", "out", "fout", "jout", "hout", "wv", "wm", "math", "np", "numba", "njit",
-    "N", "M", "NY", "NP", "KEY", "MODEL_NAME", "i", "j", "l", "s", "c", "st",
+    "x",
+    "u",
+    "p",
+    "dt",
+    "out",
+    "fout",
+    "jout",
+    "hout",
+    "wv",
+    "wm",
+    "math",
+    "np",
+    "numba",
+    "njit",
+    "N",
+    "M",
+    "NY",
+    "NP",
+    "KEY",
+    "MODEL_NAME",
+    "i",
+    "j",
+    "l",
+    "s",
+    "c",
+    "st",
     # module-level names of the generated EKF modules (driveobs.estimation.ekf)
-    "OK", "STATE_NOT_FINITE", "P_NOT_PD", "S_NOT_PD", "chol_ok",
-}  # fmt: skip
+    "OK",
+    "STATE_NOT_FINITE",
+    "P_NOT_PD",
+    "S_NOT_PD",
+    "chol_ok",
+}
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 #: names of the generators' own temporaries: one leading underscore, never a dunder
@@ -170,15 +198,45 @@ def _local_names(model: Model) -> dict[str, str]:
 #: names any generated module may use besides its templates': the printer's math functions and builtins
 _PRINTER_NAMES = frozenset(
     {n for n in dir(math) if not n.startswith("_")}
-    | {"math", "numba", "numpy", "np", "njit", "cache", "error_model", "parallel", "prange", "float", "abs",
-       "min", "max", "range", "int", "bool", "len", "round", "pow"}
-)  # fmt: skip
+    | {
+        "math",
+        "numba",
+        "numpy",
+        "np",
+        "njit",
+        "cache",
+        "error_model",
+        "parallel",
+        "prange",
+        "float",
+        "abs",
+        "min",
+        "max",
+        "range",
+        "int",
+        "bool",
+        "len",
+        "round",
+        "pow",
+    }
+)
 #: string literals any generated module may use: the numba error model, the printer's infinities
 _PRINTER_STRINGS = frozenset({"numpy", "nan", "inf", "-inf"})
 _FORBIDDEN_NODES = (
-    ast.ClassDef, ast.AsyncFunctionDef, ast.Lambda, ast.Global, ast.Nonlocal, ast.Delete, ast.With,
-    ast.AsyncWith, ast.Try, ast.Await, ast.Yield, ast.YieldFrom, ast.JoinedStr,
-)  # fmt: skip
+    ast.ClassDef,
+    ast.AsyncFunctionDef,
+    ast.Lambda,
+    ast.Global,
+    ast.Nonlocal,
+    ast.Delete,
+    ast.With,
+    ast.AsyncWith,
+    ast.Try,
+    ast.Await,
+    ast.Yield,
+    ast.YieldFrom,
+    ast.JoinedStr,
+)
 
 
 @dataclass(frozen=True)

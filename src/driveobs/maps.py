@@ -145,8 +145,14 @@ class Axis:
         return np.linspace(self.lo, self.hi, self.n)
 
     def describe(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"name": self.name, "lo": self.lo, "hi": self.hi, "n": self.n, "unit": self.unit,
-                               "log": self.log}
+        out: dict[str, Any] = {
+            "name": self.name,
+            "lo": self.lo,
+            "hi": self.hi,
+            "n": self.n,
+            "unit": self.unit,
+            "log": self.log,
+        }
         if self.points:
             out["points"] = list(self.points)
         return out
@@ -317,8 +323,9 @@ def im_steady_state(model: Model, omega_e: Any, T_m: Any, psi_rd: float | Any) -
     """
     _require(model, "induction")
     st = _im_steady(model)
-    w, T, p = np.broadcast_arrays(np.asarray(omega_e, dtype=float), np.asarray(T_m, dtype=float),
-                                  np.asarray(psi_rd, dtype=float))
+    w, T, p = np.broadcast_arrays(
+        np.asarray(omega_e, dtype=float), np.asarray(T_m, dtype=float), np.asarray(psi_rd, dtype=float)
+    )
     if np.any(p <= 0):
         raise MapError("psi_rd must be positive (Wb)")
     vals = model.parameter_values
@@ -405,8 +412,10 @@ def default_im_envelope(model: Model, psi_rd: float | None = None, n: int = 201)
     psi = _default_psi(model) if psi_rd is None else float(psi_rd)
     roles = model.flux
     if not isinstance(roles, InductionRoles):
-        raise MapError(f"model {model.name!r}: the operating map needs the machine's roles ([flux] kind = "
-                       "\"induction\": stator, rotor_flux, speed, torque)")  # fmt: skip
+        raise MapError(
+            f"model {model.name!r}: the operating map needs the machine's roles ([flux] kind = "
+            '"induction": stator, rotor_flux, speed, torque)'
+        )
     nominal = {v.name: v.nominal for v in model.states}
     # the load (resistant torque) states are the states with no electrical role; their nominal sets the torque range
     loads = [nominal[n] for n in model.state_names if n not in roles.role_names]
@@ -449,8 +458,11 @@ def im_operating_map(
     t0 = time.perf_counter()
     W, T = np.meshgrid(aw.values(), aT.values(), indexing="ij")
     cols, units = im_operating_points(W, T, model=m, psi_rd=psi, numeric=numeric, threads=threads)
-    measures = tuple(k for k in ("indicator", "omega_s", "darctan", "delta_y2", "sigma_min", "sigma_max",
-                                 "condition", "rank") if k in cols)  # fmt: skip
+    measures = tuple(
+        k
+        for k in ("indicator", "omega_s", "darctan", "delta_y2", "sigma_min", "sigma_max", "condition", "rank")
+        if k in cols
+    )
     slope = _im_line_slope(m, psi)
     info = {
         "psi_rd": psi,
@@ -462,12 +474,16 @@ def im_operating_map(
         "steady_state": "rotor flux psi_rd along alpha at t = 0, turning at omega_s; domega_e/dt = 0",
         "indicator": "d/dt arctan(tau_r omega_e) + omega_s (eq. cond_obsv_im); omega_s in steady state",
         "numeric": (
-            {"orders": f"0..{m.n - 1}", "scaling": {"columns": {v.name: v.nominal for v in m.states},
-                                                    "rows": "unit 2-norm"},
-             "input_derivatives": "exact, of the rotating voltage phasor"} if numeric else None
+            {
+                "orders": f"0..{m.n - 1}",
+                "scaling": {"columns": {v.name: v.nominal for v in m.states}, "rows": "unit 2-norm"},
+                "input_derivatives": "exact, of the rotating voltage phasor",
+            }
+            if numeric
+            else None
         ),
         "seconds": time.perf_counter() - t0,
-    }  # fmt: skip
+    }
     return ObservabilityMap("im_operating", m.name, (aw, aT), cols, units, measures, info)
 
 
@@ -525,8 +541,9 @@ def sm_steady_state(model: Model, i_sd: Any, i_sq: Any, omega: Any, i_f: Any = N
     with np.errstate(all="ignore"):
         res = st.fn(*args)
     out = {n: np.broadcast_to(np.asarray(v, dtype=float), d.shape).copy() for n, v in zip(st.unknowns, res)}
-    out.update(i_sa=d.astype(float).copy(), i_sb=q.astype(float).copy(), omega=w.astype(float).copy(),
-               theta=np.zeros(d.shape))  # fmt: skip
+    out.update(
+        i_sa=d.astype(float).copy(), i_sb=q.astype(float).copy(), omega=w.astype(float).copy(), theta=np.zeros(d.shape)
+    )
     if wound:
         out["i_f"] = arrs[3].astype(float).copy()
     for s in model.state_names:
@@ -643,8 +660,9 @@ def sm_dq_map(
     for name in (*model.input_names, *[s for s in model.state_names if s not in ("i_sa", "i_sb", "theta")]):
         cols.setdefault(name, ss[name])
         units.setdefault(name, state_units.get(name, ""))
-    measures = tuple(k for k in ("indicator", "psi_O", "delta", "sigma_min", "sigma_max", "condition", "rank")
-                     if k in cols)  # fmt: skip
+    measures = tuple(
+        k for k in ("indicator", "psi_O", "delta", "sigma_min", "sigma_max", "condition", "rank") if k in cols
+    )
     zero = _psi_o_zero(model, i_f0)
     info = {
         "omega": w,
@@ -668,8 +686,10 @@ def _affine_inputs(model: Model) -> tuple[Callable[..., Any], Callable[..., Any]
         raise MapError(f"model {model.name!r}: the current dynamics are not affine in the voltages")
     a = fI.xreplace({s: 0 for s in model.u})
     args = [*model.x, *[p.symbol for p in model.parameters]]
-    return (sp.lambdify(args, list(a), modules="numpy", cse=True),
-            sp.lambdify(args, [list(B.row(i)) for i in range(B.rows)], modules="numpy", cse=True))  # fmt: skip
+    return (
+        sp.lambdify(args, list(a), modules="numpy", cse=True),
+        sp.lambdify(args, [list(B.row(i)) for i in range(B.rows)], modules="numpy", cse=True),
+    )
 
 
 def _injection_axes(model: Model, axes: Sequence[str] | None) -> tuple[str, ...]:
@@ -691,9 +711,16 @@ def _default_amplitude(model: Model) -> float:
     return 0.1 * _nominal(model, "i_sa", 10.0)
 
 
-def _injected(model: Model, inverse: tuple[Callable[..., Any], Callable[..., Any], Sequence[float]], axis: str,
-              w: float, A: float, wh: float, tk: FloatArray, point: tuple[float, float, float]
-              ) -> tuple[FloatArray, FloatArray, float]:  # fmt: skip
+def _injected(
+    model: Model,
+    inverse: tuple[Callable[..., Any], Callable[..., Any], Sequence[float]],
+    axis: str,
+    w: float,
+    A: float,
+    wh: float,
+    tk: FloatArray,
+    point: tuple[float, float, float],
+) -> tuple[FloatArray, FloatArray, float]:
     """One injection case: ``A sin(wh t)`` added to the current of ``axis`` at the operating point ``point``
     (``i_sd, i_sq, i_f``) and the electrical speed ``w``, ideal current control.
 
@@ -740,9 +767,19 @@ def _injected(model: Model, inverse: tuple[Callable[..., Any], Callable[..., Any
     return x0, u, math.nan if q_rms is None else q_rms
 
 
-def _injection_result(model: Model, chosen: Sequence[str], speeds_: tuple[float, ...], amp: Axis, freq: Axis,
-                      fields: Mapping[str, np.ndarray], point: tuple[float, ...], T_target: float,
-                      samples_per_period: int, epsilon: float, seconds: float) -> ObservabilityMap:  # fmt: skip
+def _injection_result(
+    model: Model,
+    chosen: Sequence[str],
+    speeds_: tuple[float, ...],
+    amp: Axis,
+    freq: Axis,
+    fields: Mapping[str, np.ndarray],
+    point: tuple[float, ...],
+    T_target: float,
+    samples_per_period: int,
+    epsilon: float,
+    seconds: float,
+) -> ObservabilityMap:
     """The injection map from its fields on the grid (axis, speed, amplitude, frequency)."""
     n_ax, n_w = len(chosen), len(speeds_)
     n_pts = int(np.prod(fields["lambda_min"].shape))
@@ -754,27 +791,47 @@ def _injection_result(model: Model, chosen: Sequence[str], speeds_: tuple[float,
         "f_HF": FF.ravel().astype(float),
         **{name: values.ravel() for name, values in fields.items()},
     }
-    units = {"axis": "", "omega": "rad/s", "I_HF": "A", "f_HF": "Hz", "lambda_min": "1", "lambda_max": "1",
-             "indicator": "rad/s", "direction": "", "direction_share": "1"}  # fmt: skip
+    units = {
+        "axis": "",
+        "omega": "rad/s",
+        "I_HF": "A",
+        "f_HF": "Hz",
+        "lambda_min": "1",
+        "lambda_max": "1",
+        "indicator": "rad/s",
+        "direction": "",
+        "direction_share": "1",
+    }
     info = {
         "operating_point": dict(zip(("i_sd", "i_sq", "i_f"), point)),
         "axes": list(chosen),
         "speeds": list(speeds_),
         "injection": "I_HF sin(2 pi f_HF t) added to the current of the axis; ideal current control, voltages "
-                     "from the model's inverse dynamics",
+        "from the model's inverse dynamics",
         "lambda_min": "smallest eigenvalue of the empirical observability Gramian (scaled states and outputs) "
-                      "divided by the window length",
+        "divided by the window length",
         "window": f"{T_target * 1e3:.4g} ms (whole injection periods), {samples_per_period} samples per period",
         "window_s": T_target,
         "epsilon": epsilon,
         "indicator": "RMS of omega - omega_O over the window (section 3.4)",
         "seconds": seconds,
         "points": n_pts,
-    }  # fmt: skip
-    axes_ = (Axis("axis", 0.0, float(n_ax - 1), n_ax, "", points=tuple(float(i) for i in range(n_ax))),
-             Axis("omega", min(speeds_), max(speeds_), n_w, "rad/s", points=speeds_), amp, freq)  # fmt: skip
-    return ObservabilityMap("sm_injection", model.name, axes_, cols, units,
-                            ("lambda_min", "lambda_max", "indicator", "direction_share"), info)
+    }
+    axes_ = (
+        Axis("axis", 0.0, float(n_ax - 1), n_ax, "", points=tuple(float(i) for i in range(n_ax))),
+        Axis("omega", min(speeds_), max(speeds_), n_w, "rad/s", points=speeds_),
+        amp,
+        freq,
+    )
+    return ObservabilityMap(
+        "sm_injection",
+        model.name,
+        axes_,
+        cols,
+        units,
+        ("lambda_min", "lambda_max", "indicator", "direction_share"),
+        info,
+    )
 
 
 def _injection_settings(
@@ -794,8 +851,10 @@ def _injection_settings(
     _sm_checks(model)
     f_dyn = dict(zip(model.state_names, model.f))
     if f_dyn["omega"] != 0:
-        raise MapError(f"model {model.name!r} has speed dynamics; the injection map uses the constant-speed model "
-                       f"(e.g. {model.name.removesuffix('_mech')!r}); --kind dq maps this one at speed")  # fmt: skip
+        raise MapError(
+            f"model {model.name!r} has speed dynamics; the injection map uses the constant-speed model "
+            f"(e.g. {model.name.removesuffix('_mech')!r}); --kind dq maps this one at speed"
+        )
     wound = "i_f" in model.state_names
     chosen = _injection_axes(model, axes)
     i_nom = _nominal(model, "i_sa", 10.0)
@@ -805,8 +864,9 @@ def _injection_settings(
         raise MapError("--envelope I_HF: the amplitude must be non-negative")
     if freq.lo <= 0:
         raise MapError("--envelope f_HF: the frequency must be positive")
-    if not (isinstance(periods, int) and periods >= 1 and isinstance(samples_per_period, int)
-            and samples_per_period >= 8):  # fmt: skip
+    if not (
+        isinstance(periods, int) and periods >= 1 and isinstance(samples_per_period, int) and samples_per_period >= 8
+    ):
         raise MapError("periods must be >= 1 and samples_per_period >= 8")
     T_target = periods / float(np.min(freq.values())) if window is None else float(window)
     if not (math.isfinite(T_target) and T_target > 0):
@@ -906,17 +966,39 @@ def sm_injection_map(
             v = vecs[k][:, 0]
             direction[ai, wi, mi, fi] = name_direction(v, model.state_names)
             share[ai, wi, mi, fi] = float(np.max(v * v))
-    fields = {"lambda_min": lam, "lambda_max": lam_max, "indicator": rms, "direction": direction,
-              "direction_share": share}  # fmt: skip
-    return _injection_result(model, chosen, speeds_, amp, freq, fields, (d0, q0, f0) if wound else (d0, q0),
-                             T_target, samples_per_period, epsilon, time.perf_counter() - t0)  # fmt: skip
+    fields = {
+        "lambda_min": lam,
+        "lambda_max": lam_max,
+        "indicator": rms,
+        "direction": direction,
+        "direction_share": share,
+    }
+    return _injection_result(
+        model,
+        chosen,
+        speeds_,
+        amp,
+        freq,
+        fields,
+        (d0, q0, f0) if wound else (d0, q0),
+        T_target,
+        samples_per_period,
+        epsilon,
+        time.perf_counter() - t0,
+    )
 
 
 # ---------------------------------------------------------------------------------------------- figures
 _LABEL = {
-    "omega_e": r"$\omega_e$", "T_m": r"$T_m$", "i_sd": r"$i_{sd}$", "i_sq": r"$i_{sq}$", "I_HF": r"$I_{HF}$",
-    "f_HF": r"$f_{HF}$", "indicator": "indicator", "sigma_min": r"$\sigma_{min}$",
-}  # fmt: skip
+    "omega_e": r"$\omega_e$",
+    "T_m": r"$T_m$",
+    "i_sd": r"$i_{sd}$",
+    "i_sq": r"$i_{sq}$",
+    "I_HF": r"$I_{HF}$",
+    "f_HF": r"$f_{HF}$",
+    "indicator": "indicator",
+    "sigma_min": r"$\sigma_{min}$",
+}
 
 
 def _axis_label(a: Axis) -> str:
@@ -960,6 +1042,7 @@ def _figures(mp: ObservabilityMap, out: Path) -> list[Path]:
 
 def _im_figure(mp: ObservabilityMap, path: Path) -> Path:
     from matplotlib.colors import LogNorm, TwoSlopeNorm
+
     aw, aT = mp.axes
     W, T = mp.grid("omega_e"), mp.grid("T_m")
     numeric = "sigma_min" in mp.columns
@@ -971,15 +1054,32 @@ def _im_figure(mp: ObservabilityMap, path: Path) -> Path:
 
     def line(ax: Any) -> None:
         inside = (w_line >= aw.lo) & (w_line <= aw.hi)
-        ax.plot(w_line[inside], aT.values()[inside], "k--", lw=1.8,
-                label=r"unobservability line $\omega_e = -\frac{R_r}{p}\frac{T_m}{\psi_{rd}^2}$")
+        ax.plot(
+            w_line[inside],
+            aT.values()[inside],
+            "k--",
+            lw=1.8,
+            label=r"unobservability line $\omega_e = -\frac{R_r}{p}\frac{T_m}{\psi_{rd}^2}$",
+        )
         ax.axhline(0.0, color="0.4", lw=0.6)
         ax.axvline(0.0, color="0.4", lw=0.6)
-        for x, y, txt in ((0.97, 0.97, "motor"), (0.03, 0.97, "generator"), (0.03, 0.03, "motor"),
-                          (0.97, 0.03, "generator")):
-            ax.text(x, y, txt, transform=ax.transAxes, ha="right" if x > 0.5 else "left",
-                    va="top" if y > 0.5 else "bottom", fontsize=9, color="0.15",
-                    bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.75})
+        for x, y, txt in (
+            (0.97, 0.97, "motor"),
+            (0.03, 0.97, "generator"),
+            (0.03, 0.03, "motor"),
+            (0.97, 0.03, "generator"),
+        ):
+            ax.text(
+                x,
+                y,
+                txt,
+                transform=ax.transAxes,
+                ha="right" if x > 0.5 else "left",
+                va="top" if y > 0.5 else "bottom",
+                fontsize=9,
+                color="0.15",
+                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.75},
+            )
         ax.set_xlabel(_axis_label(aw))
         ax.set_ylabel(_axis_label(aT))
         ax.legend(loc="upper center", fontsize=8, framealpha=0.85)
@@ -1008,6 +1108,7 @@ def _im_figure(mp: ObservabilityMap, path: Path) -> Path:
 
 def _dq_figure(mp: ObservabilityMap, path: Path) -> Path:
     from matplotlib.colors import LogNorm, Normalize
+
     ad, aq = mp.axes
     D, Q = mp.grid("i_sd"), mp.grid("i_sq")
     panels = [p for p in ("psi_O", "delta", "sigma_min") if p in mp.columns]
@@ -1074,8 +1175,9 @@ def _injection_figures(mp: ObservabilityMap, out: Path) -> list[Path]:
         fig = new_figure(4.8 * len(axes) + 1.4, 8.4)
         grid = fig.subplots(2, len(axes), squeeze=False)
         for ai, ax_name in enumerate(axes):
-            for row, (values, norm, floor, cmap) in enumerate(((lam[ai, wi], lnorm, lfloor, "viridis"),
-                                                                 (ind[ai, wi], inorm, ifloor, "magma"))):  # fmt: skip
+            for row, (values, norm, floor, cmap) in enumerate(
+                ((lam[ai, wi], lnorm, lfloor, "viridis"), (ind[ai, wi], inorm, ifloor, "magma"))
+            ):
                 ax = grid[row, ai]
                 pc = ax.pcolormesh(F, A, np.maximum(values, floor), cmap=cmap, norm=norm, shading="auto")
                 ax.set_xscale("log" if freq.log else "linear")
@@ -1084,22 +1186,45 @@ def _injection_figures(mp: ObservabilityMap, out: Path) -> list[Path]:
                 if row == 0:
                     ax.set_title(f"injection on the {names[ax_name]}: Gramian", fontsize=10)
                     if not np.any(values > 1e-12 * max(float(np.max(lam)), 1e-300)):
-                        ax.text(0.5, 0.5, "no injection recovers\nobservability here " + r"($\lambda_{min} = 0$)",
-                                transform=ax.transAxes, ha="center", va="center", fontsize=10, bbox=box)
+                        ax.text(
+                            0.5,
+                            0.5,
+                            "no injection recovers\nobservability here " + r"($\lambda_{min} = 0$)",
+                            transform=ax.transAxes,
+                            ha="center",
+                            va="center",
+                            fontsize=10,
+                            bbox=box,
+                        )
                 else:
-                    ax.set_title(r"injection on the " + names[ax_name] + r": RMS of $\omega - \omega_\mathcal{O}$",
-                                 fontsize=10)  # fmt: skip
+                    ax.set_title(
+                        r"injection on the " + names[ax_name] + r": RMS of $\omega - \omega_\mathcal{O}$", fontsize=10
+                    )
                     if not np.any(values > 0):
-                        ax.text(0.5, 0.5, r"$\omega_\mathcal{O} = \omega$ throughout", transform=ax.transAxes,
-                                ha="center", va="center", fontsize=10, bbox=box)
+                        ax.text(
+                            0.5,
+                            0.5,
+                            r"$\omega_\mathcal{O} = \omega$ throughout",
+                            transform=ax.transAxes,
+                            ha="center",
+                            va="center",
+                            fontsize=10,
+                            bbox=box,
+                        )
                 if ai == len(axes) - 1:
-                    label = (r"$\lambda_{min}(W_o)/T_w$ of the least observable direction (1)" if row == 0
-                             else r"RMS of $\omega - \omega_\mathcal{O}$ (rad/s)")  # fmt: skip
+                    label = (
+                        r"$\lambda_{min}(W_o)/T_w$ of the least observable direction (1)"
+                        if row == 0
+                        else r"RMS of $\omega - \omega_\mathcal{O}$ (rad/s)"
+                    )
                     fig.colorbar(pc, ax=grid[row, :].tolist()).set_label(label)
         op = mp.info["operating_point"]
         opt = ", ".join(f"{k} = {v:g} A" for k, v in op.items())
-        fig.suptitle(f"{mp.model}: HF injection at " + r"$\omega$" + f" = {w:g} rad/s ({opt}); "
-                     f"Gramian over {mp.info['window_s'] * 1e3:.3g} ms", fontsize=11)  # fmt: skip
+        fig.suptitle(
+            f"{mp.model}: HF injection at " + r"$\omega$" + f" = {w:g} rad/s ({opt}); "
+            f"Gramian over {mp.info['window_s'] * 1e3:.3g} ms",
+            fontsize=11,
+        )
         name = "map.png" if wi == 0 else f"map_omega_{w:g}.png"
         paths.append(_save(fig, out / name))
     return paths
@@ -1113,19 +1238,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``driveobs map``."""
     parser.add_argument("machine", nargs="?", help="library machine (im, wrsm, hesm, ipmsm, spmsm, syrm, ...)")
     parser.add_argument("--model-file", help="a TOML model file instead of a library machine")
-    parser.add_argument("--kind", choices=_KINDS,
-                        help="operating: the IM (omega_e, T_m) plane (default for induction machines); "
-                             "injection: HF injection at standstill/low speed (default for synchronous machines); "
-                             "dq: a synchronous machine at speed over (i_sd, i_sq)")  # fmt: skip
-    parser.add_argument("--envelope", nargs="+", default=[], metavar="NAME=LO:HI[:N]",
-                        help="axis ranges: omega_e, T_m (operating); I_HF (A), f_HF (Hz) (injection); "
-                             "i_sd, i_sq (dq). N is the number of points")  # fmt: skip
+    parser.add_argument(
+        "--kind",
+        choices=_KINDS,
+        help="operating: the IM (omega_e, T_m) plane (default for induction machines); "
+        "injection: HF injection at standstill/low speed (default for synchronous machines); "
+        "dq: a synchronous machine at speed over (i_sd, i_sq)",
+    )
+    parser.add_argument(
+        "--envelope",
+        nargs="+",
+        default=[],
+        metavar="NAME=LO:HI[:N]",
+        help="axis ranges: omega_e, T_m (operating); I_HF (A), f_HF (Hz) (injection); "
+        "i_sd, i_sq (dq). N is the number of points",
+    )
     parser.add_argument("--points", type=int, help="grid points per axis when an axis gives no N")
     parser.add_argument("--psi-rd", type=float, help="rotor flux of the IM steady states, Wb (default: nominal)")
     parser.add_argument("--speed", type=float, nargs="+", help="electrical speed(s), rad/s (injection: default 0)")
     parser.add_argument("--axis", nargs="+", help="injection axes: d, q, f (field winding)")
-    parser.add_argument("--at", nargs="+", default=[], metavar="NAME=VALUE",
-                        help="operating point currents i_sd, i_sq, i_f (A)")
+    parser.add_argument(
+        "--at", nargs="+", default=[], metavar="NAME=VALUE", help="operating point currents i_sd, i_sq, i_f (A)"
+    )
     parser.add_argument("--no-numeric", action="store_true", help="skip the numeric full-order measures")
     parser.add_argument("--no-figures", action="store_true", help="write no PNG")
     parser.add_argument("--threads", type=int, help="worker threads of the numeric measures")
@@ -1133,8 +1267,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_parameter_arguments(parser)
 
 
-def _parse_envelope(items: Sequence[str], allowed: Mapping[str, str], points: int | None,
-                    defaults: Mapping[str, Axis]) -> dict[str, Axis]:
+def _parse_envelope(
+    items: Sequence[str], allowed: Mapping[str, str], points: int | None, defaults: Mapping[str, Axis]
+) -> dict[str, Axis]:
     out: dict[str, Axis] = {}
     for item in items:
         name, sep, spec = item.partition("=")
@@ -1186,8 +1321,11 @@ def run(args: argparse.Namespace) -> int:
     given = read_parameter_options(args.param, args.params)
     model = apply_parameters(model, given)
     # the output folder is checked before anything is computed (map.png, map_omega_*.png: the figures)
-    check_output_folder(args.out, files=("map.parquet", "map.json", "map.png"),
-                        inputs={"the model file": args.model_file, **given.files()})  # fmt: skip
+    check_output_folder(
+        args.out,
+        files=("map.parquet", "map.json", "map.png"),
+        inputs={"the model file": args.model_file, **given.files()},
+    )
     if args.points is not None and not (2 <= args.points <= 4001):
         raise MapError(f"--points: expected 2..4001 points per axis, got {args.points}")
     if args.threads is not None and args.threads < 1:
@@ -1199,8 +1337,9 @@ def run(args: argparse.Namespace) -> int:
     is_sm = {"omega", "theta"} <= names
     kind = args.kind or ("operating" if is_im else "injection" if is_sm else None)
     if kind is None:
-        raise MapError(f"model {model.name!r} is neither an induction machine nor a synchronous machine; "
-                       "maps exist for those")  # fmt: skip
+        raise MapError(
+            f"model {model.name!r} is neither an induction machine nor a synchronous machine; maps exist for those"
+        )
     if kind == "operating" and not is_im:
         raise MapError(f"--kind operating: {model.name!r} is not an induction machine")
     if kind in ("injection", "dq") and not is_sm:
@@ -1211,10 +1350,12 @@ def run(args: argparse.Namespace) -> int:
         if args.speed or args.axis or at:
             raise MapError("--speed, --axis and --at apply to synchronous machines, not to the IM operating map")
         dw, dT = default_im_envelope(model, args.psi_rd)
-        env = _parse_envelope(args.envelope, {"omega_e": "rad/s", "T_m": "N m"}, args.points,
-                              {"omega_e": dw, "T_m": dT})  # fmt: skip
-        mp = im_operating_map(model, omega_e=env["omega_e"], T_m=env["T_m"], psi_rd=args.psi_rd, numeric=numeric,
-                              threads=args.threads)  # fmt: skip
+        env = _parse_envelope(
+            args.envelope, {"omega_e": "rad/s", "T_m": "N m"}, args.points, {"omega_e": dw, "T_m": dT}
+        )
+        mp = im_operating_map(
+            model, omega_e=env["omega_e"], T_m=env["T_m"], psi_rd=args.psi_rd, numeric=numeric, threads=args.threads
+        )
     elif kind == "dq":
         if args.axis:
             raise MapError("--axis applies to the injection map")
@@ -1225,22 +1366,43 @@ def run(args: argparse.Namespace) -> int:
         if "i_f" in at and "i_f" not in names:
             raise MapError(f"--at i_f: {model.name!r} has no field winding")
         i_f = at.get("i_f")
-        dd, dq = default_dq_envelope(model, i_f if i_f is not None else (_nominal(model, "i_f", 1.0) if "i_f" in names
-                                                                         else None))  # fmt: skip
+        dd, dq = default_dq_envelope(
+            model, i_f if i_f is not None else (_nominal(model, "i_f", 1.0) if "i_f" in names else None)
+        )
         env = _parse_envelope(args.envelope, {"i_sd": "A", "i_sq": "A"}, args.points, {"i_sd": dd, "i_sq": dq})
-        mp = sm_dq_map(model, i_sd=env["i_sd"], i_sq=env["i_sq"], omega=args.speed[0] if args.speed else None,
-                       i_f=i_f, numeric=numeric, threads=args.threads)  # fmt: skip
+        mp = sm_dq_map(
+            model,
+            i_sd=env["i_sd"],
+            i_sq=env["i_sq"],
+            omega=args.speed[0] if args.speed else None,
+            i_f=i_f,
+            numeric=numeric,
+            threads=args.threads,
+        )
     else:
         if args.psi_rd is not None:
             raise MapError("--psi-rd applies to the induction machine")
         if "i_f" in at and "i_f" not in names:
             raise MapError(f"--at i_f: {model.name!r} has no field winding")
-        env = _parse_envelope(args.envelope, {"I_HF": "A", "f_HF": "Hz"}, args.points,
-                              {"I_HF": Axis("I_HF", 0.0, _default_amplitude(model), 11, "A"),
-                               "f_HF": Axis("f_HF", 50.0, 2000.0, 12, "Hz", log=True)})  # fmt: skip
-        mp = sm_injection_map(model, amplitude=env["I_HF"], frequency=env["f_HF"], axes=args.axis,
-                              speeds=tuple(args.speed) if args.speed else (0.0,), i_sd=at.get("i_sd"),
-                              i_sq=at.get("i_sq"), i_f=at.get("i_f"))  # fmt: skip
+        env = _parse_envelope(
+            args.envelope,
+            {"I_HF": "A", "f_HF": "Hz"},
+            args.points,
+            {
+                "I_HF": Axis("I_HF", 0.0, _default_amplitude(model), 11, "A"),
+                "f_HF": Axis("f_HF", 50.0, 2000.0, 12, "Hz", log=True),
+            },
+        )
+        mp = sm_injection_map(
+            model,
+            amplitude=env["I_HF"],
+            frequency=env["f_HF"],
+            axes=args.axis,
+            speeds=tuple(args.speed) if args.speed else (0.0,),
+            i_sd=at.get("i_sd"),
+            i_sq=at.get("i_sq"),
+            i_f=at.get("i_f"),
+        )
     base = MODEL_FILE_SOURCE if args.model_file else LIBRARY_SOURCE
     mp.info["parameters"] = parameter_record(model, given, base=base, base_file=args.model_file)
     written = mp.write(args.out, figures=not args.no_figures)

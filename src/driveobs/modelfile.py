@@ -208,8 +208,13 @@ def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
     params_tab = _table(data, "parameters", source, required=False)
     derived_tab = _table(data, "derived", source, required=False)
     out_units = _table(data, "output_units", source, required=False)
-    for tab_name, tab in (("dynamics", dynamics), ("outputs", outputs), ("parameters", params_tab),
-                          ("derived", derived_tab), ("output_units", out_units)):  # fmt: skip
+    for tab_name, tab in (
+        ("dynamics", dynamics),
+        ("outputs", outputs),
+        ("parameters", params_tab),
+        ("derived", derived_tab),
+        ("output_units", out_units),
+    ):
         for key in tab:
             name(key, tab_name)
     for key in out_units:

@@ -137,8 +137,9 @@ __all__ = [
 
 # ---------------------------------------------------------------------------------------------- filter
 @njit(cache=True, error_model="numpy")
-def _svf_run(P: FloatArray, G0: FloatArray, G1: FloatArray, u: FloatArray, z0: FloatArray,
-             out_v: FloatArray, out_d: FloatArray) -> None:  # pragma: no cover - compiled
+def _svf_run(
+    P: FloatArray, G0: FloatArray, G1: FloatArray, u: FloatArray, z0: FloatArray, out_v: FloatArray, out_d: FloatArray
+) -> None:  # pragma: no cover - compiled
     """The filter recursion over ``u (N, c)`` from the state ``z0 (2, c)`` (see :class:`DerivativeFilter`)."""
     N, c = u.shape
     for j in range(c):
@@ -262,8 +263,16 @@ class _OnlineFilter:
 
     def __init__(self, filt: DerivativeFilter, names: Sequence[str]) -> None:
         P, g0, g1 = filt.Phi, filt.Gamma0, filt.Gamma1
-        self.c = (float(P[0, 0]), float(P[0, 1]), float(P[1, 0]), float(P[1, 1]), float(g0[0]), float(g0[1]),
-                  float(g1[0]), float(g1[1]))  # fmt: skip
+        self.c = (
+            float(P[0, 0]),
+            float(P[0, 1]),
+            float(P[1, 0]),
+            float(P[1, 1]),
+            float(g0[0]),
+            float(g0[1]),
+            float(g1[0]),
+            float(g1[1]),
+        )
         self.names = tuple(names)
         self.p = False
         self.prev: list[float] = []
@@ -348,8 +357,9 @@ class MonitorConfig:
                 raise MonitorError(f"monitor: {name} must be a positive number, got {v!r}")
         for name in ("injection_frequency", "window", "omega_c"):
             v = getattr(self, name)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
-                                  or not (math.isfinite(v) and v > 0)):  # fmt: skip
+            if v is not None and (
+                isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)
+            ):
                 raise MonitorError(f"monitor: {name} must be a positive number, got {v!r}")
         if not isinstance(self.windowed, bool):
             raise MonitorError(f"monitor: windowed must be true or false, got {self.windowed!r}")
@@ -360,11 +370,15 @@ class MonitorConfig:
         if self.window_release is not None and not (
             math.isfinite(self.window_release) and self.window_release >= self.window_threshold
         ):
-            raise MonitorError(f"monitor: window_release ({self.window_release!r}) must be at least the "
-                               f"window_threshold ({self.window_threshold!r})")  # fmt: skip
+            raise MonitorError(
+                f"monitor: window_release ({self.window_release!r}) must be at least the "
+                f"window_threshold ({self.window_threshold!r})"
+            )
         if self.injection_frequency is not None and self.injection_frequency * self.Ts > 0.5 + 1e-12:
-            raise MonitorError(f"monitor: injection_frequency = {self.injection_frequency:g} Hz is above the Nyquist "
-                               f"frequency 1/(2 Ts) = {0.5 / self.Ts:g} Hz: it cannot be in the samples")  # fmt: skip
+            raise MonitorError(
+                f"monitor: injection_frequency = {self.injection_frequency:g} Hz is above the Nyquist "
+                f"frequency 1/(2 Ts) = {0.5 / self.Ts:g} Hz: it cannot be in the samples"
+            )
 
     @property
     def release_level(self) -> float:
@@ -394,9 +408,11 @@ class MonitorConfig:
             return default, "a fifth of the sample rate (above 3 f_inj)"
         if wanted <= limit:
             return wanted, "3 f_inj (the injection passes)"
-        return default, (f"a fifth of the sample rate: the injection at {self.injection_frequency:g} Hz cannot pass "
-                         f"(3 f_inj = {3 * self.injection_frequency:g} Hz is above 0.8 of the Nyquist frequency "
-                         f"{0.5 / self.Ts:g} Hz), so omega_O misses it; the windowed measure sees it")  # fmt: skip
+        return default, (
+            f"a fifth of the sample rate: the injection at {self.injection_frequency:g} Hz cannot pass "
+            f"(3 f_inj = {3 * self.injection_frequency:g} Hz is above 0.8 of the Nyquist frequency "
+            f"{0.5 / self.Ts:g} Hz), so omega_O misses it; the windowed measure sees it"
+        )
 
     @cached_property
     def filter(self) -> DerivativeFilter:
@@ -464,8 +480,9 @@ def _synchronous_parts(model: Model, determinant: bool) -> _Synchronous:
         vec = observability_vector(model)
     except AnalysisError as exc:  # no declared flux linkages: the windowed numeric measure stands in
         reason = f"the observability vector is not available: {exc}"
-        return _Synchronous(wound, None, None, (), {"psi_O, theta_O, omega_O, omega_minus_omega_O": reason,
-                                                     "delta": reason})
+        return _Synchronous(
+            wound, None, None, (), {"psi_O, theta_O, omega_O, omega_minus_omega_O": reason, "delta": reason}
+        )
     delta = None
     args: tuple[str, ...] = ()
     skipped: dict[str, str] = {}
@@ -473,8 +490,10 @@ def _synchronous_parts(model: Model, determinant: bool) -> _Synchronous:
     if not determinant:
         skipped["delta"] = "not asked for (determinant=False)"
     elif len(rows.split()) != model.n:
-        skipped["delta"] = (f"the rotor-frame determinant needs a square partial matrix ({rows}), the model has "
-                            f"{model.n} states; sigma_min and sigma_window stand in")  # fmt: skip
+        skipped["delta"] = (
+            f"the rotor-frame determinant needs a square partial matrix ({rows}), the model has "
+            f"{model.n} states; sigma_min and sigma_window stand in"
+        )
     else:
         det = rotor_frame_determinant(observability_matrix(model, rows))
         syms = [*vec.currents, *vec.current_derivatives, model.sym("omega")]
@@ -536,8 +555,11 @@ def model_derivatives(model: Model, x: Mapping[str, Any], u: Mapping[str, Any]) 
     k = compile_model(model)
     X = np.ascontiguousarray(np.stack([np.asarray(x[s], dtype=float) for s in model.state_names], axis=1))
     N = X.shape[0]
-    U = (np.ascontiguousarray(np.stack([np.asarray(u[s], dtype=float) for s in model.input_names], axis=1))
-         if model.input_names else np.zeros((N, 0)))  # fmt: skip
+    U = (
+        np.ascontiguousarray(np.stack([np.asarray(u[s], dtype=float) for s in model.input_names], axis=1))
+        if model.input_names
+        else np.zeros((N, 0))
+    )
     F = np.empty_like(X)
     f, p = k.f, k.params
     for i in range(N):
@@ -545,8 +567,9 @@ def model_derivatives(model: Model, x: Mapping[str, Any], u: Mapping[str, Any]) 
     return F
 
 
-def model_signals(model: Model, x: Mapping[str, Any], u: Mapping[str, Any],
-                  y: Mapping[str, Any] | None = None) -> dict[str, FloatArray]:  # fmt: skip
+def model_signals(
+    model: Model, x: Mapping[str, Any], u: Mapping[str, Any], y: Mapping[str, Any] | None = None
+) -> dict[str, FloatArray]:
     """The rotor-frame signals of a synchronous machine with their derivatives from the model's own
     prediction ``f(x, u)`` (``derivatives = "model"``): ``i_sd, i_sq, di_sd, di_sq, omega[, i_f, di_f]``.
 
@@ -651,15 +674,26 @@ def induction_indicators(
     return _im_evaluate(_induction(model, determinant), model, signals, determinant, quantities, chunk)
 
 
-def _im_evaluate(im: _Induction, model: Model, signals: Mapping[str, Any], determinant: bool,
-                 quantities: Sequence[str] | None, chunk: int = 1 << 14) -> dict[str, FloatArray]:  # fmt: skip
+def _im_evaluate(
+    im: _Induction,
+    model: Model,
+    signals: Mapping[str, Any],
+    determinant: bool,
+    quantities: Sequence[str] | None,
+    chunk: int = 1 << 14,
+) -> dict[str, FloatArray]:
     """:func:`induction_indicators` with the lambdified conditions ``im`` already resolved."""
-    wanted = tuple(quantities) if quantities is not None else tuple(q for q in IM_QUANTITIES
-                                                                    if q != "delta_y2" or determinant)  # fmt: skip
+    wanted = (
+        tuple(quantities)
+        if quantities is not None
+        else tuple(q for q in IM_QUANTITIES if q != "delta_y2" or determinant)
+    )
     unknown = [q for q in wanted if q != "condition" and q not in im.fns]
     if unknown:
-        raise MonitorError(f"monitor: no IM indicator {unknown[0]!r} (known: {', '.join(IM_QUANTITIES)}; delta_y2 "
-                           "only with determinant)")  # fmt: skip
+        raise MonitorError(
+            f"monitor: no IM indicator {unknown[0]!r} (known: {', '.join(IM_QUANTITIES)}; delta_y2 "
+            "only with determinant)"
+        )
     needed = [q for q in im.fns if q in wanted or (q in ("omega_s", "darctan") and "condition" in wanted)]
     values = model.parameter_values
     shape = _shape({k: v for k, v in signals.items() if k in im.names})
@@ -721,8 +755,10 @@ def _windowed_parts(model: Model) -> _Windowed | str:
         return "the model has no outputs"
     K = -(-n // ny) - 1
     if K > 2:
-        return (f"it needs the output derivatives up to order {K} and so the inputs' derivatives up to order "
-                f"{K - 1}; the monitor takes at most the first from its derivative filter")  # fmt: skip
+        return (
+            f"it needs the output derivatives up to order {K} and so the inputs' derivatives up to order "
+            f"{K - 1}; the monitor takes at most the first from its derivative filter"
+        )
     rows = " ".join(f"{o}:{j}" for j in range(K + 1) for o in model.output_names)
     x0 = np.array([[v.nominal for v in model.states]])
     ud0 = np.zeros((1, len(model.input_names), K + 1))
@@ -784,8 +820,16 @@ def flag_spans(t: Any, flag: Any) -> list[tuple[float, float]]:
 
 
 @njit(cache=True, error_model="numpy")
-def _flag_step(state: FloatArray, q: float, s: float, a: float, threshold: float, release: float,
-               w_threshold: float, w_release: float) -> tuple[float, float]:  # pragma: no cover - compiled
+def _flag_step(
+    state: FloatArray,
+    q: float,
+    s: float,
+    a: float,
+    threshold: float,
+    release: float,
+    w_threshold: float,
+    w_release: float,
+) -> tuple[float, float]:  # pragma: no cover - compiled
     """One sample of the flag: ``state = [m, raised]`` (``m`` NaN before the first defined ``q``; ``raised``
     -1 before the first defined sample, else 0 or 1) is updated in place; returns ``(level, flag)``.
 
@@ -817,8 +861,17 @@ def _flag_step(state: FloatArray, q: float, s: float, a: float, threshold: float
 
 
 @njit(cache=True, error_model="numpy")
-def _flag_run(q: FloatArray, s: FloatArray, a: float, threshold: float, release: float, w_threshold: float,
-              w_release: float, out_rms: FloatArray, out_flag: FloatArray) -> None:  # pragma: no cover - compiled
+def _flag_run(
+    q: FloatArray,
+    s: FloatArray,
+    a: float,
+    threshold: float,
+    release: float,
+    w_threshold: float,
+    w_release: float,
+    out_rms: FloatArray,
+    out_flag: FloatArray,
+) -> None:  # pragma: no cover - compiled
     """:func:`_flag_step` over whole signals (``s`` NaN where there is no windowed measure)."""
     state = np.array([math.nan, -1.0])
     for k in range(q.shape[0]):
@@ -831,11 +884,20 @@ def flag_levels(q: Any, config: MonitorConfig, s: Any = None) -> tuple[FloatArra
     """The RMS level of ``q`` and the flag (1 raised, 0 lowered, NaN undefined) for ``config``, with the
     windowed measure ``s`` (optional)."""
     qq = np.ascontiguousarray(np.asarray(q, dtype=np.float64))
-    ss = (np.full_like(qq, math.nan) if s is None else np.ascontiguousarray(np.asarray(s, dtype=np.float64)))
+    ss = np.full_like(qq, math.nan) if s is None else np.ascontiguousarray(np.asarray(s, dtype=np.float64))
     r = np.empty_like(qq)
     flag = np.empty_like(qq)
-    _flag_run(qq, ss, config.rms_pole, config.threshold, config.release_level, config.window_threshold,
-              config.window_release_level, r, flag)  # fmt: skip
+    _flag_run(
+        qq,
+        ss,
+        config.rms_pole,
+        config.threshold,
+        config.release_level,
+        config.window_threshold,
+        config.window_release_level,
+        r,
+        flag,
+    )
     return r, flag
 
 
@@ -867,12 +929,30 @@ class _Spans:
 # ---------------------------------------------------------------------------------------------- units
 #: SI unit of every indicator the monitor computes
 INDICATOR_UNITS = {
-    "i_sd": "A", "i_sq": "A", "i_f": "A", "di_sd": "A/s", "di_sq": "A/s", "di_f": "A/s",
-    "psi_Od": "Wb", "psi_Oq": "Wb", "theta_O": "rad", "omega_O": "rad/s", "omega_minus_omega_O": "rad/s",
-    "delta": "SI", "omega_s": "rad/s", "omega_s_v": "rad/s", "darctan": "rad/s", "condition": "rad/s",
-    "delta_y2": "SI", "omega_r": "rad/s", "T_m": "N m", "indicator": "rad/s", "flag": "1", "sigma_min": "1",
+    "i_sd": "A",
+    "i_sq": "A",
+    "i_f": "A",
+    "di_sd": "A/s",
+    "di_sq": "A/s",
+    "di_f": "A/s",
+    "psi_Od": "Wb",
+    "psi_Oq": "Wb",
+    "theta_O": "rad",
+    "omega_O": "rad/s",
+    "omega_minus_omega_O": "rad/s",
+    "delta": "SI",
+    "omega_s": "rad/s",
+    "omega_s_v": "rad/s",
+    "darctan": "rad/s",
+    "condition": "rad/s",
+    "delta_y2": "SI",
+    "omega_r": "rad/s",
+    "T_m": "N m",
+    "indicator": "rad/s",
+    "flag": "1",
+    "sigma_min": "1",
     "sigma_window": "1",
-}  # fmt: skip
+}
 
 
 # ---------------------------------------------------------------------------------------------- online
@@ -956,8 +1036,9 @@ class ObservabilityMonitor:
         """Spans where the flag was undefined (every indicator it watches undefined)."""
         return self._undefined.spans()
 
-    def update(self, t: float, x: Mapping[str, float], u: Mapping[str, float],
-               y: Mapping[str, float] | None = None) -> dict[str, float]:
+    def update(
+        self, t: float, x: Mapping[str, float], u: Mapping[str, float], y: Mapping[str, float] | None = None
+    ) -> dict[str, float]:
         """Process one sample.
 
         Parameters
@@ -993,8 +1074,16 @@ class ObservabilityMonitor:
         s = math.nan
         if self._win is not None:
             s = self._update_window(xs, us, out)
-        r, f = _flag_step(self._state, q, s, self.config.rms_pole, self.config.threshold, self.config.release_level,
-                          self.config.window_threshold, self.config.window_release_level)  # fmt: skip
+        r, f = _flag_step(
+            self._state,
+            q,
+            s,
+            self.config.rms_pole,
+            self.config.threshold,
+            self.config.release_level,
+            self.config.window_threshold,
+            self.config.window_release_level,
+        )
         self._raised_now = f == 1.0
         self._raised.update(float(t), f == 1.0)
         self._undefined.update(float(t), math.isnan(f))
@@ -1076,21 +1165,39 @@ class ObservabilityMonitor:
 
     def summary(self) -> dict[str, Any]:
         """The flag's settings and spans, for ``summary.json``."""
-        return _summary(self.config, self.filter, self.indicator_name, self.spans, self.undefined_spans, None,
-                        self._skipped, self._win)  # fmt: skip
+        return _summary(
+            self.config,
+            self.filter,
+            self.indicator_name,
+            self.spans,
+            self.undefined_spans,
+            None,
+            self._skipped,
+            self._win,
+        )
 
 
-def _summary(config: MonitorConfig, filt: DerivativeFilter, indicator: str, spans: list[tuple[float, float]],
-             undefined: list[tuple[float, float]], duration: float | None, skipped: Mapping[str, str],
-             win: _Windowed | None, undefined_samples: int | None = None) -> dict[str, Any]:  # fmt: skip
+def _summary(
+    config: MonitorConfig,
+    filt: DerivativeFilter,
+    indicator: str,
+    spans: list[tuple[float, float]],
+    undefined: list[tuple[float, float]],
+    duration: float | None,
+    skipped: Mapping[str, str],
+    win: _Windowed | None,
+    undefined_samples: int | None = None,
+) -> dict[str, Any]:
     raised = sum(b - a for a, b in spans)
     out: dict[str, Any] = {
         "flag": "observability not guaranteed",
         "indicator": indicator,
         "level": f"RMS of {indicator} over tau" if indicator != "sigma_window" else "sigma_window",
-        "rule": ("raised when every defined indicator is low (RMS of the instantaneous indicator < threshold, "
-                 "sigma_window < window_threshold), lowered when one is high (> release, > window_release); "
-                 "undefined where none is defined"),
+        "rule": (
+            "raised when every defined indicator is low (RMS of the instantaneous indicator < threshold, "
+            "sigma_window < window_threshold), lowered when one is high (> release, > window_release); "
+            "undefined where none is defined"
+        ),
         "threshold": config.threshold,
         "release": config.release_level,
         "tau": config.tau,
@@ -1099,11 +1206,16 @@ def _summary(config: MonitorConfig, filt: DerivativeFilter, indicator: str, span
         "filter": filt.describe() if config.derivatives == "filter" else None,
         "injection_frequency": config.injection_frequency,
         "filter_bandwidth_choice": config.bandwidth_choice,
-        "windowed_measure": None if win is None else {
-            "rows": win.rows, "window_samples": config.window_samples, "window_s": config.window_samples * config.Ts,
-            "threshold": config.window_threshold, "release": config.window_release_level,
+        "windowed_measure": None
+        if win is None
+        else {
+            "rows": win.rows,
+            "window_samples": config.window_samples,
+            "window_s": config.window_samples * config.Ts,
+            "threshold": config.window_threshold,
+            "release": config.window_release_level,
             "meaning": "sqrt of the smallest eigenvalue of the mean of O^T O over the window (columns times the "
-                       "states' nominal values, rows of unit norm); necessary for the state to be seen",
+            "states' nominal values, rows of unit norm); necessary for the state to be seen",
         },
         "necessary_sufficient": {
             **({indicator: "sufficient (not necessary)"} if indicator != "sigma_window" else {}),
@@ -1114,9 +1226,12 @@ def _summary(config: MonitorConfig, filt: DerivativeFilter, indicator: str, span
         "spans": [[a, b] for a, b in spans],
         "n_spans": len(spans),
         "raised_time": raised,
-        "undefined": {"spans": [[a, b] for a, b in undefined], "n_spans": len(undefined),
-                      "time": sum(b - a for a, b in undefined)},
-    }  # fmt: skip
+        "undefined": {
+            "spans": [[a, b] for a, b in undefined],
+            "n_spans": len(undefined),
+            "time": sum(b - a for a, b in undefined),
+        },
+    }
     if undefined_samples is not None:
         out["undefined"]["samples"] = undefined_samples
     if duration:
@@ -1124,15 +1239,30 @@ def _summary(config: MonitorConfig, filt: DerivativeFilter, indicator: str, span
     return out
 
 
-def flag_summary(config: MonitorConfig, indicator: str, t: Any, flag: Any, skipped: Mapping[str, str] | None = None,
-                 win: _Windowed | None = None) -> dict[str, Any]:  # fmt: skip
+def flag_summary(
+    config: MonitorConfig,
+    indicator: str,
+    t: Any,
+    flag: Any,
+    skipped: Mapping[str, str] | None = None,
+    win: _Windowed | None = None,
+) -> dict[str, Any]:
     """The flag's settings, spans, undefined spans and raised fraction (for ``summary.json``) from its values
     over the sample times ``t`` (1 raised, 0 lowered, NaN undefined; :func:`flag_levels`)."""
     tt = np.asarray(t, dtype=float)
     f = np.asarray(flag, dtype=float)
     undefined = np.isnan(f)
-    return _summary(config, config.filter, indicator, flag_spans(tt, f), flag_spans(tt, undefined),
-                    float(tt[-1] - tt[0]), dict(skipped or {}), win, int(np.count_nonzero(undefined)))  # fmt: skip
+    return _summary(
+        config,
+        config.filter,
+        indicator,
+        flag_spans(tt, f),
+        flag_spans(tt, undefined),
+        float(tt[-1] - tt[0]),
+        dict(skipped or {}),
+        win,
+        int(np.count_nonzero(undefined)),
+    )
 
 
 # ---------------------------------------------------------------------------------------------- batch
@@ -1178,7 +1308,7 @@ class MonitorResult:
                 left[k] = bad
             else:
                 ch[f"{self.prefix}{k}"] = a
-        return ch, {name: self.units.get(name[len(self.prefix):], "") for name in ch}, left
+        return ch, {name: self.units.get(name[len(self.prefix) :], "") for name in ch}, left
 
     def apply(self, recording: Recording) -> Recording:
         """``recording`` with the indicator channels and ``metadata["observability_flag"]`` added (the summary,
@@ -1186,14 +1316,19 @@ class MonitorResult:
         ch, units, left = self.channels()
         meta = dict(self.summary)
         meta["flag_channel"] = "1 raised, 0 lowered, -1 undefined"
-        meta["not_written"] = {k: {"undefined_samples": n, "spans": [list(s) for s in flag_spans(
-            self.t, ~np.isfinite(self.indicators[k]))][:20]} for k, n in left.items()}  # fmt: skip
+        meta["not_written"] = {
+            k: {
+                "undefined_samples": n,
+                "spans": [list(s) for s in flag_spans(self.t, ~np.isfinite(self.indicators[k]))][:20],
+            }
+            for k, n in left.items()
+        }
         return recording.with_channels(ch, units).with_metadata(observability_flag=meta)
 
 
-def _signals(recording: Recording, model: Model, estimate: Estimate | None,
-             measured: Mapping[str, str] | None) -> tuple[dict[str, FloatArray], dict[str, FloatArray],
-                                                          dict[str, FloatArray]]:
+def _signals(
+    recording: Recording, model: Model, estimate: Estimate | None, measured: Mapping[str, str] | None
+) -> tuple[dict[str, FloatArray], dict[str, FloatArray], dict[str, FloatArray]]:
     if estimate is not None:
         if tuple(estimate.state_names) != model.state_names:
             raise MonitorError(f"monitor: the estimate's states {estimate.state_names} are not those of {model.name!r}")
@@ -1209,8 +1344,11 @@ def _signals(recording: Recording, model: Model, estimate: Estimate | None,
         outs = recording.metadata.get("outputs")
         if isinstance(names, list) and isinstance(outs, list) and len(names) == len(outs):
             meas = {o: c for o, c in zip(outs, names) if o in model.output_names and c in recording}
-    y = {o: np.asarray(recording.channel(meas.get(o, o)), dtype=float) if meas.get(o, o) in recording else x[o]
-         for o in model.output_names if o in x or meas.get(o, o) in recording}  # fmt: skip
+    y = {
+        o: np.asarray(recording.channel(meas.get(o, o)), dtype=float) if meas.get(o, o) in recording else x[o]
+        for o in model.output_names
+        if o in x or meas.get(o, o) in recording
+    }
     return x, u, y
 
 
@@ -1223,8 +1361,9 @@ def _sliding_mean(C: FloatArray, n_w: int) -> FloatArray:
     return G / counts[:, None, None]
 
 
-def _windowed_batch(win: _Windowed, model: Model, X: FloatArray, U: FloatArray, dU: FloatArray | None, n_w: int,
-                    chunk: int = 1 << 15) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+def _windowed_batch(
+    win: _Windowed, model: Model, X: FloatArray, U: FloatArray, dU: FloatArray | None, n_w: int, chunk: int = 1 << 15
+) -> tuple[FloatArray, FloatArray]:
     """``sigma_min`` and ``sigma_window`` at every sample, in blocks of ``chunk`` samples (each block
     re-reads the ``n_w - 1`` samples before it: bounded memory, the same windows)."""
     N = X.shape[0]
@@ -1331,4 +1470,3 @@ def monitor_recording(
     summary["source"] = "estimate" if estimate is not None else "recording states"
     units = {k: INDICATOR_UNITS.get(k, "") for k in ind}
     return MonitorResult(t.copy(), ind, units, spans, summary, cfg.prefix)
-

@@ -50,8 +50,9 @@ def parse_nominals(items: Sequence[str], model: Model) -> dict[str, float]:
             raise DriveObsError(f"--nominal {item!r}: expected NAME=VALUE")
         check_identifier(name, f"--nominal {item!r}")
         if name not in names:
-            raise DriveObsError(f"--nominal {item!r}: {name!r} is neither a state nor an input of {model.name!r} "
-                                f"({', '.join(names)})")  # fmt: skip
+            raise DriveObsError(
+                f"--nominal {item!r}: {name!r} is neither a state nor an input of {model.name!r} ({', '.join(names)})"
+            )
         try:
             value = float(text)
         except ValueError:
@@ -78,6 +79,8 @@ def with_nominals(model: Model, nominals: Mapping[str, tuple[float, str]]) -> tu
     if given:
         lines.append("nominal (scaling) values from --nominal: " + ", ".join(given))
     if kept:
-        lines.append("nominal values that no parameter fixes, kept from the model (set your drive's with --nominal "
-                     "NAME=VALUE or [variables.NAME] nominal): " + ", ".join(kept))  # fmt: skip
+        lines.append(
+            "nominal values that no parameter fixes, kept from the model (set your drive's with --nominal "
+            "NAME=VALUE or [variables.NAME] nominal): " + ", ".join(kept)
+        )
     return new, lines

@@ -106,10 +106,14 @@ def check_output_folder(
         src = Path(path)
         for p in planned_files:
             if _same(src, p):
-                raise OutputError(f"{option} {target}: {what} {src} would be overwritten by the output {p}: "
-                                  "choose another output folder")  # fmt: skip
+                raise OutputError(
+                    f"{option} {target}: {what} {src} would be overwritten by the output {p}: "
+                    "choose another output folder"
+                )
         for d in planned_folders:
             if _inside(src, d):
-                raise OutputError(f"{option} {target}: {what} {src} lies in the output folder {d}, which the run "
-                                  "writes: choose another output folder")  # fmt: skip
+                raise OutputError(
+                    f"{option} {target}: {what} {src} lies in the output folder {d}, which the run "
+                    "writes: choose another output folder"
+                )
     return target

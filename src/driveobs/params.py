@@ -75,11 +75,21 @@ class ParameterValues:
 
 def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--param NAME=VALUE`` and ``--params FILE.toml`` to a sub-command."""
-    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                        help="a parameter value of the model, SI units (repeatable; wins over --params)")  # fmt: skip
-    parser.add_argument("--params", action="append", default=[], metavar="FILE.toml",
-                        help="a [parameters] table as in model files: NAME = value or NAME = { value = ..., "
-                             "unit = \"...\" } (repeatable)")  # fmt: skip
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a parameter value of the model, SI units (repeatable; wins over --params)",
+    )
+    parser.add_argument(
+        "--params",
+        action="append",
+        default=[],
+        metavar="FILE.toml",
+        help="a [parameters] table as in model files: NAME = value or NAME = { value = ..., "
+        'unit = "..." } (repeatable)',
+    )
 
 
 def _finite(value: Any, where: str) -> float:
@@ -120,8 +130,9 @@ def _read_file(path: str) -> list[tuple[str, float, str, str]]:
         if isinstance(spec, dict):
             unknown = sorted(set(spec) - {"value", "unit", "description", "constraint"})
             if unknown:
-                raise ParameterError(f"{where}: unknown key {unknown[0]!r} (allowed: value, unit, description, "
-                                     "constraint)")  # fmt: skip
+                raise ParameterError(
+                    f"{where}: unknown key {unknown[0]!r} (allowed: value, unit, description, constraint)"
+                )
             if "value" not in spec:
                 raise ParameterError(f"{where}: missing 'value'")
             unit = spec.get("unit", "")
@@ -169,12 +180,16 @@ def _check_known(model: Model, given: ParameterValues) -> None:
     known = model.parameter_names
     for name, _, source, unit in given.values:
         if name not in known:
-            raise ParameterError(f"{source}: {name!r} is not a parameter of the model {model.name!r} (its parameters: "
-                                 f"{', '.join(known) or 'none'})")  # fmt: skip
+            raise ParameterError(
+                f"{source}: {name!r} is not a parameter of the model {model.name!r} (its parameters: "
+                f"{', '.join(known) or 'none'})"
+            )
         want = model.parameter(name).unit
         if unit and unit != want:
-            raise ParameterError(f"{source}: {name} is given in {unit!r}, but the model {model.name!r} has it in "
-                                 f"{want!r}: give the value in {want!r}")  # fmt: skip
+            raise ParameterError(
+                f"{source}: {name} is given in {unit!r}, but the model {model.name!r} has it in "
+                f"{want!r}: give the value in {want!r}"
+            )
 
 
 def apply_parameters(model: Model, given: ParameterValues, *, require_all: bool = True) -> Model:
@@ -201,8 +216,9 @@ def apply_parameters(model: Model, given: ParameterValues, *, require_all: bool 
         raise ParameterError(f"{where}: {exc} (model {model.name!r})") from None
 
 
-def parameter_record(model: Model, given: ParameterValues, *, base: str, base_file: str | os.PathLike[str] | None = None
-                     ) -> list[dict[str, Any]]:  # fmt: skip
+def parameter_record(
+    model: Model, given: ParameterValues, *, base: str, base_file: str | os.PathLike[str] | None = None
+) -> list[dict[str, Any]]:
     """Every parameter value of ``model`` with its unit and its source, for a summary.
 
     ``base`` is the source of the values the user did not give (:data:`LIBRARY_SOURCE` or
@@ -241,6 +257,7 @@ def library_note(model: Model, given: ParameterValues) -> str | None:
     ref = f" ({model.reference})" if model.reference else ""
     n = len(missing)
     what = "every parameter" if n == len(model.parameters) else f"{n} parameters ({', '.join(missing)})"
-    return (f"the library's values of {what} of {model.name!r} are used{ref}, i.e. the paper's appendix machine: "
-            "give your machine's with --param NAME=VALUE or --params FILE.toml")  # fmt: skip
-
+    return (
+        f"the library's values of {what} of {model.name!r} are used{ref}, i.e. the paper's appendix machine: "
+        "give your machine's with --param NAME=VALUE or --params FILE.toml"
+    )

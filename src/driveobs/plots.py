@@ -174,8 +174,15 @@ def _time_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.boo
 
     def ekf_line(x: FloatArray, y: FloatArray, ekf: str, label: str, solid: bool = False) -> None:
         x, y = _decimate(x, y)
-        ax.plot(x, y, color=_ekf_colour(all_labels, ekf), linewidth=1.0, alpha=0.9,
-                linestyle="-" if solid else _EKF_STYLES[k % len(_EKF_STYLES)], label=label)  # fmt: skip
+        ax.plot(
+            x,
+            y,
+            color=_ekf_colour(all_labels, ekf),
+            linewidth=1.0,
+            alpha=0.9,
+            linestyle="-" if solid else _EKF_STYLES[k % len(_EKF_STYLES)],
+            label=label,
+        )
 
     several = len(panel.recording) > 1
     # with a single signal the axis label names it and the legend only tells the sources apart
@@ -208,8 +215,9 @@ def _time_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.boo
             err = est - _get(data.true, name, "true state")
             if name in data.angles:
                 err = np.asarray(wrap_angle(err), dtype=float)
-            ekf_line(t, err[mask], label, name_of(name, f"EKF {label}") + r": $\hat{x} - x$",
-                     solid=len(panel.errors) == 1)  # fmt: skip
+            ekf_line(
+                t, err[mask], label, name_of(name, f"EKF {label}") + r": $\hat{x} - x$", solid=len(panel.errors) == 1
+            )
         k += 1
         names.append(name)
     for name in panel.indicators:
@@ -243,8 +251,7 @@ def _line_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.boo
     for q, style in ((float(np.nanmin(psi)), "-"), (float(np.nanmax(psi)), "--")):
         line = data.line(grid, np.full(grid.shape, q))
         slope = float(data.line(np.ones(1), np.full(1, q))[0])  # the model's own line: omega_e = slope T_m
-        label = (f"unobservability line $\\omega_e = {slope:.4g}\\,T_m$ rad/s per N m, "
-                 f"$|\\Psi_r|$ = {q:.4f} Wb")
+        label = f"unobservability line $\\omega_e = {slope:.4g}\\,T_m$ rad/s per N m, $|\\Psi_r|$ = {q:.4f} Wb"
         ax.plot(grid, line, color="tab:red", linestyle=style, linewidth=1.3, label=label)
     ax.axhline(0.0, color="0.6", linewidth=0.6)
     ax.axvline(0.0, color="0.6", linewidth=0.6)
@@ -272,8 +279,15 @@ def render_figure(spec: FigureSpec, data: PlotData, path: Path) -> Path:
         else:
             _time_panel(ax, panel, data, mask)
             for k, (a, b) in enumerate(spec.shade):
-                ax.axvspan(a, b, color="gold", alpha=0.25, linewidth=0, zorder=0,
-                           label=spec.shade_label if k == 0 and spec.shade_label else None)  # fmt: skip
+                ax.axvspan(
+                    a,
+                    b,
+                    color="gold",
+                    alpha=0.25,
+                    linewidth=0,
+                    zorder=0,
+                    label=spec.shade_label if k == 0 and spec.shade_label else None,
+                )
             lo, hi = (span[0], span[1]) if span else (float(data.t[0]), float(data.t[-1]))
             ax.set_xlim(lo, hi)
             ax.set_xlabel(r"time $t$ (s)")

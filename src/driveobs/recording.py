@@ -236,13 +236,9 @@ class Recording:
                 f"window: no sample in [{t0!r}, {t1!r}] s; the recording spans "
                 f"[{float(self.t[0])!r}, {float(self.t[-1])!r}] s"
             )
-        return Recording(
-            self.t[mask], {n: v[mask] for n, v in self.channels.items()}, self.units, self.metadata
-        )
+        return Recording(self.t[mask], {n: v[mask] for n, v in self.channels.items()}, self.units, self.metadata)
 
-    def with_channels(
-        self, channels: Mapping[str, ArrayLike], units: Mapping[str, str] | None = None
-    ) -> Recording:
+    def with_channels(self, channels: Mapping[str, ArrayLike], units: Mapping[str, str] | None = None) -> Recording:
         """A recording with channels added (or replaced, keeping their position)."""
         merged: dict[str, Any] = dict(self.channels)
         merged.update(channels)

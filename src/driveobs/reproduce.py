@@ -168,8 +168,12 @@ def indicators(
         psi = np.hypot(x["psi_ra"], x["psi_rb"])
         with np.errstate(divide="ignore", invalid="ignore"):  # NaN where the flux vanishes (t = 0)
             w_line = _line(model).omega_e(res["T_m"], psi, model.parameter_values)
-        res.update(psi_rd=psi, omega_e=np.asarray(x["omega_e"], dtype=float), omega_e_line=w_line,
-                   omega_e_minus_line=np.asarray(x["omega_e"], dtype=float) - w_line)  # fmt: skip
+        res.update(
+            psi_rd=psi,
+            omega_e=np.asarray(x["omega_e"], dtype=float),
+            omega_e_line=w_line,
+            omega_e_minus_line=np.asarray(x["omega_e"], dtype=float) - w_line,
+        )
         n = psi.shape[0]
         return {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy() for k, v in res.items()}
     raise ScenarioError(f"unknown indicator kind {kind!r}")
@@ -218,11 +222,15 @@ class Run:
                 return ul.omega_e(T_m, psi, values)
 
         return PlotData(
-            t=rec.t, true=dict(rec.channels), units=units,
+            t=rec.t,
+            true=dict(rec.channels),
+            units=units,
             estimates={k: {s: e.x_hat[:, j] for j, s in enumerate(e.state_names)} for k, e in self.estimates.items()},
-            true_indicators=self.true_indicators, estimated_indicators=self.estimated_indicators, angles=angles,
+            true_indicators=self.true_indicators,
+            estimated_indicators=self.estimated_indicators,
+            angles=angles,
             line=line,
-        )  # fmt: skip
+        )
 
 
 def _with_true_states(sc: Scenario, rec: Recording) -> Recording:
@@ -244,8 +252,16 @@ def _run_filters(sc: Scenario, rec: Recording, timings: dict[str, float], progre
     """Every EKF of the scenario over the recording (its time in ``timings``), with a progress bar."""
     estimates: dict[str, Estimate] = {}
     total = len(rec) * len(sc.ekfs)
-    with tqdm(total=total, desc=f"{sc.name}: EKF", unit="step", unit_scale=True, disable=not progress,
-              file=sys.stderr, leave=True, dynamic_ncols=True) as bar:  # fmt: skip
+    with tqdm(
+        total=total,
+        desc=f"{sc.name}: EKF",
+        unit="step",
+        unit_scale=True,
+        disable=not progress,
+        file=sys.stderr,
+        leave=True,
+        dynamic_ncols=True,
+    ) as bar:
         for e in sc.ekfs:
             bar.set_postfix_str(e.label)
             t0 = time.perf_counter()
@@ -260,9 +276,13 @@ def _run_filters(sc: Scenario, rec: Recording, timings: dict[str, float], progre
     return estimates
 
 
-def _window_metrics(sc: Scenario, rec: Recording, estimates: Mapping[str, Estimate],
-                    true_ind: Mapping[str, FloatArray], est_ind: Mapping[str, Mapping[str, FloatArray]]
-                    ) -> tuple[dict[str, str], dict[str, dict[str, Any]]]:  # fmt: skip
+def _window_metrics(
+    sc: Scenario,
+    rec: Recording,
+    estimates: Mapping[str, Estimate],
+    true_ind: Mapping[str, FloatArray],
+    est_ind: Mapping[str, Mapping[str, FloatArray]],
+) -> tuple[dict[str, str], dict[str, dict[str, Any]]]:
     """Per window: the estimation errors of each filter and the indicators' statistics (true and estimated),
     and the units of the quantities."""
     windows = sc.windows
@@ -274,8 +294,9 @@ def _window_metrics(sc: Scenario, rec: Recording, estimates: Mapping[str, Estima
         est = estimates[e.label]
         truth = {s: rec[s] for s in est.state_names}
         angles = [v.name for v in e.model.states if v.angle]
-        errs = error_metrics(rec.t, {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}, truth, windows,
-                             angles=angles)  # fmt: skip
+        errs = error_metrics(
+            rec.t, {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}, truth, windows, angles=angles
+        )
         for w in windows:
             per_window[w.name]["errors"][e.label] = errs[w.name]
         units.update({v.name: v.unit for v in e.model.states})
@@ -359,17 +380,21 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
         "description": sc.description,
         "samples": len(rec),
         **scenario_summary(sc),
-        "indicators": None if sc.indicators is None else {
-            "kind": sc.indicators.kind, "model": sc.indicators.model.name,
+        "indicators": None
+        if sc.indicators is None
+        else {
+            "kind": sc.indicators.kind,
+            "model": sc.indicators.model.name,
             "from": ["true", *est_ind],
         },
         "units": units,
         "windows": per_window,
         "observability_flag": flags,
         # each filter's self-check: its normalised innovation squared per window against the chi-square bounds
-        "consistency": {label: nis_windows(est.t, est.nis, len(est.output_names)).to_json()
-                        for label, est in estimates.items()},
-    }  # fmt: skip
+        "consistency": {
+            label: nis_windows(est.t, est.nis, len(est.output_names)).to_json() for label, est in estimates.items()
+        },
+    }
     timings["run_total"] = time.perf_counter() - t_start
     summary["timings_s"] = timings
     return Run(sc, rec, estimates, true_ind, est_ind, summary)
@@ -446,8 +471,10 @@ def with_parameters(sc: Scenario, given: ParameterValues) -> Scenario:
     unused = unused_names(given, models)
     if unused:
         known = sorted({n for m in models for n in m.parameter_names})
-        raise ParameterError(f"{given.sources()[unused[0]]}: {unused[0]!r} is not a parameter of any model of the "
-                             f"scenario {sc.name!r} (their parameters: {', '.join(known)})")  # fmt: skip
+        raise ParameterError(
+            f"{given.sources()[unused[0]]}: {unused[0]!r} is not a parameter of any model of the "
+            f"scenario {sc.name!r} (their parameters: {', '.join(known)})"
+        )
 
     def put(m: Model) -> Model:
         return apply_parameters(m, given, require_all=False)
@@ -462,8 +489,10 @@ def _parameter_summary(sc: Scenario, given: ParameterValues) -> dict[str, Any]:
     models = {"plant": sc.plant.model, **{f"ekf.{e.label}": e.model for e in sc.ekfs}}
     if sc.indicators is not None:
         models["indicators"] = sc.indicators.model
-    return {k: {"model": m.name, "values": parameter_record(m, given, base="scenario", base_file=sc.source)}
-            for k, m in models.items()}  # fmt: skip
+    return {
+        k: {"model": m.name, "values": parameter_record(m, given, base="scenario", base_file=sc.source)}
+        for k, m in models.items()
+    }
 
 
 def reproduce(scenario: str, out: Path, *, progress: bool = True, parameters: ParameterValues | None = None) -> int:
@@ -512,6 +541,8 @@ def reproduce(scenario: str, out: Path, *, progress: bool = True, parameters: Pa
         run.summary["parameters"] = _parameter_summary(sc, given)
         files = write_run(run, target, started=t0)
         n_fig = sum(1 for f in files if f.suffix == ".png")
-        print(f"{sc.name}: {len(run.recording)} samples, {len(sc.ekfs)} EKF(s), {n_fig} figures -> {target} "
-              f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip
+        print(
+            f"{sc.name}: {len(run.recording)} samples, {len(sc.ekfs)} EKF(s), {n_fig} figures -> {target} "
+            f"({time.perf_counter() - t0:.1f} s)"
+        )
     return 0

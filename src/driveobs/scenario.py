@@ -128,8 +128,13 @@ class Tuning:
                 return [float(v) for v in np.diag(a)]
             return [list(map(float, row)) for row in m]
 
-        return {"q_kind": self.q_kind, "Q": compact(self.Q), "R": compact(self.R), "P0": compact(self.P0),
-                "note": self.note}  # fmt: skip
+        return {
+            "q_kind": self.q_kind,
+            "Q": compact(self.Q),
+            "R": compact(self.R),
+            "P0": compact(self.P0),
+            "note": self.note,
+        }
 
 
 @dataclass(frozen=True)
@@ -173,8 +178,16 @@ class EKFSpec:
     def config(self, Ts: float) -> EKFConfig:
         """The :class:`~driveobs.estimation.EKFConfig` of the tuning in use at the sample time ``Ts``."""
         tu = self.used
-        return EKFConfig(Q=np.array(tu.Q), R=np.array(tu.R), P0=np.array(tu.P0), x0=np.array(self.x0), Ts=Ts,
-                         q_kind=tu.q_kind, method=self.method, label=self.label)  # fmt: skip
+        return EKFConfig(
+            Q=np.array(tu.Q),
+            R=np.array(tu.R),
+            P0=np.array(tu.P0),
+            x0=np.array(self.x0),
+            Ts=Ts,
+            q_kind=tu.q_kind,
+            method=self.method,
+            label=self.label,
+        )
 
     def measurement_channel(self, output: str, recording: Recording) -> str:
         """The recording channel holding ``output``: as given in the file, else ``<output>_meas`` when the
@@ -265,10 +278,18 @@ class Scenario:
         pl = self.plant
         try:
             return simulate(
-                pl.model, t_end=pl.t_end, Ts=pl.Ts, substeps=pl.substeps, x0=dict(pl.x0), drivers=pl.drivers,
-                controllers=pl.controllers, injections=pl.injections, noise=pl.noise, seed=pl.seed,
+                pl.model,
+                t_end=pl.t_end,
+                Ts=pl.Ts,
+                substeps=pl.substeps,
+                x0=dict(pl.x0),
+                drivers=pl.drivers,
+                controllers=pl.controllers,
+                injections=pl.injections,
+                noise=pl.noise,
+                seed=pl.seed,
                 metadata={"scenario": self.name, "scenario_file": str(self.source)},
-            )  # fmt: skip
+            )
         except DriveObsError as exc:
             raise ScenarioError(f"{self.source}: [plant] {exc}") from None
 
@@ -357,8 +378,14 @@ def load_scenario(name_or_path: str | os.PathLike[str], *, tuning: str | None = 
 
 # ---------------------------------------------------------------------------------------------- parsing
 def _type_name(value: Any) -> str:
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "an array",
-            dict: "a table"}.get(type(value), type(value).__name__)  # fmt: skip
+    return {
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        list: "an array",
+        dict: "a table",
+    }.get(type(value), type(value).__name__)
 
 
 class _Table:
@@ -537,8 +564,9 @@ class _Loader:
             for i, p in enumerate(pts):
                 if not isinstance(p, list) or len(p) != 2:
                     raise tab.error(f"points[{i}]", f"expected [t, value], got {p!r}")
-                pairs.append((self.number(tab.where, f"points[{i}][0]", p[0]),
-                              self.number(tab.where, f"points[{i}][1]", p[1])))  # fmt: skip
+                pairs.append(
+                    (self.number(tab.where, f"points[{i}][0]", p[0]), self.number(tab.where, f"points[{i}][1]", p[1]))
+                )
             prof = self.wrap(tab.where, "points", lambda: PiecewiseLinear.from_points(pairs))
         elif kind == "sinusoid":
             amp, freq = tab.number("amplitude"), tab.number("frequency")
@@ -579,8 +607,9 @@ class _Loader:
         if all(isinstance(r, list) for r in v):
             if len(v) != n or any(len(r) != n for r in v):
                 raise tab.error(key, f"expected a {n} x {n} matrix {order}")
-            rows = tuple(tuple(self.number(tab.where, f"{key}[{i}][{j}]", x) for j, x in enumerate(r))
-                         for i, r in enumerate(v))  # fmt: skip
+            rows = tuple(
+                tuple(self.number(tab.where, f"{key}[{i}][{j}]", x) for j, x in enumerate(r)) for i, r in enumerate(v)
+            )
         else:
             if len(v) != n:
                 raise tab.error(key, f"expected {n} diagonal entries {order}, got {len(v)}")
@@ -642,8 +671,9 @@ class _Loader:
             if len(span) != 2:
                 raise w.error("t", "expected [t0, t1] in s")
             desc = self.text(w, "description", w.string("description", ""))
-            windows.append(self.wrap(w.where, "t", lambda name=name, span=span, desc=desc:
-                                     Window(name, span[0], span[1], desc)))  # fmt: skip
+            windows.append(
+                self.wrap(w.where, "t", lambda name=name, span=span, desc=desc: Window(name, span[0], span[1], desc))
+            )
             w.done()
         names = [w.name for w in windows]
         dup = [n for n in names if names.count(n) > 1]
@@ -656,8 +686,18 @@ class _Loader:
         if dup:
             raise self.error("figures", None, f"figure file {dup[0]!r} is used twice")
         top.done()
-        return Scenario(self.path.stem, self.path, title, paper, description, plant, tuple(ekfs), indicators,
-                        tuple(windows), tuple(figures))  # fmt: skip
+        return Scenario(
+            self.path.stem,
+            self.path,
+            title,
+            paper,
+            description,
+            plant,
+            tuple(ekfs),
+            indicators,
+            tuple(windows),
+            tuple(figures),
+        )
 
     def plant(self, top: _Table) -> PlantSpec:
         tab = top.table("plant")
@@ -676,8 +716,9 @@ class _Loader:
         for inj in top.tables("injections"):
             target = inj.string("target")
             signal = self.profile(inj.where, "signal", inj.raw("signal"))
-            injections.append(self.wrap(inj.where, None, lambda target=target, signal=signal:
-                                        Injection(target, signal)))  # fmt: skip
+            injections.append(
+                self.wrap(inj.where, None, lambda target=target, signal=signal: Injection(target, signal))
+            )
             inj.done()
         noise = None
         ntab = top.table("noise", None)
@@ -689,8 +730,9 @@ class _Loader:
             noise = MeasurementNoise(std, quantum, in_feedback)
             if seed is None:
                 raise self.error("plant", "seed", "measurement noise needs a seed (for a reproducible run)")
-        return PlantSpec(model, t_end, Ts, substeps, tuple(x0.items()), drivers, controllers, tuple(injections),
-                         noise, seed)  # fmt: skip
+        return PlantSpec(
+            model, t_end, Ts, substeps, tuple(x0.items()), drivers, controllers, tuple(injections), noise, seed
+        )
 
     def output_values(self, tab: _Table, key: str, model: Model) -> dict[str, float]:
         sub = tab.table(key, None)
@@ -739,8 +781,11 @@ class _Loader:
                 v_per_hz = tab.number("v_per_hz")
                 v_boost = tab.number("v_boost", 0.0)
                 v_max = tab.number("v_max", math.inf, allow_inf=True)
-                drv = self.wrap(tab.where, None, lambda: v_over_f(freq, v_per_hz=v_per_hz, v_boost=v_boost,
-                                                                  v_max=v_max, phase=phase, inputs=pair))  # fmt: skip
+                drv = self.wrap(
+                    tab.where,
+                    None,
+                    lambda: v_over_f(freq, v_per_hz=v_per_hz, v_boost=v_boost, v_max=v_max, phase=phase, inputs=pair),
+                )
         tab.done()
         return drv
 
@@ -760,8 +805,10 @@ class _Loader:
             v_init = tab.numbers("v_init", 2) or (0.0, 0.0)
             currents = tab.strings("currents") or ("i_sa", "i_sb")
             voltages = tab.strings("voltages") or ("v_sa", "v_sb")
-            for key, pair, names, what in (("currents", currents, model.state_names, "a state"),
-                                           ("voltages", voltages, model.input_names, "an input")):  # fmt: skip
+            for key, pair, names, what in (
+                ("currents", currents, model.state_names, "a state"),
+                ("voltages", voltages, model.input_names, "an input"),
+            ):
                 if len(pair) != 2:
                     raise tab.error(key, f"expected two names [alpha, beta], got {list(pair)!r}")
                 for nm in pair:
@@ -771,11 +818,32 @@ class _Loader:
             self._check_name(tab, "angle", angle, model.state_names, "a state", model)
             speed = tab.string("speed", "omega")
             fld = tab.string("field", "i_f")
-            ctl = self.wrap(tab.where, None, lambda: CurrentPI(
-                d_ref, q_ref, gains["kp_d"], gains["ki_d"], gains["kp_q"], gains["ki_q"], v_max=v_max,
-                anti_windup=aw, k_aw=k_aw, decoupling=decoupling, L_d=L_d, L_q=L_q, M_f=M_f, psi_r=psi_r,
-                currents=cur_pair, voltages=volt_pair, angle=angle, speed=speed, field=fld,
-                v_init=(v_init[0], v_init[1])))  # type: ignore[arg-type]  # fmt: skip
+            ctl = self.wrap(
+                tab.where,
+                None,
+                lambda: CurrentPI(
+                    d_ref,
+                    q_ref,
+                    gains["kp_d"],
+                    gains["ki_d"],
+                    gains["kp_q"],
+                    gains["ki_q"],
+                    v_max=v_max,
+                    anti_windup=aw,
+                    k_aw=k_aw,
+                    decoupling=decoupling,
+                    L_d=L_d,
+                    L_q=L_q,
+                    M_f=M_f,
+                    psi_r=psi_r,
+                    currents=cur_pair,
+                    voltages=volt_pair,
+                    angle=angle,
+                    speed=speed,
+                    field=fld,
+                    v_init=(v_init[0], v_init[1]),
+                ),
+            )  # type: ignore[arg-type]
         else:
             ref = self.profile(tab.where, "i_ref", tab.raw("i_ref"))
             kp, ki = tab.number("kp"), tab.number("ki")
@@ -785,9 +853,22 @@ class _Loader:
             self._check_name(tab, "current", current, model.state_names, "a state", model)
             self._check_name(tab, "voltage", voltage, model.input_names, "an input", model)
             v_init_f = tab.number("v_init", 0.0)
-            ctl = self.wrap(tab.where, None, lambda: FieldPI(
-                ref, kp, ki, v_max=v_max, v_min=v_min, anti_windup=aw, k_aw=k_aw, current=current, voltage=voltage,
-                v_init=v_init_f))  # type: ignore[arg-type]  # fmt: skip
+            ctl = self.wrap(
+                tab.where,
+                None,
+                lambda: FieldPI(
+                    ref,
+                    kp,
+                    ki,
+                    v_max=v_max,
+                    v_min=v_min,
+                    anti_windup=aw,
+                    k_aw=k_aw,
+                    current=current,
+                    voltage=voltage,
+                    v_init=v_init_f,
+                ),
+            )  # type: ignore[arg-type]
         tab.done()
         return ctl
 
@@ -827,8 +908,7 @@ class _Loader:
             where = "tuning" if override is None else "tuning (asked for by the caller)"
             raise tab.error(where, f"no tuning {use!r}; the tunings are: {', '.join(names)}")
         tab.done()
-        return EKFSpec(label, model, tuple(x0[s] for s in model.state_names), method, use, tuple(tunings),
-                       tuple(meas))  # fmt: skip
+        return EKFSpec(label, model, tuple(x0[s] for s in model.state_names), method, use, tuple(tunings), tuple(meas))
 
     def figure(self, tab: _Table, labels: set[str]) -> FigureSpec:
         file = self.label(tab, "file", tab.string("file"))
@@ -845,11 +925,18 @@ class _Loader:
                     raise p.error("ekfs", f"no EKF {e!r} in the scenario (have: {', '.join(sorted(labels))})")
             ylim = p.numbers("ylim", 2)
             panel = PanelSpec(
-                recording=p.strings("recording"), states=p.strings("states"), errors=p.strings("errors"),
-                indicators=p.strings("indicators"), ekfs=ekfs, ylabel=p.string("ylabel", ""),
-                title=p.string("title", ""), ylim=ylim, t=p.numbers("t", 2), wrap=p.boolean("wrap", False),
+                recording=p.strings("recording"),
+                states=p.strings("states"),
+                errors=p.strings("errors"),
+                indicators=p.strings("indicators"),
+                ekfs=ekfs,
+                ylabel=p.string("ylabel", ""),
+                title=p.string("title", ""),
+                ylim=ylim,
+                t=p.numbers("t", 2),
+                wrap=p.boolean("wrap", False),
                 line=p.boolean("line", False),
-            )  # fmt: skip
+            )
             if not (panel.recording or panel.states or panel.errors or panel.indicators or panel.line):
                 raise p.error(None, "a panel needs signals (recording, states, errors or indicators) or line = true")
             p.done()
@@ -865,11 +952,16 @@ def scenario_summary(sc: Scenario) -> dict[str, Any]:
     pl = sc.plant
     out: dict[str, Any] = {
         "plant": {
-            "model": pl.model.name, "t_end_s": pl.t_end, "Ts_s": pl.Ts, "substeps": pl.substeps,
-            "x0": dict(pl.x0), "seed": pl.seed, "noise": pl.noise.describe() if pl.noise else None,
+            "model": pl.model.name,
+            "t_end_s": pl.t_end,
+            "Ts_s": pl.Ts,
+            "substeps": pl.substeps,
+            "x0": dict(pl.x0),
+            "seed": pl.seed,
+            "noise": pl.noise.describe() if pl.noise else None,
         },
         "ekf": {},
-    }  # fmt: skip
+    }
     for e in sc.ekfs:
         used = e.used
         out["ekf"][e.label] = {
@@ -881,9 +973,11 @@ def scenario_summary(sc: Scenario) -> dict[str, Any]:
             "x0": dict(zip(e.model.state_names, e.x0, strict=True)),
             "tuning": e.tuning,
             "q_kind": used.q_kind,
-            "Q_convention": ("Q per sample (discrete, as in the paper's figure ekf)" if used.q_kind == "discrete"
-                             else "Q is a spectral density, Q_d = Q Ts"),
+            "Q_convention": (
+                "Q per sample (discrete, as in the paper's figure ekf)"
+                if used.q_kind == "discrete"
+                else "Q is a spectral density, Q_d = Q Ts"
+            ),
             "tunings": {tu.name: tu.describe() for tu in e.tunings},
-        }  # fmt: skip
+        }
     return out
-

@@ -150,8 +150,9 @@ class NISSummary:
         }
 
 
-def nis_windows(t: Any, nis: Any, p: int, *, window: float | None = None, samples: int | None = None,
-                level: float = 0.95) -> NISSummary:  # fmt: skip
+def nis_windows(
+    t: Any, nis: Any, p: int, *, window: float | None = None, samples: int | None = None, level: float = 0.95
+) -> NISSummary:
     """The NIS of a run summarised per window of ``window`` seconds (or ``samples`` samples).
 
     Parameters
@@ -199,8 +200,9 @@ def nis_windows(t: Any, nis: Any, p: int, *, window: float | None = None, sample
         a, b = nis_bounds(int(p), int(c), level)
         lo[counts == c] = a
         hi[counts == c] = b
-    return NISSummary(t0=tt[starts], t1=tt[ends - 1], mean=mean, lower=lo, upper=hi, p=int(p), level=float(level),
-                      samples=counts)  # fmt: skip
+    return NISSummary(
+        t0=tt[starts], t1=tt[ends - 1], mean=mean, lower=lo, upper=hi, p=int(p), level=float(level), samples=counts
+    )
 
 
 def output_residuals(model: Any, x_hat: Any, y: Any, R: Any, params: Any = None) -> FloatArray:
@@ -232,8 +234,10 @@ def output_residuals(model: Any, x_hat: Any, y: Any, R: Any, params: Any = None)
     RR = np.asarray(R, dtype=float)
     p = len(m.outputs)
     if X.ndim != 2 or X.shape[1] != m.n or Y.shape != (X.shape[0], p) or RR.shape != (p, p):
-        raise DriveObsError(f"output residuals: expected x_hat (N, {m.n}), y (N, {p}), R ({p}, {p}); got "
-                            f"{X.shape}, {Y.shape}, {RR.shape}")  # fmt: skip
+        raise DriveObsError(
+            f"output residuals: expected x_hat (N, {m.n}), y (N, {p}), R ({p}, {p}); got "
+            f"{X.shape}, {Y.shape}, {RR.shape}"
+        )
     return residual_statistic(output_errors(m, X, Y, params), RR)
 
 
@@ -261,8 +265,9 @@ def output_errors(model: Any, x_hat: Any, y: Any, params: Any = None) -> FloatAr
     return np.asarray(Y - hx, dtype=float)
 
 
-def output_fit(t: Any, errors: Any, y: Any, *, window: float, level: float = 0.5,
-               tolerance: float = 0.1) -> dict[str, Any]:  # fmt: skip
+def output_fit(
+    t: Any, errors: Any, y: Any, *, window: float, level: float = 0.5, tolerance: float = 0.1
+) -> dict[str, Any]:
     """Whether the estimates reproduce the measurements, whatever ``R`` and ``P`` say.
 
     Per window and output, the RMS of ``y - h(x_hat)`` relative to the output's RMS over the run; the fit
@@ -285,8 +290,10 @@ def output_fit(t: Any, errors: Any, y: Any, *, window: float, level: float = 0.5
     bad = worst > level
     return {
         "statistic": "RMS of y - h(x_hat) per window, relative to the RMS of y over the run (worst output)",
-        "level": level, "windows": int(worst.size), "windows_above": int(np.count_nonzero(bad)),
+        "level": level,
+        "windows": int(worst.size),
+        "windows_above": int(np.count_nonzero(bad)),
         "median": float(np.nanmedian(worst)) if worst.size else None,
         "max": float(np.nanmax(worst)) if worst.size else None,
         "verdict": "does not reproduce" if np.count_nonzero(bad) > tolerance * worst.size else "reproduces",
-    }  # fmt: skip
+    }

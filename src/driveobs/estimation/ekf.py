@@ -966,9 +966,19 @@ def run_ekf(
     fn = getattr(mod, f"ekf_filter_{config.method}")
     # writable copies: numba types read-only arrays apart (another compilation)
     status, step = fn(
-        uu[0], yy[0], config.x0.copy(), config.P0.copy(), config.Q_discrete.copy(), config.R.copy(), p, config.Ts, 1,
-        x_out, pd_out, nis,
-    )  # fmt: skip
+        uu[0],
+        yy[0],
+        config.x0.copy(),
+        config.P0.copy(),
+        config.Q_discrete.copy(),
+        config.R.copy(),
+        p,
+        config.Ts,
+        1,
+        x_out,
+        pd_out,
+        nis,
+    )
     if status:
         _raise_divergence(where, int(status), int(step), tt)
     return Estimate(
@@ -1082,8 +1092,10 @@ def run_ekf_batch(
     Rs = _stack(where, "R", R, config.R, k.ny, spd=True)
     ps = _params(where, k, params, batch=True)
     ps = ps[None] if ps.ndim == 1 else ps
-    sizes = {name: a.shape[0] for name, a in (("u", uu), ("y", yy), ("x0", x0s), ("P0", P0s), ("Q", Qs), ("R", Rs),
-                                               ("params", ps))}  # fmt: skip
+    sizes = {
+        name: a.shape[0]
+        for name, a in (("u", uu), ("y", yy), ("x0", x0s), ("P0", P0s), ("Q", Qs), ("R", Rs), ("params", ps))
+    }
     counts = {b for b in sizes.values() if b != 1}
     if len(counts) > 1:
         detail = ", ".join(f"{name}: {b}" for name, b in sizes.items() if b != 1)
@@ -1111,8 +1123,9 @@ def run_ekf_batch(
         x_out[b, row:] = np.nan
         pd_out[b, row:] = np.nan
         nis[b, row:] = np.nan
-    return BatchEstimate(t=tt[::every], x_hat=x_out, P_diag=pd_out, state_names=k.state_names, diverged_at=diverged_at,
-                         nis=nis)
+    return BatchEstimate(
+        t=tt[::every], x_hat=x_out, P_diag=pd_out, state_names=k.state_names, diverged_at=diverged_at, nis=nis
+    )
 
 
 __all__ = [

@@ -131,17 +131,21 @@ class CsvSource(TableSource):
                 line_no += 1
                 offset += len(raw)
                 if len(raw) > MAX_HEADER_BYTES or offset > MAX_HEADER_BYTES:
-                    raise RecordingFileError(f"{self.path}: line {line_no}: the comment and header lines are longer "
-                                             f"than {MAX_HEADER_BYTES} bytes: not a CSV recording")  # fmt: skip
+                    raise RecordingFileError(
+                        f"{self.path}: line {line_no}: the comment and header lines are longer "
+                        f"than {MAX_HEADER_BYTES} bytes: not a CSV recording"
+                    )
                 try:
                     text = raw.decode("utf-8-sig" if line_no == 1 else "utf-8")
                 except UnicodeDecodeError as exc:
-                    raise RecordingFileError(f"{self.path}: line {line_no} is not UTF-8 text (byte "
-                                             f"{raw[exc.start]:#04x} at column {exc.start + 1})") from None  # fmt: skip
+                    raise RecordingFileError(
+                        f"{self.path}: line {line_no} is not UTF-8 text (byte "
+                        f"{raw[exc.start]:#04x} at column {exc.start + 1})"
+                    ) from None
                 if not pending:
                     if self.comment and text.startswith(self.comment):
                         if text.startswith(_NATIVE_PREFIX):
-                            native = parse_native_info(text[len(_NATIVE_PREFIX):], str(self.path))
+                            native = parse_native_info(text[len(_NATIVE_PREFIX) :], str(self.path))
                         continue
                     if not text.strip():
                         continue
@@ -273,12 +277,14 @@ class CsvSource(TableSource):
         try:
             stream = self._stream(self._line_offset(skip_rows))
         except (OSError, EOFError, zlib.error, pa.ArrowException) as exc:
-            raise RecordingFileError(f"{self.path}: cannot read the data after row {row} (truncated or corrupt file?):"
-                                     f" {exc}") from None  # fmt: skip
+            raise RecordingFileError(
+                f"{self.path}: cannot read the data after row {row} (truncated or corrupt file?): {exc}"
+            ) from None
         try:
             try:
-                reader = pacsv.open_csv(stream, read_options=read_opts, parse_options=parse_opts,
-                                        convert_options=conv_opts)  # fmt: skip
+                reader = pacsv.open_csv(
+                    stream, read_options=read_opts, parse_options=parse_opts, convert_options=conv_opts
+                )
                 for batch in reader:
                     n = batch.num_rows
                     if n == 0:
@@ -314,18 +320,22 @@ class CsvSource(TableSource):
             except csv.Error as exc:
                 raise RecordingFileError(f"{self.path}: line {self._header_lines + reader.line_num}: {exc}") from None
             except UnicodeDecodeError as exc:
-                raise RecordingFileError(f"{self.path}: after line {self._header_lines + reader.line_num}: not UTF-8 "
-                                         f"text ({exc.reason})") from None  # fmt: skip
+                raise RecordingFileError(
+                    f"{self.path}: after line {self._header_lines + reader.line_num}: not UTF-8 text ({exc.reason})"
+                ) from None
             except (OSError, EOFError, zlib.error) as exc:
-                raise RecordingFileError(f"{self.path}: after line {self._header_lines + reader.line_num}: truncated "
-                                         f"or corrupt ({exc})") from None  # fmt: skip
+                raise RecordingFileError(
+                    f"{self.path}: after line {self._header_lines + reader.line_num}: truncated or corrupt ({exc})"
+                ) from None
 
     def _unterminated(self) -> RecordingFileError:
         last = self._header_lines
         for _, line, _fields in self._lines():
             last = line
-        return RecordingFileError(f"{self.path}: the last line (line {last}) has no line end: the file looks truncated "
-                                  "(if it is complete, end it with a newline)")  # fmt: skip
+        return RecordingFileError(
+            f"{self.path}: the last line (line {last}) has no line end: the file looks truncated "
+            "(if it is complete, end it with a newline)"
+        )
 
     def where(self, row: int) -> str:
         for r, line, _ in self._lines():

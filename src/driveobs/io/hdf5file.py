@@ -167,8 +167,10 @@ class Hdf5Source(TableSource):
                 raise RecordingFileError(f"{self.path}: {_INFO_VAR!r} is not a dataset")
             self._check_dataset(info, _INFO_VAR)
             if info.size > _MAX_INFO_CHARS:
-                raise RecordingFileError(f"{self.path}: {_INFO_VAR!r} holds {info.size} characters, more than "
-                                         f"{_MAX_INFO_CHARS}: not a driveobs header")  # fmt: skip
+                raise RecordingFileError(
+                    f"{self.path}: {_INFO_VAR!r} holds {info.size} characters, more than "
+                    f"{_MAX_INFO_CHARS}: not a driveobs header"
+                )
             self.native = parse_native_info(_matlab_char(info), str(self.path))
         where = group.strip("/")
         node: Any = f
@@ -176,8 +178,9 @@ class Hdf5Source(TableSource):
             try:
                 node = self._resolve(where)
             except KeyError:
-                raise RecordingFileError(f"{self.path}: no group {group!r} (the root holds: {', '.join(f.keys())})"
-                                         ) from None  # fmt: skip
+                raise RecordingFileError(
+                    f"{self.path}: no group {group!r} (the root holds: {', '.join(f.keys())})"
+                ) from None
         self._compound: Any = None
         self._datasets: dict[str, Any] = {}
         if isinstance(node, h5py.Dataset):
@@ -224,37 +227,48 @@ class Hdf5Source(TableSource):
         plist = ds.id.get_create_plist()
         layout = plist.get_layout()
         if layout == h5py.h5d.VIRTUAL:
-            raise RecordingFileError(f"{where} is a virtual dataset (its values are read from other files): refused, "
-                                     "driveobs reads only data stored in the file itself")  # fmt: skip
+            raise RecordingFileError(
+                f"{where} is a virtual dataset (its values are read from other files): refused, "
+                "driveobs reads only data stored in the file itself"
+            )
         if plist.get_external_count() > 0:
             target = plist.get_external(0)[0]
             shown = target.decode("utf-8", "replace") if isinstance(target, bytes) else str(target)
-            raise RecordingFileError(f"{where} is stored externally (in {shown!r}): refused, driveobs reads only "
-                                     "data stored in the file itself")  # fmt: skip
+            raise RecordingFileError(
+                f"{where} is stored externally (in {shown!r}): refused, driveobs reads only "
+                "data stored in the file itself"
+            )
         item = int(ds.dtype.itemsize)
         claimed = int(ds.size) * item
         stored = int(ds.id.get_storage_size())
         rows = self._length(ds) if ds.ndim in (1, 2) else int(ds.size)
         if layout == h5py.h5d.CONTIGUOUS and stored < claimed:
-            raise RecordingFileError(f"{where} claims {rows} rows ({claimed} bytes) but {stored} bytes are stored: "
-                                     "the file is truncated or the data were never written")  # fmt: skip
+            raise RecordingFileError(
+                f"{where} claims {rows} rows ({claimed} bytes) but {stored} bytes are stored: "
+                "the file is truncated or the data were never written"
+            )
         if layout == h5py.h5d.CHUNKED and ds.size:
             chunks = tuple(int(c) for c in ds.chunks)
             chunk_bytes = int(np.prod(chunks)) * item
             if chunk_bytes > self.limits.max_chunk_bytes:
-                raise RecordingFileError(f"{where} has chunks of {chunk_bytes} bytes, more than the limit of "
-                                         f"{self.limits.max_chunk_bytes} (ReadLimits.max_chunk_bytes)")  # fmt: skip
+                raise RecordingFileError(
+                    f"{where} has chunks of {chunk_bytes} bytes, more than the limit of "
+                    f"{self.limits.max_chunk_bytes} (ReadLimits.max_chunk_bytes)"
+                )
             needed = 1
             for size, c in zip(ds.shape, chunks, strict=True):
                 needed *= -(-int(size) // c)
             have = int(ds.id.get_num_chunks())
             if have < needed:
-                raise RecordingFileError(f"{where} claims {rows} rows in {needed} chunks but only {have} are stored "
-                                         "(the others would read as the fill value): the file is truncated or the "
-                                         "data were never written")  # fmt: skip
+                raise RecordingFileError(
+                    f"{where} claims {rows} rows in {needed} chunks but only {have} are stored "
+                    "(the others would read as the fill value): the file is truncated or the "
+                    "data were never written"
+                )
             if plist.get_nfilters() == 0 and stored < claimed:
-                raise RecordingFileError(f"{where} claims {rows} rows ({claimed} bytes) but {stored} bytes are "
-                                         "stored: the file is truncated")  # fmt: skip
+                raise RecordingFileError(
+                    f"{where} claims {rows} rows ({claimed} bytes) but {stored} bytes are stored: the file is truncated"
+                )
 
     @staticmethod
     def _length(ds: Any) -> int:
@@ -391,8 +405,12 @@ def write_hdf5(
             arr = np.asarray(values)
             opts: dict[str, Any] = {}
             if compression and arr.size > 0:
-                opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
-                        "chunks": (min(arr.size, 1 << 16),)}  # fmt: skip
+                opts = {
+                    "compression": "gzip",
+                    "compression_opts": 4,
+                    "shuffle": True,
+                    "chunks": (min(arr.size, 1 << 16),),
+                }
             ds = f.create_dataset(name, data=arr, **opts)
             if units and name in units and "\x00" not in units[name]:  # HDF5 strings end at NUL (the JSON has it)
                 ds.attrs["unit"] = units[name]
@@ -400,8 +418,10 @@ def write_hdf5(
 
 
 def _mat73_header() -> bytes:
-    text = (f"MATLAB 7.3 MAT-file, Platform: driveobs, Created on: {time.strftime('%a %b %d %H:%M:%S %Y')} "
-            "HDF5 schema 1.00 .")  # fmt: skip
+    text = (
+        f"MATLAB 7.3 MAT-file, Platform: driveobs, Created on: {time.strftime('%a %b %d %H:%M:%S %Y')} "
+        "HDF5 schema 1.00 ."
+    )
     head = text.encode("ascii")[:116].ljust(116, b" ")
     return head + b"\x00" * 8 + b"\x00\x02" + b"IM"
 
@@ -435,8 +455,12 @@ def write_mat73(
                 data = arr.astype(np.uint8) if cls == "logical" else arr
                 opts: dict[str, Any] = {}
                 if compression and arr.size > 0:
-                    opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
-                            "chunks": (1, min(arr.size, 1 << 16))}  # fmt: skip
+                    opts = {
+                        "compression": "gzip",
+                        "compression_opts": 4,
+                        "shuffle": True,
+                        "chunks": (1, min(arr.size, 1 << 16)),
+                    }
                 ds = f.create_dataset(name, data=data.reshape(1, -1), **opts)
                 ds.attrs["MATLAB_class"] = np.bytes_(cls)
             if info is not None:

@@ -211,8 +211,9 @@ class SignalSpec:
             "factor_to_si": self.factor,
         }
         if self.three_phase:
-            out["transform"] = "Clarke, amplitude-invariant" + (" (balanced: third phase = -a - b)" if self.balanced
-                                                                  else "")  # fmt: skip
+            out["transform"] = "Clarke, amplitude-invariant" + (
+                " (balanced: third phase = -a - b)" if self.balanced else ""
+            )
         if self.mechanical is not None:
             out["mechanical"] = self.mechanical
         if self.pole_pairs is not None:
@@ -328,8 +329,9 @@ class RecordingMapping:
             text = raw.decode("utf-8")
         except UnicodeDecodeError as exc:
             line = raw[: exc.start].count(b"\n") + 1
-            raise MappingError(f"{p}: line {line}: the mapping file is not UTF-8 text (byte {raw[exc.start]:#04x}); "
-                               "save it as UTF-8") from None  # fmt: skip
+            raise MappingError(
+                f"{p}: line {line}: the mapping file is not UTF-8 text (byte {raw[exc.start]:#04x}); save it as UTF-8"
+            ) from None
         return cls.from_toml(text, source=str(p))
 
     def check_units(self, expected: Mapping[str, str]) -> None:
@@ -351,9 +353,11 @@ class RecordingMapping:
             for target in spec.targets:
                 want = quantity_of(expected[target]) if target in expected else None
                 if want is not None and want.name != spec.unit.quantity:
-                    raise MappingError(f"{self.source}: [signals.{spec.key}] unit: {spec.unit.name!r} is "
-                                       f"{spec.unit.described}, but channel {target!r} is {want.described} in the "
-                                       "model")  # fmt: skip
+                    raise MappingError(
+                        f"{self.source}: [signals.{spec.key}] unit: {spec.unit.name!r} is "
+                        f"{spec.unit.described}, but channel {target!r} is {want.described} in the "
+                        "model"
+                    )
 
 
 # ---------------------------------------------------------------------------------------------- parsing
@@ -555,8 +559,9 @@ def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
         spec = _signal(source, key, entry)
         for target in spec.targets:
             if target in made:
-                raise MappingError(f"{source}: [signals.{key}] makes channel {target!r}, already made by "
-                                   f"[signals.{made[target]}]")  # fmt: skip
+                raise MappingError(
+                    f"{source}: [signals.{key}] makes channel {target!r}, already made by [signals.{made[target]}]"
+                )
             if target == "t":
                 raise MappingError(f"{source}: [signals.{key}]: 't' is the time, not a channel name")
             made[target] = key
@@ -588,7 +593,7 @@ def _signal(source: str, key: str, entry: Any) -> SignalSpec:
     phases = tab.strings("phases")
     to = tab.strings("to")
     if (column is None) == (phases is None):
-        raise tab.err("column", "give either column = \"...\" (one column) or phases = [...] (Clarke)")
+        raise tab.err("column", 'give either column = "..." (one column) or phases = [...] (Clarke)')
     balanced = tab.boolean("balanced", False)
     assert balanced is not None
     if phases is not None:
@@ -634,23 +639,28 @@ def _signal(source: str, key: str, entry: Any) -> SignalSpec:
         if phases is not None:
             raise tab.err("phases", f"a Clarke transform of {unit.quantity}s makes no sense")
         if mechanical is None:
-            raise tab.err("mechanical", f"missing: say whether the {unit.quantity} in {column!r} is mechanical "
-                                        "(true) or electrical (false)")  # fmt: skip
+            raise tab.err(
+                "mechanical",
+                f"missing: say whether the {unit.quantity} in {column!r} is mechanical (true) or electrical (false)",
+            )
         target_mech = targets[0].endswith("_m")
         if mechanical != target_mech and pole_pairs is None:
             what = "a mechanical column feeds an electrical" if mechanical else "an electrical one feeds a mechanical"
             raise tab.err("pole_pairs", f"missing: {what} channel {targets[0]!r}")
         if mechanical == target_mech and pole_pairs is not None:
-            raise tab.err("pole_pairs", f"not used: column and channel {targets[0]!r} are both "
-                                        f"{'mechanical' if mechanical else 'electrical'}")  # fmt: skip
+            raise tab.err(
+                "pole_pairs",
+                f"not used: column and channel {targets[0]!r} are both {'mechanical' if mechanical else 'electrical'}",
+            )
     else:
         for k, v in (("mechanical", mechanical), ("pole_pairs", pole_pairs)):
             if v is not None:
                 raise tab.err(k, f"only for angles and speeds (this column is a {unit.quantity})")
     if unit.name == "count":
         if cpr is None:
-            raise tab.err("counts_per_revolution", "missing: needed with unit = \"count\"")
+            raise tab.err("counts_per_revolution", 'missing: needed with unit = "count"')
     elif cpr is not None:
-        raise tab.err("counts_per_revolution", "only with unit = \"count\"")
-    return SignalSpec(key, columns, tuple(targets), unit, scale, offset, mechanical, pole_pairs, cpr, balanced,
-                      description)  # fmt: skip
+        raise tab.err("counts_per_revolution", 'only with unit = "count"')
+    return SignalSpec(
+        key, columns, tuple(targets), unit, scale, offset, mechanical, pole_pairs, cpr, balanced, description
+    )

@@ -45,8 +45,20 @@ def _scipy_errors() -> tuple[type[BaseException], ...]:
     """What scipy.io raises for a truncated or corrupt MAT-file (each is reported with the file's name)."""
     import scipy.io.matlab
 
-    return (scipy.io.matlab.MatReadError, ValueError, TypeError, KeyError, IndexError, AttributeError,
-            NotImplementedError, RecursionError, OSError, EOFError, struct.error, zlib.error)  # fmt: skip
+    return (
+        scipy.io.matlab.MatReadError,
+        ValueError,
+        TypeError,
+        KeyError,
+        IndexError,
+        AttributeError,
+        NotImplementedError,
+        RecursionError,
+        OSError,
+        EOFError,
+        struct.error,
+        zlib.error,
+    )
 
 
 def _variable_extents(path: Path) -> tuple[int, list[tuple[int, int]]]:
@@ -76,8 +88,9 @@ def _variable_extents(path: Path) -> tuple[int, list[tuple[int, int]]]:
                     if kind == _MI_MATRIX:
                         end += -nbytes % 8
                     elif kind != _MI_COMPRESSED:
-                        raise RecordingFileError(f"{path}: corrupt MAT file: unexpected data element of type {kind} "
-                                                 f"at byte {pos}")  # fmt: skip
+                        raise RecordingFileError(
+                            f"{path}: corrupt MAT file: unexpected data element of type {kind} at byte {pos}"
+                        )
             out.append((pos, end))
             pos = end
     return size, out
@@ -111,12 +124,15 @@ class MatSource(TableSource):
         if truncated:
             k = truncated[0]
             before = ", ".join(repr(name) for name, _, _ in info[:k]) or "none"
-            raise RecordingFileError(f"{self.path}: truncated MAT file: it ends inside its variable number {k + 1} "
-                                     f"(bytes {extents[k][0]}-{extents[k][1]} of a {size}-byte file; the variables "
-                                     f"before it: {before})")  # fmt: skip
+            raise RecordingFileError(
+                f"{self.path}: truncated MAT file: it ends inside its variable number {k + 1} "
+                f"(bytes {extents[k][0]}-{extents[k][1]} of a {size}-byte file; the variables "
+                f"before it: {before})"
+            )
         if major == 1 and len(info) != len(extents):
-            raise RecordingFileError(f"{self.path}: corrupt MAT file: {len(extents)} variables, of which only "
-                                     f"{len(info)} can be read")  # fmt: skip
+            raise RecordingFileError(
+                f"{self.path}: corrupt MAT file: {len(extents)} variables, of which only {len(info)} can be read"
+            )
         shapes: dict[str, tuple[int, ...]] = {}
         classes: dict[str, str] = {}
         for name, shape, cls in info:
@@ -125,16 +141,19 @@ class MatSource(TableSource):
         self.native = None
         if _INFO_VAR in classes:
             if int(np.prod(shapes[_INFO_VAR])) > _MAX_INFO_CHARS:
-                raise RecordingFileError(f"{self.path}: {_INFO_VAR!r} claims more than {_MAX_INFO_CHARS} characters: "
-                                         "not a driveobs header")  # fmt: skip
+                raise RecordingFileError(
+                    f"{self.path}: {_INFO_VAR!r} claims more than {_MAX_INFO_CHARS} characters: not a driveobs header"
+                )
             text = self._load([_INFO_VAR])[_INFO_VAR]
-            self.native = parse_native_info(str(np.asarray(text).ravel()[0]) if np.asarray(text).size else "",
-                                            str(self.path))  # fmt: skip
+            self.native = parse_native_info(
+                str(np.asarray(text).ravel()[0]) if np.asarray(text).size else "", str(self.path)
+            )
         self._vars: dict[str, Any] | None = None
         if self.group:
             if self.group not in classes:
-                raise RecordingFileError(f"{self.path}: no variable {self.group!r} (the file holds: "
-                                         f"{', '.join(classes) or 'nothing'})")  # fmt: skip
+                raise RecordingFileError(
+                    f"{self.path}: no variable {self.group!r} (the file holds: {', '.join(classes) or 'nothing'})"
+                )
             if classes[self.group] != "struct":
                 raise RecordingFileError(f"{self.path}: {self.group!r} is a {classes[self.group]}, not a struct")
             fields = self._load([self.group])[self.group]
@@ -145,9 +164,7 @@ class MatSource(TableSource):
             classes = {k: "struct field" for k in fields}
         self._shapes = shapes
         self._classes = classes
-        self.columns = tuple(
-            n for n, s in shapes.items() if n != _INFO_VAR and len(s) <= 2 and (len(s) < 2 or 1 in s)
-        )
+        self.columns = tuple(n for n, s in shapes.items() if n != _INFO_VAR and len(s) <= 2 and (len(s) < 2 or 1 in s))
         self.n_rows = max((int(np.prod(shapes[n])) for n in self.columns), default=0)
 
     def _load(self, names: Sequence[str]) -> dict[str, Any]:
@@ -158,8 +175,10 @@ class MatSource(TableSource):
         except _scipy_errors() as exc:
             raise RecordingFileError(f"{self.path}: not a readable MAT file, truncated or corrupt ({exc})") from None
         except MemoryError:
-            raise RecordingFileError(f"{self.path}: the variables {', '.join(map(repr, names))} do not fit in this "
-                                     "machine's memory (a v7.3 MAT-file is read block by block)") from None  # fmt: skip
+            raise RecordingFileError(
+                f"{self.path}: the variables {', '.join(map(repr, names))} do not fit in this "
+                "machine's memory (a v7.3 MAT-file is read block by block)"
+            ) from None
         missing = [n for n in names if n not in data]
         if missing:
             raise RecordingFileError(f"{self.path}: variable {missing[0]!r} could not be read (truncated file?)")
@@ -195,8 +214,9 @@ class MatSource(TableSource):
         values = self._values(names)
         for name, arr in values.items():
             if arr.size != n:
-                raise RecordingFileError(f"{self.path}: variable {name!r} holds {arr.size} values but its header "
-                                         f"says {n}: corrupt file")  # fmt: skip
+                raise RecordingFileError(
+                    f"{self.path}: variable {name!r} holds {arr.size} values but its header says {n}: corrupt file"
+                )
         for r0 in range(skip_rows, n, chunk_rows):
             r1 = min(r0 + chunk_rows, n)
             out: dict[str, FloatArray] = {}

@@ -112,9 +112,11 @@ class ParquetSource(TableSource):
                     continue
                 col = group.column(k)
                 if col.file_path:
-                    raise RecordingFileError(f"{self.path}: column {name!r}, row group {g + 1}: stored in another "
-                                             f"file ({col.file_path!r}): refused, driveobs reads only data stored "
-                                             "in the file itself")  # fmt: skip
+                    raise RecordingFileError(
+                        f"{self.path}: column {name!r}, row group {g + 1}: stored in another "
+                        f"file ({col.file_path!r}): refused, driveobs reads only data stored "
+                        "in the file itself"
+                    )
                 packed, unpacked = int(col.total_compressed_size), int(col.total_uncompressed_size)
                 if unpacked > self.limits.max_expansion * (packed + SLACK_BYTES):
                     raise RecordingFileError(
@@ -122,8 +124,9 @@ class ParquetSource(TableSource):
                         f"bytes decompressed, more than {self.limits.max_expansion:g} times (ReadLimits.max_expansion)"
                     )
         if rows != self.n_rows:
-            raise RecordingFileError(f"{self.path}: corrupt Parquet footer: the row groups hold {rows} rows, the "
-                                     f"file says {self.n_rows}")  # fmt: skip
+            raise RecordingFileError(
+                f"{self.path}: corrupt Parquet footer: the row groups hold {rows} rows, the file says {self.n_rows}"
+            )
 
     def chunks(self, names: Sequence[str], chunk_rows: int, skip_rows: int = 0) -> Chunks:
         row = 0

@@ -88,8 +88,10 @@ def detect_format(path: Path) -> str:
         return "hdf5"
     if head.startswith(b"\x1f\x8b"):
         return "csv"
-    raise RecordingFileError(f"{path}: cannot tell the file format from the name; say it in the mapping "
-                             f"([file] format = one of {', '.join(FORMATS)})")  # fmt: skip
+    raise RecordingFileError(
+        f"{path}: cannot tell the file format from the name; say it in the mapping "
+        f"([file] format = one of {', '.join(FORMATS)})"
+    )
 
 
 def open_source(
@@ -211,8 +213,9 @@ def read_recording(
     RecordingFileError, MappingError
         With the file, the column and the row.
     """
-    return read_recording_report(path, mapping, format=format, chunk_rows=chunk_rows, limits=limits,
-                                 expected_units=expected_units)[0]  # fmt: skip
+    return read_recording_report(
+        path, mapping, format=format, chunk_rows=chunk_rows, limits=limits, expected_units=expected_units
+    )[0]
 
 
 def read_recording_report(
@@ -314,8 +317,10 @@ def _allocate(src: TableSource, n: int, names: Sequence[str], what: str, limits:
     try:
         return {name: np.empty(n, dtype=np.float64) for name in names}
     except MemoryError:
-        raise RecordingFileError(f"{src.path}: {n} rows of {len(names)} arrays ({8 * n * len(names) / 2**30:.1f} "
-                                 "GiB) do not fit in this machine's memory") from None  # fmt: skip
+        raise RecordingFileError(
+            f"{src.path}: {n} rows of {len(names)} arrays ({8 * n * len(names) / 2**30:.1f} "
+            "GiB) do not fit in this machine's memory"
+        ) from None
 
 
 def _rows(src: TableSource, names: Sequence[str]) -> int:
@@ -374,8 +379,9 @@ def _convert(spec: SignalSpec, chunk: dict[str, FloatArray]) -> list[FloatArray]
 class _Assembler:
     """Reads a source through a mapping into preallocated arrays (see the module docstring)."""
 
-    def __init__(self, src: TableSource, m: RecordingMapping, chunk_rows: int, limits: ReadLimits,
-                 unit_names: Mapping[str, str]) -> None:  # fmt: skip
+    def __init__(
+        self, src: TableSource, m: RecordingMapping, chunk_rows: int, limits: ReadLimits, unit_names: Mapping[str, str]
+    ) -> None:
         self.src, self.m, self.chunk_rows, self.limits = src, m, chunk_rows, limits
         self.unit_names = dict(unit_names)
         self.repairs: list[dict[str, Any]] = []
@@ -390,8 +396,10 @@ class _Assembler:
         n_file = _rows(src, columns)
         drop = m.repairs.drop_leading_rows
         if drop >= n_file:
-            raise RecordingFileError(f"{src.path}: drop_leading_rows = {drop} (mapping {m.source}) leaves no data: "
-                                     f"the file has {n_file} rows")  # fmt: skip
+            raise RecordingFileError(
+                f"{src.path}: drop_leading_rows = {drop} (mapping {m.source}) leaves no data: "
+                f"the file has {n_file} rows"
+            )
         n = n_file - drop
         tc = m.time.column
         arrays = [*m.targets, *(["t"] if tc else [])]
@@ -459,43 +467,64 @@ class _Assembler:
         return rec, report
 
     # ------------------------------------------------------------------ missing cells
-    def _missing(self, missing: dict[str, list[np.ndarray]], out: dict[str, FloatArray], t_out: FloatArray | None,
-                 n: int) -> None:  # fmt: skip
+    def _missing(
+        self, missing: dict[str, list[np.ndarray]], out: dict[str, FloatArray], t_out: FloatArray | None, n: int
+    ) -> None:
         if not missing:
             return
         m, drop = self.m, self.m.repairs.drop_leading_rows
         rows = {c: np.concatenate(parts) for c, parts in missing.items()}
         if not m.repairs.interpolate_single_missing:
             c, k = min(((c, int(r[0])) for c, r in rows.items()), key=lambda ck: ck[1])
-            raise self.err(c, k + drop, "missing value (empty cell or NaN); a mapping may opt into "
-                                        "[repairs] interpolate_single_missing = true for isolated ones")  # fmt: skip
+            raise self.err(
+                c,
+                k + drop,
+                "missing value (empty cell or NaN); a mapping may opt into "
+                "[repairs] interpolate_single_missing = true for isolated ones",
+            )
         for c, r in rows.items():
             if r[0] == 0 or r[-1] == n - 1:
                 k = int(r[0]) if r[0] == 0 else int(r[-1])
-                raise self.err(c, k + drop, "missing value at the edge of the data: it has only one neighbour "
-                                            "(drop_leading_rows can remove leading ones)")  # fmt: skip
+                raise self.err(
+                    c,
+                    k + drop,
+                    "missing value at the edge of the data: it has only one neighbour "
+                    "(drop_leading_rows can remove leading ones)",
+                )
             runs = np.flatnonzero(np.diff(r) == 1)
             if runs.size:
                 k = int(r[runs[0]])
-                raise self.err(c, k + drop, f"missing values in consecutive rows {k + drop + 1} and {k + drop + 2}: "
-                                            "only single missing samples are interpolated")  # fmt: skip
+                raise self.err(
+                    c,
+                    k + drop,
+                    f"missing values in consecutive rows {k + drop + 1} and {k + drop + 2}: "
+                    "only single missing samples are interpolated",
+                )
         # repair the channels (a phase column's gap shows in both alpha and beta)
         targets_of: dict[str, list[tuple[str, bool]]] = {}
         for spec in m.signals:
             for c in spec.columns:
                 targets_of.setdefault(c, []).extend((t, spec.is_angle) for t in spec.targets)
         for c, r in rows.items():
-            entry = {"repair": "interpolated a missing sample", "column": c,
-                     "rows": [int(k) + drop + 1 for k in r[:20]], "count": int(r.size)}  # fmt: skip
+            entry = {
+                "repair": "interpolated a missing sample",
+                "column": c,
+                "rows": [int(k) + drop + 1 for k in r[:20]],
+                "count": int(r.size),
+            }
             if c == m.time.column and t_out is not None:
                 t_out[r] = _midpoints(t_out, r - 1, r + 1, False)
             for target, angle in targets_of.get(c, []):
                 arr = out[target]
                 if np.isnan(arr[r - 1]).any() or np.isnan(arr[r + 1]).any():
                     k = int(r[np.flatnonzero(np.isnan(arr[r - 1]) | np.isnan(arr[r + 1]))[0]])
-                    raise self.err(c, k + drop, f"missing value next to another missing one of channel {target!r} "
-                                                "(in another phase column): only single missing samples are "
-                                                "interpolated")  # fmt: skip
+                    raise self.err(
+                        c,
+                        k + drop,
+                        f"missing value next to another missing one of channel {target!r} "
+                        "(in another phase column): only single missing samples are "
+                        "interpolated",
+                    )
                 arr[r] = _midpoints(arr, r - 1, r + 1, angle)
             self.repairs.append(entry)
 
@@ -515,8 +544,12 @@ class _Assembler:
         bad = dt <= 0
         if bad.any():
             k = int(np.argmax(bad))
-            raise self.err(tc, k + 1 + drop, f"time {float(t[k + 1])!r} s does not come after {float(t[k])!r} s (row "
-                                             f"{k + drop + 1}): the time must be strictly increasing")  # fmt: skip
+            raise self.err(
+                tc,
+                k + 1 + drop,
+                f"time {float(t[k + 1])!r} s does not come after {float(t[k])!r} s (row "
+                f"{k + drop + 1}): the time must be strictly increasing",
+            )
         Ts = m.time.sample_time if m.time.sample_time is not None else float(np.median(dt))
         tol = max(m.time.tolerance, 1e-9)
         off = np.abs(dt - Ts) > tol * Ts
@@ -528,35 +561,52 @@ class _Assembler:
             is_gap = (whole >= 2) & (np.abs(dt[idx] - whole * Ts) <= tol * Ts)
             first = int(idx[0])
             if not is_gap[0]:
-                raise self.err(tc, first + 1 + drop,
-                               f"time step t[{first + 1}] - t[{first}] = {float(dt[first])!r} s differs from the "
-                               f"sample time Ts = {Ts!r} s by more than the tolerance {m.time.tolerance!r} (relative; "
-                               "[time] tolerance in the mapping)")  # fmt: skip
+                raise self.err(
+                    tc,
+                    first + 1 + drop,
+                    f"time step t[{first + 1}] - t[{first}] = {float(dt[first])!r} s differs from the "
+                    f"sample time Ts = {Ts!r} s by more than the tolerance {m.time.tolerance!r} (relative; "
+                    "[time] tolerance in the mapping)",
+                )
             if not is_gap.all():
                 k = int(idx[np.flatnonzero(~is_gap)[0]])
-                raise self.err(tc, k + 1 + drop,
-                               f"time step t[{k + 1}] - t[{k}] = {float(dt[k])!r} s differs from the sample time "
-                               f"Ts = {Ts!r} s by more than the tolerance {m.time.tolerance!r}")  # fmt: skip
+                raise self.err(
+                    tc,
+                    k + 1 + drop,
+                    f"time step t[{k + 1}] - t[{k}] = {float(dt[k])!r} s differs from the sample time "
+                    f"Ts = {Ts!r} s by more than the tolerance {m.time.tolerance!r}",
+                )
             single = whole == 2
             if not (m.repairs.interpolate_single_missing and single.all()):
                 j = 0 if not m.repairs.interpolate_single_missing else int(np.flatnonzero(~single)[0])
                 k = int(idx[j])
                 lost = int(whole[j]) - 1
-                raise self.err(tc, k + 1 + drop,
-                               f"gap: {lost} sample(s) missing between rows {k + drop + 1} and {k + drop + 2} "
-                               f"(t = {float(t[k])!r} .. {float(t[k + 1])!r} s, Ts = {Ts!r} s)"
-                               + ("; [repairs] interpolate_single_missing fills single missing samples only"
-                                  if lost == 1 or m.repairs.interpolate_single_missing else ""))  # fmt: skip
+                raise self.err(
+                    tc,
+                    k + 1 + drop,
+                    f"gap: {lost} sample(s) missing between rows {k + drop + 1} and {k + drop + 2} "
+                    f"(t = {float(t[k])!r} .. {float(t[k + 1])!r} s, Ts = {Ts!r} s)"
+                    + (
+                        "; [repairs] interpolate_single_missing fills single missing samples only"
+                        if lost == 1 or m.repairs.interpolate_single_missing
+                        else ""
+                    ),
+                )
             gaps = idx
         if gaps.size:
             angles = {t_: spec.is_angle for spec in m.signals for t_ in spec.targets}
             at = gaps + 1
             t = np.insert(t, at, _midpoints(t, gaps, gaps + 1, False))
             out = {k: np.insert(v, at, _midpoints(v, gaps, gaps + 1, angles[k])) for k, v in out.items()}
-            self.repairs.append({"repair": "inserted a missing sample (one missing time step)", "column": tc,
-                                 "rows": [int(g) + drop + 1 for g in gaps[:20]], "count": int(gaps.size),
-                                 "note": "between each listed row and the next: the mean of the two"})  # fmt: skip
+            self.repairs.append(
+                {
+                    "repair": "inserted a missing sample (one missing time step)",
+                    "column": tc,
+                    "rows": [int(g) + drop + 1 for g in gaps[:20]],
+                    "count": int(gaps.size),
+                    "note": "between each listed row and the next: the mean of the two",
+                }
+            )
             dt = np.diff(t)
         dev = float(np.max(np.abs(dt - Ts)) / Ts)
         return t, out, float(Ts), dev
-

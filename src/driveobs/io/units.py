@@ -61,9 +61,7 @@ class Quantity:
 #: the quantities a recorded column may be, keyed by the dimension (pint's) and the power of the radian
 QUANTITIES: dict[tuple[tuple[tuple[str, int], ...], int], Quantity] = {
     ((("[current]", 1),), 0): Quantity("current", "A", "a current (A)"),
-    ((("[current]", -1), ("[length]", 2), ("[mass]", 1), ("[time]", -3)), 0): Quantity(
-        "voltage", "V", "a voltage (V)"
-    ),
+    ((("[current]", -1), ("[length]", 2), ("[mass]", 1), ("[time]", -3)), 0): Quantity("voltage", "V", "a voltage (V)"),
     ((("[current]", -1), ("[length]", 2), ("[mass]", 1), ("[time]", -2)), 0): Quantity(
         "flux", "Wb", "a flux linkage (Wb)"
     ),
@@ -104,8 +102,22 @@ _WORDS = {
     "kOhm": "kohm",
     "%": "percent",
 }
-_TRANSLATE = str.maketrans({"·": "*", "⋅": "*", "•": "*", "×": "*", "µ": "u", "μ": "u", "Ω": "ohm", "°": "deg",
-                            "²": "^2", "³": "^3", "⁻": "^-", "¹": "1"})  # fmt: skip
+_TRANSLATE = str.maketrans(
+    {
+        "·": "*",
+        "⋅": "*",
+        "•": "*",
+        "×": "*",
+        "µ": "u",
+        "μ": "u",
+        "Ω": "ohm",
+        "°": "deg",
+        "²": "^2",
+        "³": "^3",
+        "⁻": "^-",
+        "¹": "1",
+    }
+)
 _TOKEN = re.compile(r"\s*([*./]?)\s*([A-Za-z%]+)(?:(?:\^|\*\*)(-?[0-9]))?")
 
 
@@ -161,8 +173,10 @@ def _pint_unit(text: str, shown: str) -> Any:
         m = _TOKEN.match(text, pos)
         if m is None or m.end() == pos or (first and m.group(1) in ("*", ".")):
             rest = text[pos:].strip()
-            raise UnitError(f"unit {shown}: cannot read {rest[:20]!r} (a unit is a product of unit names with "
-                            "one-digit exponents, e.g. 'V s', 'rad/s', 'm/s^2')")  # fmt: skip
+            raise UnitError(
+                f"unit {shown}: cannot read {rest[:20]!r} (a unit is a product of unit names with "
+                "one-digit exponents, e.g. 'V s', 'rad/s', 'm/s^2')"
+            )
         sep, word, exp = m.group(1), m.group(2), m.group(3)
         word = _WORDS.get(word, word)
         try:
@@ -213,8 +227,10 @@ def parse_unit(name: object) -> Unit:
         what = " ".join(f"{k}^{v}" if v != 1 else k for k, v in dims) or "dimensionless"
         if radians:
             what += f" rad^{radians}" if radians != 1 else " rad"
-        raise UnitError(f"unit {shown} has the dimension {what}, which is none of the quantities a recording holds "
-                        f"({', '.join(q.described for q in QUANTITIES.values())})")  # fmt: skip
+        raise UnitError(
+            f"unit {shown} has the dimension {what}, which is none of the quantities a recording holds "
+            f"({', '.join(q.described for q in QUANTITIES.values())})"
+        )
     try:
         factor = float((1 * unit).to(_PINT_SI.get(qty.si, qty.si)).magnitude)
     except (pint.errors.PintError, ValueError) as exc:  # offset units (degC) and the like

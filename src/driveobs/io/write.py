@@ -45,8 +45,9 @@ def write_recording(rec: Recording, path: str | os.PathLike[str], *, format: str
     target = Path(path)
     fmt = format or _EXTENSIONS.get(target.suffix.lower())
     if fmt is None:
-        raise RecordingFileError(f"{target}: cannot tell the format from the name; give format= one of "
-                                 f"{', '.join(WRITE_FORMATS)}")  # fmt: skip
+        raise RecordingFileError(
+            f"{target}: cannot tell the format from the name; give format= one of {', '.join(WRITE_FORMATS)}"
+        )
     if fmt not in WRITE_FORMATS:
         raise RecordingFileError(f"{target}: cannot write format {fmt!r} (one of {', '.join(WRITE_FORMATS)})")
     names = list(rec.channels)

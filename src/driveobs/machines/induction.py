@@ -142,7 +142,8 @@ def im(speed_measured: bool = False, torque: Torque = "physical") -> Model:
         outputs=outputs,
         parameters=_parameters(["R_s", "R_r", "L_s", "L_r", "M", "p", "J"]),
         derived=_DERIVED,
-        description="Induction machine in the stationary frame" + (", speed measured" if speed_measured else "")
+        description="Induction machine in the stationary frame"
+        + (", speed measured" if speed_measured else "")
         + (", the paper's torque convention (no 3/2)" if torque == "paper" else ""),
         reference="eq. ss_im; appendix A",
         flux=_roles(T_m),
@@ -198,7 +199,8 @@ def im_scaled(speed_measured: bool = False, torque: Torque = "physical") -> Mode
         outputs=outputs,
         parameters=_parameters(["R_s", "R_r", "L_s", "L_r", "M", "p", "J"]),
         derived={**_DERIVED, **_SCALED},
-        description="Scaled induction machine model" + (", speed measured" if speed_measured else "")
+        description="Scaled induction machine model"
+        + (", speed measured" if speed_measured else "")
         + (", the paper's torque convention (no 3/2)" if torque == "paper" else ""),
         reference="eq. ss_im_2",
         flux=_roles(base.flux.torque.xreplace(sub), ("it_sa", "it_sb", "psit_ra", "psit_rb"))

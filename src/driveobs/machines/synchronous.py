@@ -49,6 +49,7 @@ def torque_factor(torque: str) -> sp.Rational:
         raise ValueError(f"torque convention must be 'physical' or 'paper', got {torque!r}")
     return TORQUE_FACTOR[torque]
 
+
 #: appendix A of the paper
 WRSM_APPENDIX = {
     "R_s": 0.01,

@@ -193,8 +193,9 @@ def flux_jacobians(flux: SynchronousFlux, model: Model) -> FluxJacobians:
     psi = sp.Matrix([flux.psi_sd, flux.psi_sq])
     psi_r = sp.Matrix([e for _, e in flux.rotor])
     if i_r.rows:
-        return FluxJacobians(psi, i_dq, i_r, psi.jacobian(i_dq), psi.jacobian(i_r), psi_r.jacobian(i_r),
-                             psi_r.jacobian(i_dq))  # fmt: skip
+        return FluxJacobians(
+            psi, i_dq, i_r, psi.jacobian(i_dq), psi.jacobian(i_r), psi_r.jacobian(i_r), psi_r.jacobian(i_dq)
+        )
     empty = sp.zeros(2, 0)
     return FluxJacobians(psi, i_dq, i_r, psi.jacobian(i_dq), empty, sp.zeros(0, 0), empty.T)
 
@@ -363,8 +364,13 @@ def flux_determinant(vec: ObservabilityVector) -> sp.Expr:
     phi = sp.Matrix([*phi_s, *(e.xreplace(to_dq) for _, e in flux.rotor)])
     cur = [a, b, *rotor]
     omega = model.sym(flux.speed)
-    di = sp.Matrix([d["di_sd"] - omega * d["i_sq"], d["di_sq"] + omega * d["i_sd"],
-                    *(d[derivative_name(n)] for n in flux.rotor_currents)])  # fmt: skip
+    di = sp.Matrix(
+        [
+            d["di_sd"] - omega * d["i_sq"],
+            d["di_sq"] + omega * d["i_sd"],
+            *(d[derivative_name(n)] for n in flux.rotor_currents),
+        ]
+    )
     phi_t = phi.diff(th)
     at0 = {th: 0, a: d["i_sd"], b: d["i_sq"]}
     L = phi.jacobian(cur).xreplace(at0)
@@ -488,8 +494,13 @@ class InductionConditions:
     def _functions(self) -> dict[str, Callable[..., np.ndarray]]:
         """``omega_s, darctan, condition, omega_r, T_m`` lambdified (parameters as arguments)."""
         args, _ = self._arguments
-        exprs = {"omega_s": self.omega_s, "darctan": self.darctan, "condition": self.condition,
-                 "omega_r": self.omega_r, "T_m": self.T_m}  # fmt: skip
+        exprs = {
+            "omega_s": self.omega_s,
+            "darctan": self.darctan,
+            "condition": self.condition,
+            "omega_r": self.omega_r,
+            "T_m": self.T_m,
+        }
         return {k: _lambdify(args, self.model.expand(e)) for k, e in exprs.items()}
 
     @_SharedProperty

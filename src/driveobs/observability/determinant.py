@@ -111,8 +111,11 @@ _DETERMINANTS: StructureCache[tuple[sp.ImmutableMatrix, sp.Expr]] = StructureCac
 _ROTOR_DETERMINANTS: StructureCache[tuple[sp.ImmutableMatrix, sp.Expr]] = StructureCache(CACHE_SIZE)
 
 
-def _cached(cache: StructureCache[tuple[sp.ImmutableMatrix, sp.Expr]], obs: ObservabilityMatrix,
-            derive: Callable[[ObservabilityMatrix], sp.Expr]) -> sp.Expr:  # fmt: skip
+def _cached(
+    cache: StructureCache[tuple[sp.ImmutableMatrix, sp.Expr]],
+    obs: ObservabilityMatrix,
+    derive: Callable[[ObservabilityMatrix], sp.Expr],
+) -> sp.Expr:
     """``derive(obs)``, cached on the model's structure and the row selection.
 
     The matrix is stored with the result and compared on a hit, so that a matrix that does not follow from

@@ -112,10 +112,13 @@ def gramian_module(model: Model) -> ModuleType:
         f"from {k.module_name} import NY, h_into, step_rk4_into\n" + _TEMPLATE
     )
     module = load_generated_module(
-        name, source, key=digest,
-        policy=lambda: source_policy([_TEMPLATE], identifiers=["NY", "h_into", "step_rk4_into"], strings=[doc],
-                                     modules=[k.module_name]),
-    )  # fmt: skip
+        name,
+        source,
+        key=digest,
+        policy=lambda: source_policy(
+            [_TEMPLATE], identifiers=["NY", "h_into", "step_rk4_into"], strings=[doc], modules=[k.module_name]
+        ),
+    )
     _MODULES[digest] = module
     return module
 
@@ -228,8 +231,17 @@ class GramianSeries:
         return [name_direction(d, self.state_names, share) for d in self.directions]
 
     def window(self, w: int) -> Gramian:
-        return Gramian(self.W[w], self.eigenvalues[w], np.linalg.eigh(self.W[w])[1], float(self.t0[w]),
-                       float(self.t1[w]), self.epsilon, self.column_scale, self.output_scale, self.state_names)
+        return Gramian(
+            self.W[w],
+            self.eigenvalues[w],
+            np.linalg.eigh(self.W[w])[1],
+            float(self.t0[w]),
+            float(self.t1[w]),
+            self.epsilon,
+            self.column_scale,
+            self.output_scale,
+            self.state_names,
+        )
 
     def to_json(self) -> dict[str, Any]:
         """A summary for ``summary.json``: per window the start, end, smallest eigenvalue and direction."""
@@ -308,8 +320,20 @@ def gramian_batch(
     mod = gramian_module(model)
     Uc = np.ascontiguousarray(U if U.size else np.zeros((U.shape[0], 0)))
     with np.errstate(all="ignore"):
-        mod.gramian_windows(np.ascontiguousarray(X0), Uc, starts.astype(np.int64), int(length), p, float(Ts),
-                            int(substeps), float(epsilon), scale, ys, weights, out)
+        mod.gramian_windows(
+            np.ascontiguousarray(X0),
+            Uc,
+            starts.astype(np.int64),
+            int(length),
+            p,
+            float(Ts),
+            int(substeps),
+            float(epsilon),
+            scale,
+            ys,
+            weights,
+            out,
+        )
     if not np.all(np.isfinite(out)):
         raise AnalysisError("a perturbed trajectory became non-finite; reduce epsilon or the sample time")
     evals, evecs = np.linalg.eigh(out)
@@ -364,11 +388,29 @@ def empirical_gramian(
     if not (math.isfinite(Ts) and Ts > 0):
         raise AnalysisError(f"Ts must be a positive number of seconds, got {Ts!r}")
     length = U.shape[0] - 1
-    W, ev, vec = gramian_batch(model, x[None, :], U, np.zeros(1, dtype=np.int64), length, Ts, epsilon=epsilon,
-                          substeps=substeps, params=params, output_scale=output_scale)
-    return Gramian(W[0], ev[0], vec[0], float(t0), float(t0 + length * Ts), float(epsilon),
-                   tuple(v.nominal for v in model.states), tuple(float(v) for v in _output_scale(model, output_scale)),
-                   model.state_names)
+    W, ev, vec = gramian_batch(
+        model,
+        x[None, :],
+        U,
+        np.zeros(1, dtype=np.int64),
+        length,
+        Ts,
+        epsilon=epsilon,
+        substeps=substeps,
+        params=params,
+        output_scale=output_scale,
+    )
+    return Gramian(
+        W[0],
+        ev[0],
+        vec[0],
+        float(t0),
+        float(t0 + length * Ts),
+        float(epsilon),
+        tuple(v.nominal for v in model.states),
+        tuple(float(v) for v in _output_scale(model, output_scale)),
+        model.state_names,
+    )
 
 
 def sliding_gramians(
@@ -421,14 +463,33 @@ def sliding_gramians(
         X = np.asarray(estimate.x_hat, dtype=float)
     else:
         X = np.stack([recording.channel(chan.get(s, s)) for s in model.state_names], axis=1)
-    U = (np.stack([recording.channel(nm) for nm in model.input_names], axis=1) if model.input_names
-         else np.zeros((len(t), 0)))  # fmt: skip
+    U = (
+        np.stack([recording.channel(nm) for nm in model.input_names], axis=1)
+        if model.input_names
+        else np.zeros((len(t), 0))
+    )
     starts = np.arange(0, len(t) - length, hop, dtype=np.int64)
-    W, ev, vec = gramian_batch(model, X[starts], U, starts, length, Ts, epsilon=epsilon, substeps=substeps,
-                               params=params, output_scale=output_scale)  # fmt: skip
+    W, ev, vec = gramian_batch(
+        model,
+        X[starts],
+        U,
+        starts,
+        length,
+        Ts,
+        epsilon=epsilon,
+        substeps=substeps,
+        params=params,
+        output_scale=output_scale,
+    )
     dirs = np.stack([_signed(vec[w][:, 0]) for w in range(len(starts))]) if len(starts) else np.zeros((0, model.n))
     return GramianSeries(
-        t0=t[starts].astype(float), t1=t[starts + length].astype(float), W=W, eigenvalues=ev, directions=dirs,
-        epsilon=float(epsilon), column_scale=tuple(v.nominal for v in model.states),
-        output_scale=tuple(float(v) for v in _output_scale(model, output_scale)), state_names=model.state_names,
-    )  # fmt: skip
+        t0=t[starts].astype(float),
+        t1=t[starts + length].astype(float),
+        W=W,
+        eigenvalues=ev,
+        directions=dirs,
+        epsilon=float(epsilon),
+        column_scale=tuple(v.nominal for v in model.states),
+        output_scale=tuple(float(v) for v in _output_scale(model, output_scale)),
+        state_names=model.state_names,
+    )

@@ -73,9 +73,20 @@ __all__ = [
 # node kinds of the compiled interpreter
 _CONST, _STATE, _INPUT, _PARAM, _LIN, _MUL, _DIV, _SIN, _COS, _EXP, _LOG, _RPOW, _ATAN2 = range(13)
 _KIND_CODES = {
-    "const": _CONST, "state": _STATE, "input": _INPUT, "param": _PARAM, "add": _LIN, "mul": _MUL,
-    "div": _DIV, "sin": _SIN, "cos": _COS, "exp": _EXP, "log": _LOG, "rpow": _RPOW, "atan2": _ATAN2,
-}  # fmt: skip
+    "const": _CONST,
+    "state": _STATE,
+    "input": _INPUT,
+    "param": _PARAM,
+    "add": _LIN,
+    "mul": _MUL,
+    "div": _DIV,
+    "sin": _SIN,
+    "cos": _COS,
+    "exp": _EXP,
+    "log": _LOG,
+    "rpow": _RPOW,
+    "atan2": _ATAN2,
+}
 # node classes: parameter constants, functions of time only (through the inputs), state-dependent
 _C_CONST, _C_TIME, _C_STATE = 0, 1, 2
 
@@ -141,8 +152,15 @@ class _Rewriter:
         self.cls: list[int] = []
         self.one = -1
 
-    def emit(self, kind: int, args: tuple[int, ...] = (), coef: tuple[int, ...] | None = None, ival: int = 0,
-             fval: float = 0.0, cls: int | None = None) -> int:
+    def emit(
+        self,
+        kind: int,
+        args: tuple[int, ...] = (),
+        coef: tuple[int, ...] | None = None,
+        ival: int = 0,
+        fval: float = 0.0,
+        cls: int | None = None,
+    ) -> int:
         self.kind.append(kind)
         self.args.append(args)
         self.coef.append(coef if coef is not None else tuple(-1 for _ in args))
@@ -214,8 +232,9 @@ def program_arrays(program: Program) -> ProgramArrays:
             if kd == "add":
                 new = rw.emit(_LIN, tuple(rep[j][1] for j in a), cls=_C_CONST)
             else:
-                new = rw.emit(code, tuple(rep[j][1] for j in a), fval=float(node.value) if kd == "rpow" else 0.0,
-                              cls=_C_CONST)
+                new = rw.emit(
+                    code, tuple(rep[j][1] for j in a), fval=float(node.value) if kd == "rpow" else 0.0, cls=_C_CONST
+                )
             rep.append((-1, new))
             continue
         if kd == "mul":
@@ -304,9 +323,17 @@ BLOCK = 64
 
 
 @njit(cache=True, error_model="numpy")
-def _eval_constants(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArray, ival: IntArray,
-                    fval: FloatArray, cls: IntArray, params: FloatArray,
-                    cv: FloatArray) -> None:  # pragma: no cover - compiled
+def _eval_constants(
+    kind: IntArray,
+    aptr: IntArray,
+    args: IntArray,
+    coef: IntArray,
+    ival: IntArray,
+    fval: FloatArray,
+    cls: IntArray,
+    params: FloatArray,
+    cv: FloatArray,
+) -> None:  # pragma: no cover - compiled
     """Values of the parameter-constant nodes into ``cv`` (in node order: arguments come first)."""
     for i in range(kind.shape[0]):
         if cls[i] != _C_CONST:
@@ -342,8 +369,19 @@ def _eval_constants(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArr
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _bconv(T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, j0: int, j1: int, weighted: bool,
-           Gi: int, out: FloatArray) -> None:  # pragma: no cover - compiled
+def _bconv(
+    T: FloatArray,
+    sa: int,
+    ca: int,
+    sb: int,
+    cb: int,
+    k: int,
+    j0: int,
+    j1: int,
+    weighted: bool,
+    Gi: int,
+    out: FloatArray,
+) -> None:  # pragma: no cover - compiled
     """``out[g, :] = sum_{j=j0..j1} w_j (T[sa, j] (x) T[sb, k-j])[g, :]`` in dual numbers, lane by lane
     (``w_j = j`` if weighted, else 1); ``Gi = 1`` computes the values only."""
     B = T.shape[3]
@@ -366,8 +404,9 @@ def _bconv(T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, j0: int, j
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _bconv_add(T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, sign: float, Gi: int,
-               out: FloatArray) -> None:  # pragma: no cover - compiled
+def _bconv_add(
+    T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, sign: float, Gi: int, out: FloatArray
+) -> None:  # pragma: no cover - compiled
     """``out[g, :] += sign sum_{j=1..k} j (T[sa, j] (x) T[sb, k-j])[g, :]`` in dual numbers, lane by lane
     (:func:`_bconv` weighted, accumulated; both nodes non-constant)."""
     B = T.shape[3]
@@ -387,9 +426,24 @@ def _bconv_add(T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, sign: 
 
 
 @njit(cache=True, error_model="numpy")
-def _jets_block(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArray, ival: IntArray, fval: FloatArray,
-                cls: IntArray, last: IntArray, f_nodes: IntArray, slot: IntArray, cv: FloatArray, Xb: FloatArray,
-                Ub: FloatArray, K: int, T: FloatArray, tmp: FloatArray) -> None:  # pragma: no cover - compiled
+def _jets_block(
+    kind: IntArray,
+    aptr: IntArray,
+    args: IntArray,
+    coef: IntArray,
+    ival: IntArray,
+    fval: FloatArray,
+    cls: IntArray,
+    last: IntArray,
+    f_nodes: IntArray,
+    slot: IntArray,
+    cv: FloatArray,
+    Xb: FloatArray,
+    Ub: FloatArray,
+    K: int,
+    T: FloatArray,
+    tmp: FloatArray,
+) -> None:  # pragma: no cover - compiled
     """Taylor coefficients (value and gradient with respect to ``x``) of every node up to order ``K``, for a
     block of samples.
 
@@ -684,8 +738,9 @@ def _jets_block(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArray, 
 
 
 @njit(cache=True, error_model="numpy")
-def _svd_block(A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: FloatArray, hv: FloatArray,
-               warm: bool) -> None:  # pragma: no cover - compiled
+def _svd_block(
+    A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: FloatArray, hv: FloatArray, warm: bool
+) -> None:  # pragma: no cover - compiled
     """Singular values (``sv (n, B)``, unsorted) and right singular vectors (``V (n, n, B)``, columns) of the
     block of matrices ``A (m, n, B)``, lane by lane.
 
@@ -826,11 +881,32 @@ def _svd_block(A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: 
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _measures_kernel(kind: IntArray, aptr: IntArray, args: IntArray, coef: IntArray, ival: IntArray, fval: FloatArray,
-                     cls: IntArray, last: IntArray, f_nodes: IntArray, h_nodes: IntArray, slot: IntArray,
-                     n_slots: int, params: FloatArray, X: FloatArray, UD: FloatArray, K: int, rowsel: IntArray,
-                     scale: FloatArray, n_chunks: int, want_svd: bool, block: int, out_O: FloatArray,
-                     out_sv: FloatArray, out_dir: FloatArray) -> None:  # pragma: no cover - compiled
+def _measures_kernel(
+    kind: IntArray,
+    aptr: IntArray,
+    args: IntArray,
+    coef: IntArray,
+    ival: IntArray,
+    fval: FloatArray,
+    cls: IntArray,
+    last: IntArray,
+    f_nodes: IntArray,
+    h_nodes: IntArray,
+    slot: IntArray,
+    n_slots: int,
+    params: FloatArray,
+    X: FloatArray,
+    UD: FloatArray,
+    K: int,
+    rowsel: IntArray,
+    scale: FloatArray,
+    n_chunks: int,
+    want_svd: bool,
+    block: int,
+    out_O: FloatArray,
+    out_sv: FloatArray,
+    out_dir: FloatArray,
+) -> None:  # pragma: no cover - compiled
     """The observability matrix and its scaled SVD at every sample, in ``n_chunks`` parallel chunks of
     blocks of ``block`` samples.
 
@@ -1108,7 +1184,7 @@ def _prepare(
     arr = _arrays_for(model)
     n, m = arr.n, arr.m
     sel = parse_rows(rows, model) if isinstance(rows, str) else (tuple(rows) if rows is not None else None)
-    K = (max(n - 1, order or 0) if sel is None else max(r.order for r in sel))
+    K = max(n - 1, order or 0) if sel is None else max(r.order for r in sel)
     X = np.ascontiguousarray(np.asarray(x, dtype=float))
     if X.ndim == 1:
         X = X[None, :]
@@ -1139,8 +1215,18 @@ def _prepare(
     return arr, X, UD, K, rowsel, sel, p.astype(float)
 
 
-def _run(arr: ProgramArrays, X: FloatArray, UD: FloatArray, K: int, rowsel: IntArray, scale: FloatArray,
-         p: FloatArray, threads: int, store: bool, svd: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _run(
+    arr: ProgramArrays,
+    X: FloatArray,
+    UD: FloatArray,
+    K: int,
+    rowsel: IntArray,
+    scale: FloatArray,
+    p: FloatArray,
+    threads: int,
+    store: bool,
+    svd: bool,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     N, n = X.shape
     out_O = np.zeros((N, rowsel.shape[0], n)) if store else np.zeros((0, 1, 1))
     out_sv = np.zeros((N, n)) if svd else np.zeros((0, n))
@@ -1151,10 +1237,31 @@ def _run(arr: ProgramArrays, X: FloatArray, UD: FloatArray, K: int, rowsel: IntA
     try:
         with np.errstate(all="ignore"):
             _measures_kernel(
-                arr.kind, arr.arg_ptr, arr.args, arr.coef, arr.ival, arr.fval, arr.cls, arr.last, arr.f_nodes,
-                arr.h_nodes, arr.slot, arr.n_slots, p, X, UD, int(K), rowsel, scale, int(n_chunks), bool(svd),
-                int(BLOCK), out_O, out_sv, out_dir,
-            )  # fmt: skip
+                arr.kind,
+                arr.arg_ptr,
+                arr.args,
+                arr.coef,
+                arr.ival,
+                arr.fval,
+                arr.cls,
+                arr.last,
+                arr.f_nodes,
+                arr.h_nodes,
+                arr.slot,
+                arr.n_slots,
+                p,
+                X,
+                UD,
+                int(K),
+                rowsel,
+                scale,
+                int(n_chunks),
+                bool(svd),
+                int(BLOCK),
+                out_O,
+                out_sv,
+                out_dir,
+            )
     finally:
         numba.set_num_threads(prev)
     return out_O, out_sv, out_dir
@@ -1317,8 +1424,9 @@ def rotating_derivatives(v_a: Any, v_b: Any, omega: Any, order: int) -> tuple[Fl
     The input derivatives of a sinusoidal steady state (``J_2`` the rotation by pi/2 of the paper); returns
     two arrays ``(..., order+1)``.
     """
-    va, vb, w = np.broadcast_arrays(np.asarray(v_a, dtype=float), np.asarray(v_b, dtype=float),
-                                    np.asarray(omega, dtype=float))  # fmt: skip
+    va, vb, w = np.broadcast_arrays(
+        np.asarray(v_a, dtype=float), np.asarray(v_b, dtype=float), np.asarray(omega, dtype=float)
+    )
     da = np.empty((order + 1, *va.shape))
     db = np.empty((order + 1, *va.shape))
     a, b = va, vb

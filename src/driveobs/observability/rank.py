@@ -396,9 +396,7 @@ def _shown(point: Mapping[str, float]) -> str:
     return "at the point " + ", ".join(f"{k}={v:g}" for k, v in point.items())
 
 
-def _check_domain(
-    base: Model, point: Mapping[str, float], x: np.ndarray, u: np.ndarray, pv: np.ndarray
-) -> None:
+def _check_domain(base: Model, point: Mapping[str, float], x: np.ndarray, u: np.ndarray, pv: np.ndarray) -> None:
     """Every dynamics row and output must be defined (real, finite) at the point; else name the row."""
     import warnings
 
@@ -614,7 +612,12 @@ def _constant_direction(v1: list[int], v2: list[int]) -> list[Fraction] | None:
 
 
 def _kernel_at(
-    model: Model, program: Program, K: int, constant_inputs: bool, parameters: str, rows: Sequence[Row] | None,
+    model: Model,
+    program: Program,
+    K: int,
+    constant_inputs: bool,
+    parameters: str,
+    rows: Sequence[Row] | None,
     rng: np.random.Generator,
 ) -> tuple[list[list[int]], list[int]]:
     field = FIELDS["modp"](program.n + 1, rng)
@@ -622,8 +625,10 @@ def _kernel_at(
     exact_params = [sp.Rational(repr(p.value)) for p in base.parameters]
     for _ in range(20):
         x0 = [field.random() for _ in range(program.n)]
-        ud = [[field.random()] + ([0] * K if constant_inputs else [field.random() for _ in range(K)]) for _ in
-              range(program.m)]  # fmt: skip
+        ud = [
+            [field.random()] + ([0] * K if constant_inputs else [field.random() for _ in range(K)])
+            for _ in range(program.m)
+        ]
         pv = [field.random() for _ in range(program.n_params)] if parameters == "generic" else exact_params
         try:
             jets = taylor_jets(program, x0, ud, pv, K, field="modp", rng=rng)
@@ -682,8 +687,9 @@ def _kernel_float(
                     M[i, j] = v / norm if norm else v
             _, S, V = mpmath.svd_r(M)
             top = max(abs(S[i]) for i in range(len(S)))
-            null = [[V[i, j] for j in range(program.n)] for i in range(len(S))
-                    if not top or abs(S[i]) <= MP_TOLERANCE * top]  # fmt: skip
+            null = [
+                [V[i, j] for j in range(program.n)] for i in range(len(S)) if not top or abs(S[i]) <= MP_TOLERANCE * top
+            ]
             if len(null) != program.n - rank.rank:
                 continue
             # reduced echelon form of the null-space basis (columns in model order)
@@ -703,8 +709,15 @@ def _kernel_float(
             small = mpmath.mpf(10) ** (-MP_DIGITS // 3)
             support = [tuple(names[j] for j in range(program.n) if abs(v[j]) > small) for v in basis]
             unobs = tuple(nm for nm in names if any(nm in b for b in support))
-            return GenericKernel(tuple(names), program.n - rank.rank, unobs, tuple(support), (), (),
-                                 f"float, {MP_DIGITS} digits, at a random real point")  # fmt: skip
+            return GenericKernel(
+                tuple(names),
+                program.n - rank.rank,
+                unobs,
+                tuple(support),
+                (),
+                (),
+                f"float, {MP_DIGITS} digits, at a random real point",
+            )
     raise AnalysisError(f"model {model.name!r}: no random real point with the rank {rank.rank} found ({why})")
 
 
@@ -764,8 +777,11 @@ def generic_kernel(
         all_scalings = False
         d = _constant_direction(v1, v2)
         if d is not None:
-            moves = [f"{names[i]} -> {names[i]} + ({sp.Rational(a.numerator, a.denominator)})*t"
-                     for i, a in enumerate(d) if a]  # fmt: skip
+            moves = [
+                f"{names[i]} -> {names[i]} + ({sp.Rational(a.numerator, a.denominator)})*t"
+                for i, a in enumerate(d)
+                if a
+            ]
             symmetries.append("translation " + ", ".join(moves))
     combinations: list[str] = []
     if all_scalings and scalings:
@@ -848,8 +864,12 @@ def numeric_rank(
                 ud[:, 1:] = 0
             pv = [sp.Rational(repr(p.value)) for p in base.parameters]
             if rank.parameters == "generic":
-                pv = [v * sp.Rational(repr(float(rng.uniform(0.8, 1.2)))) if v != 0 else
-                      sp.Rational(repr(float(rng.uniform(0.5, 1.5)))) for v in pv]  # fmt: skip
+                pv = [
+                    v * sp.Rational(repr(float(rng.uniform(0.8, 1.2))))
+                    if v != 0
+                    else sp.Rational(repr(float(rng.uniform(0.5, 1.5))))
+                    for v in pv
+                ]
             try:
                 jets = taylor_jets(program, x0, ud, pv, K, field="mp", rng=rng)
             except (ZeroDivisionError, ValueError) as exc:

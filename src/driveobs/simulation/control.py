@@ -490,7 +490,17 @@ class CurrentPI:
     def describe(self) -> dict[str, Any]:
         out: dict[str, Any] = {"type": "current_pi"}
         for name in (
-            "kp_d", "ki_d", "kp_q", "ki_q", "anti_windup", "k_aw", "decoupling", "L_d", "L_q", "M_f", "psi_r",
+            "kp_d",
+            "ki_d",
+            "kp_q",
+            "ki_q",
+            "anti_windup",
+            "k_aw",
+            "decoupling",
+            "L_d",
+            "L_q",
+            "M_f",
+            "psi_r",
         ):
             out[name] = getattr(self, name)
         out["v_max"] = self.v_max if math.isfinite(self.v_max) else None
@@ -583,8 +593,6 @@ class FieldPI:
             "voltage": self.voltage,
             "i_ref": self.i_ref.describe(),
         }
-
-
 
 
 @dataclass(frozen=True)
@@ -681,8 +689,9 @@ def field_pi_parameters(c: FieldPI) -> NDArray[np.float64]:
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate_axis(integ: float, e: float, v_unlim: float, v_lim: float, ki: float, kaw: float, aw: float,
-                    Ts: float) -> float:  # pragma: no cover - compiled
+def _integrate_axis(
+    integ: float, e: float, v_unlim: float, v_lim: float, ki: float, kaw: float, aw: float, Ts: float
+) -> float:  # pragma: no cover - compiled
     if aw == 0.0:  # clamping: stop when limited and the error pushes further into the limit
         if v_lim != v_unlim and e * v_unlim > 0.0:
             return integ
@@ -691,8 +700,18 @@ def _integrate_axis(integ: float, e: float, v_unlim: float, v_lim: float, ki: fl
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def dq_pi_step(i_a: float, i_b: float, theta: float, omega: float, i_f: float, ref_d: float, ref_q: float,
-               integ: NDArray[np.float64], par: NDArray[np.float64], Ts: float) -> tuple[float, float]:
+def dq_pi_step(
+    i_a: float,
+    i_b: float,
+    theta: float,
+    omega: float,
+    i_f: float,
+    ref_d: float,
+    ref_q: float,
+    integ: NDArray[np.float64],
+    par: NDArray[np.float64],
+    Ts: float,
+) -> tuple[float, float]:
     """One sample of the dq current controller; updates ``integ`` (length 2) and returns ``(v_a, v_b)``."""
     c = math.cos(theta)
     s = math.sin(theta)
@@ -719,22 +738,39 @@ def dq_pi_step(i_a: float, i_b: float, theta: float, omega: float, i_f: float, r
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def current_pi_step(k: int, x: FloatArray, xm: FloatArray, u: FloatArray, Ts: float, idx: NDArray[np.int64],
-                    par: FloatArray, ref: FloatArray, mem: FloatArray) -> None:  # pragma: no cover - compiled
+def current_pi_step(
+    k: int,
+    x: FloatArray,
+    xm: FloatArray,
+    u: FloatArray,
+    Ts: float,
+    idx: NDArray[np.int64],
+    par: FloatArray,
+    ref: FloatArray,
+    mem: FloatArray,
+) -> None:  # pragma: no cover - compiled
     """The loop step of :class:`CurrentPI` (signature of :class:`~.assembly.LoopStep`): measured currents,
     true angle and speed, the measured field current in the decoupling; writes ``u[idx[PI_VA]]``,
     ``u[idx[PI_VB]]``; ``mem`` holds the two integrators."""
     i_f = xm[idx[PI_IF]] if idx[PI_IF] >= 0 else 0.0
     omega = x[idx[PI_W]] if idx[PI_W] >= 0 else 0.0
-    v_a, v_b = dq_pi_step(xm[idx[PI_IA]], xm[idx[PI_IB]], x[idx[PI_TH]], omega, i_f, ref[0, k], ref[1, k], mem, par,
-                          Ts)
+    v_a, v_b = dq_pi_step(xm[idx[PI_IA]], xm[idx[PI_IB]], x[idx[PI_TH]], omega, i_f, ref[0, k], ref[1, k], mem, par, Ts)
     u[idx[PI_VA]] = v_a
     u[idx[PI_VB]] = v_b
 
 
 @njit(cache=True, error_model="numpy")
-def field_pi_step(k: int, x: FloatArray, xm: FloatArray, u: FloatArray, Ts: float, idx: NDArray[np.int64],
-                  par: FloatArray, ref: FloatArray, mem: FloatArray) -> None:  # pragma: no cover - compiled
+def field_pi_step(
+    k: int,
+    x: FloatArray,
+    xm: FloatArray,
+    u: FloatArray,
+    Ts: float,
+    idx: NDArray[np.int64],
+    par: FloatArray,
+    ref: FloatArray,
+    mem: FloatArray,
+) -> None:  # pragma: no cover - compiled
     """The loop step of :class:`FieldPI`: PI on the measured current ``xm[idx[0]]``, writes ``u[idx[1]]``;
     ``mem[0]`` is the integrator."""
     e = ref[0, k] - xm[idx[0]]

@@ -72,8 +72,6 @@ def rk4_integrate(f: VectorField, x0: ArrayLike, u: ArrayLike, p: ArrayLike, dt:
     )
 
 
-
-
 # ---------------------------------------------------------------------------------------------- set-up
 # ---------------------------------------------------------------------------------------------- set-up
 def _time_grid(t_end: float, Ts: float, substeps: int) -> int:
@@ -279,9 +277,24 @@ def _run(asm: Assembly, loop: Loop, p: FloatArray) -> tuple[FloatArray, FloatArr
     X = np.empty((N, n))
     U = np.empty((N, m))
     status = loop._simulate_loop(
-        p, np.ascontiguousarray(asm.x0), asm.Ts, asm.substeps, asm.U_open, imp, w_half, w_end,
-        asm.feedback is not None, fb_noise, fb_q, c_idx, c_par, c_ref, c_mem, X, U,
-    )  # fmt: skip
+        p,
+        np.ascontiguousarray(asm.x0),
+        asm.Ts,
+        asm.substeps,
+        asm.U_open,
+        imp,
+        w_half,
+        w_end,
+        asm.feedback is not None,
+        fb_noise,
+        fb_q,
+        c_idx,
+        c_par,
+        c_ref,
+        c_mem,
+        X,
+        U,
+    )
     if status >= 0:
         t = asm.t
         bad = [asm.states[j] for j in range(n) if not math.isfinite(X[status + 1, j])]
