@@ -1,6 +1,6 @@
 """Benchmark: reading and estimating a 10-million-sample induction-machine recording (issue 5, section 5).
 
-A bench-like IM log (:func:`driveobs.benchlike.im_bench` with its profiles repeated: V/f supply through
+A bench-like IM log (:func:`driveobs.studies.benchlike.im_bench` with its profiles repeated: V/f supply through
 zero stator frequency every 8 s, two phase currents as ADC counts, voltages in mV, speed in 0.01 rpm) of
 ``DRIVEOBS_BENCH_IO_SAMPLES`` samples (default 10 000 000, 500 s at Ts = 5e-5 s) is generated in a temporary
 folder and written as Parquet and as CSV. Then the whole command
@@ -34,10 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from driveobs.benchlike import IM_LOG_START, im_bench
-from driveobs.estimate import EstimateConfig
 from driveobs.estimation import EKFConfig, run_ekf
 from driveobs.machines import get_machine
+from driveobs.studies.benchlike import IM_LOG_START, im_bench
+from driveobs.studies.estimate import EstimateConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "examples" / "configs" / "im-6.2.toml"

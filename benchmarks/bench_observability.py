@@ -1,7 +1,7 @@
 """Benchmark: observability maps and the numeric full-order measure along a recording (issue 4, section 4).
 
 1. A map of one million operating points: the appendix induction machine over a 1000 x 1000 grid of the
-   ``(omega_e, T_m)`` plane (:func:`driveobs.maps.im_operating_map`): the rotating steady state solved from the
+   ``(omega_e, T_m)`` plane (:func:`driveobs.studies.maps.im_operating_map`): the rotating steady state solved from the
    model, the paper's indicator, ``Delta_y2``, and the smallest singular value and condition number of the
    full observability matrix (orders 0..5, 12 x 6) at every point. Target: under 2 s. Also reported without
    the numeric measure (indicator, steady state and ``Delta_y2`` only).
@@ -26,9 +26,9 @@ import numba
 import numpy as np
 
 from driveobs.machines import get_machine
-from driveobs.maps import Axis, im_operating_map
 from driveobs.observability.measures import input_derivatives, measures_along, measures_at
 from driveobs.simulation import simulate, v_over_f
+from driveobs.studies.maps import Axis, im_operating_map
 
 MAP_TARGET_S = 2.0
 MEASURE_TARGET = 100_000.0

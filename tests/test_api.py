@@ -24,7 +24,7 @@ LAZY_PACKAGES = (
     "driveobs.estimation",
     "driveobs.io",
     "driveobs.observability",
-    "driveobs.paper",
+    "driveobs.studies.paper",
     "driveobs.simulation",
 )
 

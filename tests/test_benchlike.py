@@ -1,4 +1,4 @@
-"""Bench-like recordings (driveobs.benchlike): seeded, read back through their mapping files into the true
+"""Bench-like recordings (driveobs.studies.benchlike): seeded, read back through their mapping files into the true
 signals within the sensors' errors, the inverter's dead time, the parameter mismatch, and the shipped
 examples (small, readable in every shipped format, reproducible)."""
 
@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from driveobs.benchlike import (
+from driveobs.estimation import wrap_angle
+from driveobs.frames import clarke, inverse_clarke
+from driveobs.io import RecordingMapping, open_source, read_recording, read_recording_report
+from driveobs.machines import get_machine
+from driveobs.machines.induction import IM_APPENDIX
+from driveobs.machines.synchronous import WRSM_APPENDIX
+from driveobs.model import Model
+from driveobs.studies.benchlike import (
     EXAMPLES,
     IM_SENSORS,
     IM_SPEC,
@@ -28,13 +35,6 @@ from driveobs.benchlike import (
     with_dead_time,
     wrsm_bench,
 )
-from driveobs.estimation import wrap_angle
-from driveobs.frames import clarke, inverse_clarke
-from driveobs.io import RecordingMapping, open_source, read_recording, read_recording_report
-from driveobs.machines import get_machine
-from driveobs.machines.induction import IM_APPENDIX
-from driveobs.machines.synchronous import WRSM_APPENDIX
-from driveobs.model import Model
 
 EXAMPLES_DIR = Path(__file__).resolve().parent.parent / "examples" / "recordings"
 

@@ -10,11 +10,11 @@ import pytest
 import sympy as sp
 
 from driveobs import AnalysisError, Model, Parameter
-from driveobs.analyze import analyze, max_order
 from driveobs.cli import main
 from driveobs.errors import DriveObsError
 from driveobs.limits import MAX_STATES
 from driveobs.machines import get_machine
+from driveobs.studies.analyze import analyze, max_order
 
 
 def _pk() -> Model:

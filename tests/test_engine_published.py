@@ -18,9 +18,9 @@ import pytest
 import sympy as sp
 
 from driveobs import Model, Parameter
-from driveobs.analyze import analyze
 from driveobs.machines import get_machine
 from driveobs.observability.rank import rank_at
+from driveobs.studies.analyze import analyze
 
 
 def _model(

@@ -16,10 +16,10 @@ import pytest
 
 from driveobs.cli import main
 from driveobs.errors import DriveObsError
-from driveobs.estimate import EstimateConfig, EstimateError, default_config, estimate
 from driveobs.io import write_recording
 from driveobs.machines import get_machine
 from driveobs.recording import Recording
+from driveobs.studies.estimate import EstimateConfig, EstimateError, default_config, estimate
 
 ROOT = Path(__file__).resolve().parent.parent
 REC = ROOT / "examples" / "recordings"
@@ -42,7 +42,7 @@ def wrsm_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], 
 @pytest.fixture(scope="module")
 def im_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
     out = tmp_path_factory.mktemp("im")
-    # the shipped IM log was simulated with the paper's torque convention (driveobs.benchlike): im_paper
+    # the shipped IM log was simulated with the paper's torque convention (driveobs.studies.benchlike): im_paper
     s = estimate(
         REC / "im_bench.csv.gz",
         mapping=REC / "im_bench.toml",
@@ -372,7 +372,7 @@ def test_estimate_api_accepts_a_recording_and_reports_errors(tmp_path: Path) -> 
 
 
 def test_im_indicators_are_the_monitors(im_run: tuple[dict[str, Any], Path]) -> None:
-    """driveobs.estimate evaluates the IM indicators itself (five times faster than the monitor, which also
+    """driveobs.studies.estimate evaluates the IM indicators itself (five times faster than the monitor, which also
     evaluates Delta_y2): the same numbers and the same flag as driveobs.monitor.monitor_recording."""
     from driveobs.estimation import Estimate
     from driveobs.monitor import MonitorConfig, monitor_recording

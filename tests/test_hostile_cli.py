@@ -23,14 +23,14 @@ import pytest
 from driveobs.atomic import OutputError, atomic_path, write_text
 from driveobs.cli import main
 from driveobs.errors import DriveObsError
-from driveobs.estimate import EstimateConfig, EstimateError, builtin_machines, config_template, default_config
 from driveobs.io import read_recording_report
 from driveobs.machines import get_machine
 from driveobs.model import Model
 from driveobs.modelfile import model_from_toml
 from driveobs.outdir import check_output_folder
 from driveobs.params import ParameterError, apply_parameters, read_parameter_options
-from driveobs.scenario import ScenarioError, load_scenario
+from driveobs.studies.estimate import EstimateConfig, EstimateError, builtin_machines, config_template, default_config
+from driveobs.studies.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 REC = ROOT / "examples" / "recordings"
@@ -514,7 +514,7 @@ def test_estimate_records_every_parameter_and_says_when_the_library_is_used(
 
 def test_reproduce_applies_parameters_to_every_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from driveobs.params import ParameterValues
-    from driveobs.reproduce import with_parameters
+    from driveobs.studies.reproduce import with_parameters
 
     sc = load_scenario("wrsm-standstill-hf")
     given = read_parameter_options(["R_s=0.7"], [])

@@ -160,8 +160,8 @@ def _no_marker(root: Path) -> None:
 
 def _check_kernels_and_analysis(model: Model) -> None:
     """Compile the kernels, evaluate them against sympy at a point, and analyse the model."""
-    from driveobs.analyze import analyze
     from driveobs.kernels import compile_model
+    from driveobs.studies.analyze import analyze
 
     k = compile_model(model)
     x, u = np.array([0.3, -1.2]), np.array([0.7])

@@ -19,8 +19,8 @@ from driveobs.monitor import (
     synchronous_indicators,
     voltage_frequency,
 )
-from driveobs.reproduce import indicators
 from driveobs.simulation import ImposedSpeed, InputProfile, PiecewiseLinear, Sinusoid, simulate, v_over_f
+from driveobs.studies.reproduce import indicators
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,7 @@ def test_model_signals_are_the_derivatives_of_the_rotor_frame_currents(spmsm_rec
 
 
 def test_reproduce_evaluates_the_monitors_indicators(spmsm_rec) -> None:  # type: ignore[no-untyped-def]
-    """``driveobs.reproduce.indicators`` and ``monitor_recording`` (derivatives from the model, the states'
+    """``driveobs.studies.reproduce.indicators`` and ``monitor_recording`` (derivatives from the model, the states'
     currents) give the same observability-vector indicators."""
     m = get_machine("spmsm")
     rec = spmsm_rec

@@ -19,8 +19,10 @@ import pytest
 SRC = Path(__file__).resolve().parent.parent / "src" / "driveobs"
 
 #: the layers, bottom to top: a module may import from its own layer or a layer below, never from above.
-#: A module belongs to the layer of its top-level name under ``driveobs`` (``driveobs.observability.rank``
-#: -> ``observability``); ``driveobs`` itself (the package's ``__init__``: the public API) is the top.
+#: A module belongs to the layer of the longest listed dotted prefix of its name under ``driveobs``
+#: (``driveobs.observability.rank`` -> ``observability``, ``driveobs.studies.analyze`` -> ``studies.analyze``,
+#: ``driveobs.studies.maps`` -> ``studies``); ``driveobs`` itself (the package's ``__init__``: the public API)
+#: is the top.
 LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
     (
         "core",  # the library: models, machines, observability, kernels, simulation, estimation, monitor, io
@@ -35,7 +37,6 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
                 "io",
                 "jsonfile",
                 "kernels",
-                "latex",
                 "lazy",
                 "limits",
                 "machines",
@@ -55,11 +56,11 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
             }
         ),
     ),
-    ("report", frozenset({"figspec", "figures", "metrics", "plots"})),  # figures and summaries of results
-    ("analysis", frozenset({"analyze"})),  # ``driveobs analyze``: the library analysis of any model
+    ("report", frozenset({"report"})),  # figures, metrics and formatting of results: ``driveobs/report/``
+    ("analysis", frozenset({"studies.analyze"})),  # ``driveobs analyze``: the library analysis of any model
     (
         "applications",  # the paper's analysis, the section-5 studies, the section-6 recordings, maps
-        frozenset({"benchlike", "estimate", "maps", "paper", "reproduce", "scenario"}),
+        frozenset({"studies"}),  # ``driveobs/studies/``
     ),
     ("cli", frozenset({"cli"})),
     ("api", frozenset({""})),  # ``driveobs/__init__.py``
@@ -150,11 +151,15 @@ def find_cycle(graph: Mapping[str, set[str]]) -> list[str] | None:
 
 
 def layer_of(module: str) -> int | None:
-    """The index in :data:`LAYERS` of ``module`` (``driveobs.x.y`` -> the layer of ``x``), or ``None``."""
-    top = module.split(".")[1] if "." in module else ""
-    for index, (_, members) in enumerate(LAYERS):
-        if top in members:
-            return index
+    """The index in :data:`LAYERS` of ``module`` (the layer of its longest listed prefix), or ``None``."""
+    rest = module.split(".", 1)[1] if "." in module else ""
+    parts = rest.split(".") if rest else [""]
+    while parts:
+        candidate = ".".join(parts)
+        for index, (_, members) in enumerate(LAYERS):
+            if candidate in members:
+                return index
+        parts.pop()
     return None
 
 
@@ -168,8 +173,8 @@ def test_the_graph_is_read_from_the_source(graph: dict[str, set[str]]) -> None:
     # a few edges that the code certainly has, of each kind the reader must see
     assert "driveobs.model" in graph["driveobs.modelfile"]  # relative, module level
     assert "driveobs.kernels" in graph["driveobs.simulation.loop"]  # ``from .. import kernels`` in a function
-    assert "driveobs.paper.derive" in graph["driveobs.paper.analysis"]  # ``from . import derive``
-    assert "driveobs.observability.rank" in graph["driveobs.analyze"]
+    assert "driveobs.studies.paper.derive" in graph["driveobs.studies.paper.analysis"]  # ``from . import derive``
+    assert "driveobs.observability.rank" in graph["driveobs.studies.analyze"]
     assert len(graph) > 60
 
 
@@ -236,6 +241,6 @@ def test_find_cycle() -> None:
 
 def test_layer_of() -> None:
     assert LAYERS[layer_of("driveobs.observability.rank") or 0][0] == "core"
-    assert LAYERS[layer_of("driveobs.paper.analysis") or 0][0] == "applications"
+    assert LAYERS[layer_of("driveobs.studies.paper.analysis") or 0][0] == "applications"
     assert LAYERS[layer_of("driveobs") or 0][0] == "api"
     assert layer_of("driveobs.nowhere") is None

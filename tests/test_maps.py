@@ -13,7 +13,8 @@ import pytest
 from driveobs.cli import main
 from driveobs.kernels import compile_model
 from driveobs.machines import get_machine
-from driveobs.maps import (
+from driveobs.observability.conditions import induction_conditions, unobservability_line
+from driveobs.studies.maps import (
     Axis,
     MapError,
     im_operating_map,
@@ -23,7 +24,6 @@ from driveobs.maps import (
     sm_injection_map,
     sm_steady_state,
 )
-from driveobs.observability.conditions import induction_conditions, unobservability_line
 
 J2 = np.array([[0.0, -1.0], [1.0, 0.0]])
 

@@ -226,7 +226,7 @@ def test_im_collapses_at_zero_stator_frequency_and_not_at_5_hz() -> None:
         assert abs(float(res["delta_y2"])) < 1e-9 * 1e23 and abs(float(res["omega_s"])) < 1e-9
         assert r[0] < 1e-12
     # a rotating steady state at 5 Hz (from a simulation), with the exact derivatives of the voltage phasor
-    from driveobs.maps import im_steady_state
+    from driveobs.studies.maps import im_steady_state
 
     ss = im_steady_state(model, np.array([20.0, -40.0, 0.0]), np.array([5.0, 20.0, -10.0]), 0.03)
     X = np.stack([ss[s] for s in model.state_names], axis=1)

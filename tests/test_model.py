@@ -96,15 +96,15 @@ def test_library_models_validate_and_use_only_declared_symbols(name: str) -> Non
 
 
 def test_scaled_im_is_the_change_of_variables_of_ss_im() -> None:
-    from driveobs.paper.derive import im_scaled_model_check
+    from driveobs.studies.paper.derive import im_scaled_model_check
 
     assert im_scaled_model_check() == sp.zeros(6, 1)
 
 
 def test_wrsm_stationary_frame_equations_are_the_inductance_form() -> None:
     """ss_sm: L(theta) dI/dt = V - R_eq I with the paper's L(theta) (L_0 + L_2 cos 2theta ...)."""
-    from driveobs.paper.compare import is_zero_numeric
-    from driveobs.paper.reference import wrsm_inductance
+    from driveobs.studies.paper.compare import is_zero_numeric
+    from driveobs.studies.paper.reference import wrsm_inductance
 
     m = get_machine("wrsm")
     L = wrsm_inductance(m)

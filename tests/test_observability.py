@@ -190,7 +190,7 @@ def test_rotor_frame_of_a_theta_dependent_expression_is_refused() -> None:
 
 def test_singular_sets_read_like_the_paper() -> None:
     from driveobs.observability.determinant import singular_set
-    from driveobs.paper import derive
+    from driveobs.studies.paper import derive
 
     sy = get_machine("syrm")
     ss = singular_set(derive.sm_delta("syrm"), sy)

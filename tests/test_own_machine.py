@@ -2,7 +2,7 @@
 parameters in a file, analyse the model file, and run the EKF on a recording with those parameters.
 
 The shipped WRSM bench log was made by a "machine" whose parameters differ from the appendix values
-(``driveobs.benchlike.WRSM_SPEC.mismatch``); with those values given through ``--params`` the filter's
+(``driveobs.studies.benchlike.WRSM_SPEC.mismatch``); with those values given through ``--params`` the filter's
 model is the machine's, and where the drive is observable its speed and position errors must fall.
 """
 
@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from driveobs.benchlike import WRSM_SPEC
 from driveobs.cli import main
 from driveobs.machines import get_machine
+from driveobs.studies.benchlike import WRSM_SPEC
 
 ROOT = Path(__file__).resolve().parents[1]
 REC = ROOT / "examples" / "recordings"

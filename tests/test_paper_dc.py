@@ -5,8 +5,8 @@ from __future__ import annotations
 import sympy as sp
 
 from driveobs.machines import get_machine
-from driveobs.paper import derive, reference
-from driveobs.paper.compare import compare
+from driveobs.studies.paper import derive, reference
+from driveobs.studies.paper.compare import compare
 
 
 def test_pm_dc_matrix_kalman_and_determinant() -> None:

@@ -7,8 +7,8 @@ import sympy as sp
 
 from driveobs.machines import get_machine
 from driveobs.observability.conditions import induction_conditions, unobservability_line
-from driveobs.paper import derive, reference
-from driveobs.paper.compare import compare
+from driveobs.studies.paper import derive, reference
+from driveobs.studies.paper.compare import compare
 
 
 def test_matrix_and_determinant_with_speed() -> None:

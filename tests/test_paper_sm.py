@@ -11,8 +11,8 @@ from driveobs.machines import get_machine
 from driveobs.observability.conditions import observability_vector, wrsm_approximation_factor
 from driveobs.observability.determinant import dq_symbols, rotor_frame_determinant
 from driveobs.observability.matrix import observability_matrix
-from driveobs.paper import derive, reference
-from driveobs.paper.compare import compare, is_zero_numeric
+from driveobs.studies.paper import derive, reference
+from driveobs.studies.paper.compare import compare, is_zero_numeric
 
 
 def test_wrsm_partial_matrix_blocks() -> None:

@@ -1,4 +1,4 @@
-"""The table of the paper's results (``driveobs.paper.analysis.RESULTS``) and how ``driveobs paper`` counts it:
+"""The table of the paper's results (``driveobs.studies.paper.analysis.RESULTS``) and how ``driveobs paper`` counts it:
 a result is *derived* only when the engine derives it; checks of definitions are counted apart; a misprint is
 only the entries the table declares, and any other difference is a mismatch."""
 
@@ -10,8 +10,8 @@ import pytest
 import sympy as sp
 
 from driveobs.model import Model
-from driveobs.paper import reference
-from driveobs.paper.analysis import DC_RESULTS, RESULTS, Counts, evaluate
+from driveobs.studies.paper import reference
+from driveobs.studies.paper.analysis import DC_RESULTS, RESULTS, Counts, evaluate
 
 ROWS = {r.key: r for r in RESULTS}
 SYNCHRONOUS = ("wrsm", "hesm", "ipmsm", "spmsm", "syrm")

@@ -1,5 +1,5 @@
 """The paper's simulation studies (section 5) reproduced: the physics the paper reports, asserted on the
-metrics ``driveobs reproduce`` writes into ``summary.json`` (computed by :mod:`driveobs.metrics`).
+metrics ``driveobs reproduce`` writes into ``summary.json`` (computed by :mod:`driveobs.report.metrics`).
 
 Each scenario is run once per test session (module-scoped fixtures, into a temporary folder, progress bar
 off); the tests then read its ``summary.json`` and, for the consistency checks, its Parquet files.
@@ -19,9 +19,9 @@ import pytest
 from driveobs.cli import main
 from driveobs.errors import DriveObsError
 from driveobs.machines import get_machine
-from driveobs.metrics import Window, error_metrics, indicator_metrics
-from driveobs.reproduce import reproduce, run_scenario, write_run
-from driveobs.scenario import ScenarioError, list_scenarios, load_scenario
+from driveobs.report.metrics import Window, error_metrics, indicator_metrics
+from driveobs.studies.reproduce import reproduce, run_scenario, write_run
+from driveobs.studies.scenario import ScenarioError, list_scenarios, load_scenario
 
 Run = tuple[dict[str, Any], Path]
 
@@ -182,7 +182,7 @@ def test_im_zero_frequency_is_on_the_unobservability_line(im: Run) -> None:
 def test_output_layout_and_metrics_recomputed_from_the_files(im: Run) -> None:
     """The fixed layout: recording.parquet starts with t, the states, inputs and outputs under their symbol
     names; <label>/estimates.parquet holds t, the states and P_<state>; the summary's numbers are what
-    driveobs.metrics gives from those files."""
+    driveobs.report.metrics gives from those files."""
     s, out = im
     plant = get_machine("im_plant")
     rec = pd.read_parquet(out / "recording.parquet")

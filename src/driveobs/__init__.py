@@ -7,8 +7,7 @@ The public API, by job (each name is imported from its module on first use, so `
   (the TOML model file), :func:`get_machine` (the library of the paper's machines);
 - analysis: :func:`generic_rank`, :func:`rank_at`, :func:`observability_matrix`, :func:`lie_derivatives`,
   :func:`observability_vector`, :func:`induction_conditions`, :func:`unobservability_line`, and the report
-  :class:`Analysis` of ``driveobs analyze`` (the function is :func:`driveobs.analyze.analyze`: the name
-  ``driveobs.analyze`` is its module);
+  :func:`analyze` and its report :class:`Analysis` (``driveobs analyze``, :mod:`driveobs.studies.analyze`);
 - simulation and estimation: :func:`simulate`, :func:`run_ekf`, :class:`EKFConfig`, :class:`Estimate`;
 - monitoring: :class:`ObservabilityMonitor`, :class:`MonitorConfig`, :func:`monitor_recording`;
 - recordings: :class:`Recording`, :func:`read_recording`, :func:`write_recording`, :class:`RecordingMapping`.
@@ -22,7 +21,6 @@ from .lazy import lazy_exports
 from .version import __version__ as __version__
 
 if TYPE_CHECKING:
-    from .analyze import Analysis as Analysis
     from .errors import AnalysisError as AnalysisError
     from .errors import DriveObsError as DriveObsError
     from .errors import EstimationError as EstimationError
@@ -62,6 +60,8 @@ if TYPE_CHECKING:
     from .observability.rank import rank_at as rank_at
     from .recording import Recording as Recording
     from .simulation import simulate as simulate
+    from .studies.analyze import Analysis as Analysis
+    from .studies.analyze import analyze as analyze
 
 #: public name -> the module that defines it (imported on first use: see :mod:`driveobs.lazy`)
 _EXPORTS: dict[str, str] = {
@@ -85,7 +85,8 @@ _EXPORTS: dict[str, str] = {
     "model_to_toml": ".modelfile",
     "MACHINES": ".machines",
     "get_machine": ".machines",
-    "Analysis": ".analyze",
+    "Analysis": ".studies.analyze",
+    "analyze": ".studies.analyze",
     "generic_rank": ".observability.rank",
     "rank_at": ".observability.rank",
     "observability_matrix": ".observability.matrix",

@@ -112,7 +112,7 @@ def _names_list(items: Sequence[str] | None, option: str) -> tuple[str, ...]:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from .analyze import analyze
+    from .studies.analyze import analyze
 
     given = _given(args)
     model = apply_parameters(_base_model(args), given)
@@ -186,7 +186,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from .outdir import check_output_folder
-    from .paper.analysis import write_report
+    from .studies.paper.analysis import write_report
 
     out = check_output_folder(args.out, files=("analysis.md", "analysis.json"))
     data = write_report(out)
@@ -197,7 +197,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    from .studies.reproduce import reproduce
 
     return reproduce(args.scenario, Path(args.out), progress=not args.quiet, parameters=_given(args))
 
@@ -210,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--format", choices=["text", "json"], default="text")
     m.set_defaults(func=cmd_machines)
 
-    from .analyze import DEFAULT_BUDGET
+    from .studies.analyze import DEFAULT_BUDGET
 
     a = sub.add_parser("analyze", help="observability analysis of a model")
     a.add_argument("model", nargs="?", help="library model name (see 'driveobs machines')")
@@ -286,12 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("map", "maps", "observability maps over an operating envelope"),
         ("estimate", "estimate", "run the EKF(s) and the monitors on a recording (measured or simulated)"),
     ):
-        try:
-            mod = importlib.import_module(f"driveobs.{module}")
-        except ModuleNotFoundError as exc:  # only while that module does not exist yet
-            if exc.name != f"driveobs.{module}":
-                raise
-            continue
+        mod = importlib.import_module(f"driveobs.studies.{module}")
         sp_ = sub.add_parser(name, help=text)
         mod.add_arguments(sp_)
         sp_.set_defaults(func=mod.run)

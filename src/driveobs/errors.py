@@ -2,7 +2,7 @@
 and the CLI turns it into a one-line message (``driveobs: error: ...``) and exit code 2.
 
 Each module that raises one of these re-exports it under its old name (``driveobs.recording.RecordingError``,
-``driveobs.maps.MapError``, ...), so ``except`` clauses and imports written against those modules still work.
+``driveobs.studies.maps.MapError``, ...), so ``except`` clauses and imports written against those modules still work.
 """
 
 __all__ = [

@@ -2,18 +2,19 @@
 
 Nothing here is used to compute a result: every function returns what the paper prints (misprints
 included, marked ``MISPRINT``), written with the symbols of the corresponding library model. The
-engine's results are derived in :mod:`driveobs.paper.derive` and compared in :mod:`driveobs.paper.analysis`.
+engine's results are derived in :mod:`driveobs.studies.paper.derive` and compared in
+:mod:`driveobs.studies.paper.analysis`.
 """
 
 from __future__ import annotations
 
 import sympy as sp
 
-from ..errors import AnalysisError
-from ..model import Model, make_symbol
-from ..observability.conditions import ObservabilityVector
-from ..observability.determinant import dq_symbols
-from ..observability.lie import input_derivative
+from ...errors import AnalysisError
+from ...model import Model, make_symbol
+from ...observability.conditions import ObservabilityVector
+from ...observability.determinant import dq_symbols
+from ...observability.lie import input_derivative
 
 
 # ----------------------------------------------------------------------------------- section 2.3

@@ -5,7 +5,7 @@ profiles, V/f voltage sources, PI current controllers, injections, measurement n
 filters run over the recording (model, initial state and one or more named tunings ``Q``, ``R``, ``P0`` with
 their ``Q`` convention), the observability indicators, the named time windows of the metrics and the
 figures. :func:`load_scenario` finds a scenario by name or path and turns it into simulation objects of
-:mod:`driveobs.simulation` and :class:`~driveobs.estimation.EKFConfig` s; :mod:`driveobs.reproduce` runs it.
+:mod:`driveobs.simulation` and :class:`~driveobs.estimation.EKFConfig` s; :mod:`driveobs.studies.reproduce` runs it.
 
 Layout of a file (every key is checked; an unknown key is refused, with the file and the table named)::
 
@@ -45,16 +45,16 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .errors import DriveObsError, ScenarioError
-from .estimation import EKFConfig
-from .figspec import FigureSpec, PanelSpec
-from .machines import get_machine
-from .metrics import Window
-from .model import Model
-from .modelfile import load_model
-from .names import check_label, check_text
-from .recording import Recording
-from .simulation import (
+from ..errors import DriveObsError, ScenarioError
+from ..estimation import EKFConfig
+from ..machines import get_machine
+from ..model import Model
+from ..modelfile import load_model
+from ..names import check_label, check_text
+from ..recording import Recording
+from ..report.figspec import FigureSpec, PanelSpec
+from ..report.metrics import Window
+from ..simulation import (
     Constant,
     Controller,
     CurrentPI,
@@ -308,8 +308,8 @@ def scenario_dirs() -> list[Path]:
     env = os.environ.get("DRIVEOBS_SCENARIOS", "")
     dirs += [Path(p).expanduser() for p in env.split(os.pathsep) if p.strip()]
     here = Path(__file__).resolve()
-    dirs.append(here.parents[2] / "scenarios")  # the repository: src/driveobs/scenario.py -> scenarios/
-    dirs.append(here.parent / "scenarios")  # an installed copy (package data)
+    dirs.append(here.parents[3] / "scenarios")  # the repository: src/driveobs/studies/scenario.py -> scenarios/
+    dirs.append(here.parents[1] / "scenarios")  # an installed copy (package data: driveobs/scenarios)
     seen: list[Path] = []
     for d in dirs:
         if d not in seen:

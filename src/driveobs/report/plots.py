@@ -1,6 +1,6 @@
 """Figures of the paper's simulation studies (section 5) as PNG files (matplotlib, Agg canvas, no pyplot).
 
-A figure is described in the scenario file (:class:`~driveobs.figspec.FigureSpec`): panels stacked top to
+A figure is described in the scenario file (:class:`~driveobs.report.figspec.FigureSpec`): panels stacked top to
 bottom on a shared time axis, each drawing recording channels, states (true and estimated by each EKF on
 the same axes), estimation errors (angles wrapped to (-pi, pi]) or observability indicators (from the true
 signals and from each EKF's estimates). A panel may instead draw the IM unobservability line of section 4.4
@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import PlotError
+from ..errors import PlotError
+from ..frames import wrap_angle
 from .figspec import FigureSpec, PanelSpec
 from .figures import broken_line, legend_outside, new_figure, save_png, thin
-from .frames import wrap_angle
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -128,7 +128,7 @@ def _mask(t: FloatArray, span: Sequence[float]) -> NDArray[np.bool_]:
     return (t >= span[0] - tol) & (t <= span[1] + tol)
 
 
-#: lines longer than this many points are thinned (:func:`driveobs.figures.thin`: same picture, faster)
+#: lines longer than this many points are thinned (:func:`driveobs.report.figures.thin`: same picture, faster)
 _MAX_POINTS = 6000
 
 

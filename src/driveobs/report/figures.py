@@ -1,4 +1,4 @@
-"""The figure layer of driveobs: every PNG (the section-5 figures of :mod:`driveobs.plots`, the figures of
+"""The figure layer of driveobs: every PNG (the section-5 figures of :mod:`driveobs.report.plots`, the figures of
 ``driveobs estimate`` and the maps of ``driveobs map``) is made and written here.
 
 - :func:`new_figure` and :func:`save_png`: a matplotlib figure on the Agg canvas (no pyplot, no display) and
@@ -24,8 +24,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from .atomic import atomic_path
-from .recording import span_slice
+from ..atomic import atomic_path
+from ..recording import span_slice
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import MetricsError
-from .frames import wrap_angle
+from ..errors import MetricsError
+from ..frames import wrap_angle
 
 __all__ = [
     "MetricsError",

@@ -1,8 +1,8 @@
 """``driveobs paper``: derive every analytic result of sections 2-4 and compare it with the paper.
 
 The paper's results are a declarative table (:data:`RESULTS`): for each, the paper's equation label, what
-is derived, the derivation (:mod:`driveobs.paper.derive`), the printed form it is compared with
-(:mod:`driveobs.paper.reference`) and how it is compared. Each row is of one of two kinds:
+is derived, the derivation (:mod:`driveobs.studies.paper.derive`), the printed form it is compared with
+(:mod:`driveobs.studies.paper.reference`) and how it is compared. Each row is of one of two kinds:
 
 ``derived``
     the engine derives the result from a library model and it is compared with the print. A difference is
@@ -30,12 +30,12 @@ from typing import Literal, TypeAlias
 
 import sympy as sp
 
-from ..atomic import write_text
-from ..latex import latex
-from ..machines import get_machine
-from ..model import Model
-from ..observability.conditions import observability_vector
-from ..observability.rank import generic_rank
+from ...atomic import write_text
+from ...machines import get_machine
+from ...model import Model
+from ...observability.conditions import observability_vector
+from ...observability.rank import generic_rank
+from ...report.latex import latex
 from . import derive, reference
 from .compare import Comparison, compare
 
@@ -58,7 +58,7 @@ class PaperResult:
     derive
         The derivation (engine only), returning the derived form.
     printed
-        The printed form, from :mod:`driveobs.paper.reference`, written with the symbols of ``machine``.
+        The printed form, from :mod:`driveobs.studies.paper.reference`, written with the symbols of ``machine``.
     by
         How the two are compared (symbolically and at exact random points, see :func:`compare`).
     kind

@@ -20,7 +20,7 @@ t = 6 s the observability vector stops turning relative to the rotor, omega = om
 :func:`im_bench` section 6.2 (V/f supply, a window with zero speed and zero stator frequency). Each returns
 a :class:`BenchRecording`: the raw table a logger writes (integer ADC counts, mA, encoder counts, rpm...),
 its mapping file (:mod:`driveobs.io.mapping`) and the true signals of the simulation. :func:`write_examples`
-writes the shipped examples of ``examples/recordings`` (``python -m driveobs.benchlike --out DIR``).
+writes the shipped examples of ``examples/recordings`` (``python -m driveobs.studies.benchlike --out DIR``).
 """
 
 from __future__ import annotations
@@ -36,13 +36,13 @@ import numpy as np
 import sympy as sp
 from numpy.typing import NDArray
 
-from .errors import BenchError
-from .frames import inverse_clarke, inverse_park
-from .machines import get_machine
-from .machines.synchronous import WRSM_APPENDIX
-from .model import Model, Parameter, make_symbol
-from .recording import Recording
-from .simulation import (
+from ..errors import BenchError
+from ..frames import inverse_clarke, inverse_park
+from ..machines import get_machine
+from ..machines.synchronous import WRSM_APPENDIX
+from ..model import Model, Parameter, make_symbol
+from ..recording import Recording
+from ..simulation import (
     CurrentPI,
     FieldPI,
     ImposedSpeed,
@@ -51,7 +51,7 @@ from .simulation import (
     VoltageSource,
     simulate,
 )
-from .simulation.control import VfAmplitude
+from ..simulation.control import VfAmplitude
 
 __all__ = [
     "BenchError",
@@ -187,15 +187,15 @@ class BenchRecording:
     def write(self, directory: str | Path, formats: Sequence[str] = ("parquet",)) -> list[Path]:
         """Write the table in each format (``csv``, ``csv.gz``, ``parquet``, ``mat``, ``mat73``, ``hdf5``) and
         the mapping ``<name>.toml`` into ``directory``; returns the files."""
-        from .io.csvfile import write_csv
-        from .io.hdf5file import write_hdf5, write_mat73
-        from .io.matfile import write_mat5
-        from .io.parquetfile import write_parquet
+        from ..io.csvfile import write_csv
+        from ..io.hdf5file import write_hdf5, write_mat73
+        from ..io.matfile import write_mat5
+        from ..io.parquetfile import write_parquet
 
         out = Path(directory)
         files: list[Path] = []
         comments = [
-            f"{self.name}: bench-like recording made by driveobs.benchlike (seed {self.spec.seed})",
+            f"{self.name}: bench-like recording made by driveobs.studies.benchlike (seed {self.spec.seed})",
             "see " + f"{self.name}.toml for the columns, units and scales",
         ]
         for fmt in formats:
@@ -632,8 +632,8 @@ def write_examples(directory: str | Path, *, names: Sequence[str] | None = None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m driveobs.benchlike --out examples/recordings``: write the examples."""
-    ap = argparse.ArgumentParser(prog="python -m driveobs.benchlike", description=__doc__.splitlines()[0])
+    """``python -m driveobs.studies.benchlike --out examples/recordings``: write the examples."""
+    ap = argparse.ArgumentParser(prog="python -m driveobs.studies.benchlike", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="examples/recordings")
     ap.add_argument("names", nargs="*", help=f"examples to write (default all: {', '.join(EXAMPLES)})")
     args = ap.parse_args(argv)

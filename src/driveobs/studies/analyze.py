@@ -31,12 +31,11 @@ from typing import Any
 
 import sympy as sp
 
-from .errors import AnalysisError, DriveObsError
-from .latex import latex
-from .model import Model
-from .observability.canonical import canonical_model
-from .observability.matrix import Row, full_rows, parse_rows
-from .observability.rank import (
+from ..errors import AnalysisError, DriveObsError
+from ..model import Model
+from ..observability.canonical import canonical_model
+from ..observability.matrix import Row, full_rows, parse_rows
+from ..observability.rank import (
     GenericKernel,
     GenericRank,
     NumericRank,
@@ -46,7 +45,8 @@ from .observability.rank import (
     numeric_rank,
     rank_at,
 )
-from .observability.taylor import program_for
+from ..observability.taylor import program_for
+from ..report.latex import latex
 
 #: default time budget (seconds) of the symbolic stage
 DEFAULT_BUDGET = 10.0
@@ -287,9 +287,9 @@ class _Job:
 
 def _symbolic_stages(job: _Job) -> Iterator[tuple[str, Any]]:
     """The symbolic stage, step by step: ``(name, value)`` items, ``("skipped"|"failed", (name, reason))``."""
-    from .observability.determinant import determinant, rotor_frame_determinant, singular_set
-    from .observability.lie import lie_derivatives
-    from .observability.matrix import observability_matrix
+    from ..observability.determinant import determinant, rotor_frame_determinant, singular_set
+    from ..observability.lie import lie_derivatives
+    from ..observability.matrix import observability_matrix
 
     model = job.model
     K = max(r.order for r in job.rows)
@@ -323,7 +323,7 @@ def _symbolic_stages(job: _Job) -> Iterator[tuple[str, Any]]:
     det = sp.factor(determinant(obs))
     yield "determinant", det
     det_dq = None
-    from .flux import SynchronousFlux
+    from ..flux import SynchronousFlux
 
     if isinstance(model.flux, SynchronousFlux) and model.u.rows == model.h.rows:
         try:
@@ -337,8 +337,8 @@ def _symbolic_stages(job: _Job) -> Iterator[tuple[str, Any]]:
 
 def _machine_stages(model: Model, note: str = "") -> Iterator[tuple[str, Any]]:
     """The machine conditions derived from the roles the model declares (paper, sections 3.4 and 4.4)."""
-    from .flux import InductionRoles, SynchronousFlux
-    from .observability import conditions as cond
+    from ..flux import InductionRoles, SynchronousFlux
+    from ..observability import conditions as cond
 
     roles = model.flux
     lines: list[str] = []

@@ -1,6 +1,6 @@
 """``driveobs reproduce``: run the paper's simulation studies (section 5) and write their results.
 
-For a scenario (:mod:`driveobs.scenario`) the run is
+For a scenario (:mod:`driveobs.studies.scenario`) the run is
 
 1. the simulation of the plant (:func:`driveobs.simulation.simulate`);
 2. the true value of every state the filters estimate: a state of the recording is copied; a state the plant
@@ -16,7 +16,7 @@ For a scenario (:mod:`driveobs.scenario`) the run is
    ``d/dt i_dq = R(theta)^T d/dt i_ab - omega J_2 i_dq``; for the IM ``omega_s``,
    ``d/dt arctan(tau_r omega_e)``, their sum (eq. ``cond_obsv_im``), the determinant of eq. ``delta_im`` and
    the distance of the speed from the unobservability line (section 4.4);
-5. the windowed metrics (:mod:`driveobs.metrics`) and the figures (:mod:`driveobs.plots`).
+5. the windowed metrics (:mod:`driveobs.report.metrics`) and the figures (:mod:`driveobs.report.plots`).
 
 Output layout (fixed, so that others can read it)::
 
@@ -49,20 +49,20 @@ import sympy as sp
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from .errors import DriveObsError
-from .estimation import Estimate, nis_windows, run_ekf
-from .jsonfile import json_safe, write_json
-from .metrics import error_metrics, indicator_metrics, window_mask
-from .model import Model
-from .monitor import INDICATOR_UNITS as MONITOR_UNITS
-from .monitor import induction_indicators, model_signals, monitor_recording, synchronous_indicators
-from .observability.conditions import induction_conditions, unobservability_line
-from .outdir import check_output_folder
-from .params import ParameterError, ParameterValues, apply_parameters, parameter_record, unused_names
-from .plots import PlotData, render_figure
-from .recording import Recording, stack, write_parquet
+from ..errors import DriveObsError
+from ..estimation import Estimate, nis_windows, run_ekf
+from ..jsonfile import json_safe, write_json
+from ..model import Model
+from ..monitor import INDICATOR_UNITS as MONITOR_UNITS
+from ..monitor import induction_indicators, model_signals, monitor_recording, synchronous_indicators
+from ..observability.conditions import induction_conditions, unobservability_line
+from ..outdir import check_output_folder
+from ..params import ParameterError, ParameterValues, apply_parameters, parameter_record, unused_names
+from ..recording import Recording, stack, write_parquet
+from ..report.metrics import error_metrics, indicator_metrics, window_mask
+from ..report.plots import PlotData, render_figure
+from ..version import __version__
 from .scenario import Scenario, ScenarioError, list_scenarios, load_scenario, scenario_summary
-from .version import __version__
 
 __all__ = ["Run", "indicators", "reproduce", "run_scenario", "true_states", "write_run"]
 
@@ -145,7 +145,7 @@ def indicators(
     Parameters
     ----------
     kind
-        ``"observability_vector"`` or ``"induction"`` (see :class:`~driveobs.scenario.IndicatorSpec`).
+        ``"observability_vector"`` or ``"induction"`` (see :class:`~driveobs.studies.scenario.IndicatorSpec`).
     model
         The model the indicators are written in (its states and inputs).
     x, u
@@ -526,7 +526,7 @@ def reproduce(scenario: str, out: Path, *, progress: bool = True, parameters: Pa
     if scenario == "all":
         names = list_scenarios()
         if not names:
-            raise ScenarioError("no scenarios found (see driveobs.scenario.scenario_dirs)")
+            raise ScenarioError("no scenarios found (see driveobs.studies.scenario.scenario_dirs)")
         jobs = [(load_scenario(n), out / n) for n in names]
     else:
         jobs = [(load_scenario(scenario), out)]

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from ..model import Model
-from ..observability.determinant import angle_circles, to_poly_trig
+from ...model import Model
+from ...observability.determinant import angle_circles, to_poly_trig
 
 
 def _prepared(expr: sp.Expr, model: Model | None) -> tuple[sp.Expr, list]:

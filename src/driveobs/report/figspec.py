@@ -1,5 +1,5 @@
 """What a figure of a run shows: its panels and the signals on each (read from a scenario file by
-:mod:`driveobs.scenario`, drawn by :mod:`driveobs.plots`).
+:mod:`driveobs.studies.scenario`, drawn by :mod:`driveobs.report.plots`).
 
 Plain data, so that the figure layer does not depend on the application that reads the specs.
 """

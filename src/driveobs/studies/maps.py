@@ -50,15 +50,13 @@ import numpy as np
 import sympy as sp
 from numpy.typing import NDArray
 
-from .atomic import atomic_path
-from .errors import MapError
-from .figures import new_figure, save_png
-from .flux import InductionRoles
-from .metrics import finite_rms
-from .model import Model
-from .modelfile import load_model
-from .outdir import check_output_folder
-from .params import (
+from ..atomic import atomic_path
+from ..errors import MapError
+from ..flux import InductionRoles
+from ..model import Model
+from ..modelfile import load_model
+from ..outdir import check_output_folder
+from ..params import (
     LIBRARY_SOURCE,
     MODEL_FILE_SOURCE,
     add_parameter_arguments,
@@ -66,7 +64,9 @@ from .params import (
     parameter_record,
     read_parameter_options,
 )
-from .points import parse_at
+from ..points import parse_at
+from ..report.figures import new_figure, save_png
+from ..report.metrics import finite_rms
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -275,7 +275,7 @@ class _ImSteady:
 @cache
 def _im_steady(model: Model) -> _ImSteady:
     """The rotating steady state of an induction machine model, solved by sympy (see the module docstring)."""
-    from .observability.conditions import induction_conditions
+    from ..observability.conditions import induction_conditions
 
     cond = induction_conditions(model)
     f = dict(zip(model.state_names, model.f))
@@ -309,7 +309,7 @@ def _im_steady(model: Model) -> _ImSteady:
 @cache
 def _im_line(model: Model) -> Any:
     """The IM's unobservability line (derived once per model)."""
-    from .observability.conditions import induction_conditions, unobservability_line
+    from ..observability.conditions import induction_conditions, unobservability_line
 
     return unobservability_line(induction_conditions(model))
 
@@ -361,9 +361,9 @@ def im_operating_points(
         full observability matrix; then the steady state (``psi_rd``, states, inputs) and
         ``omega_e_line``, the speed of the unobservability line at that torque.
     """
-    from .machines import get_machine
-    from .monitor import induction_indicators
-    from .observability.measures import measures_at
+    from ..machines import get_machine
+    from ..monitor import induction_indicators
+    from ..observability.measures import measures_at
 
     m = model if model is not None else get_machine("im")
     _require(m, "induction")
@@ -446,7 +446,7 @@ def im_operating_map(
     numeric
         Also the numeric full-order measures (``sigma_min``...).
     """
-    from .machines import get_machine
+    from ..machines import get_machine
 
     m = model if model is not None else get_machine("im")
     _require(m, "induction")
@@ -553,7 +553,7 @@ def sm_steady_state(model: Model, i_sd: Any, i_sq: Any, omega: Any, i_f: Any = N
 
 def _psi_o_zero(model: Model, i_f: float | None) -> float | None:
     """The d-axis current where ``Psi_Od`` vanishes (``i_sq = 0`` makes ``Psi_O = 0`` there), if any."""
-    from .observability.conditions import observability_vector
+    from ..observability.conditions import observability_vector
 
     vec = observability_vector(model)
     d = vec.symbols
@@ -581,7 +581,7 @@ def default_dq_envelope(model: Model, i_f: float | None = None, n: int = 121) ->
 
 
 def _input_derivatives_steady(model: Model, ss: Mapping[str, FloatArray], omega: FloatArray, K: int) -> FloatArray:
-    from .observability.measures import rotating_derivatives
+    from ..observability.measures import rotating_derivatives
 
     N = omega.shape[0]
     ud = np.zeros((N, len(model.inputs), K + 1))
@@ -619,8 +619,8 @@ def sm_dq_map(
     i_f
         Field current of a wound rotor, A (default: its nominal value).
     """
-    from .monitor import synchronous_indicators
-    from .observability.measures import measures_at
+    from ..monitor import synchronous_indicators
+    from ..observability.measures import measures_at
 
     _sm_checks(model)
     wound = "i_f" in model.state_names
@@ -727,8 +727,8 @@ def _injected(
     Returns the state at ``t = 0``, the voltages (the model's inverse dynamics ``u = B^-1 (dx/dt - a)`` at the
     sample midpoints ``tk``) and the RMS of ``omega - omega_O`` over the window (the monitor's indicator).
     """
-    from .frames import inverse_park, inverse_park_derivative
-    from .monitor import synchronous_indicators
+    from ..frames import inverse_park, inverse_park_derivative
+    from ..monitor import synchronous_indicators
 
     a_fn, B_fn, pvals = inverse
     d0, q0, f0 = point
@@ -921,8 +921,8 @@ def sm_injection_map(
     epsilon
         Perturbation of the empirical Gramian, scaled units.
     """
-    from .observability.gramian import gramian_batch
-    from .observability.measures import name_direction
+    from ..observability.gramian import gramian_batch
+    from ..observability.measures import name_direction
 
     chosen, amp, freq, T_target, (d0, q0, f0), speeds_ = _injection_settings(
         model, amplitude, frequency, axes, speeds, (i_sd, i_sq, i_f), periods, window, samples_per_period
@@ -1308,7 +1308,7 @@ def _parse_at(items: Sequence[str]) -> dict[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     """``driveobs map``: compute the map and write ``map.parquet``, ``map.json`` and the figures."""
-    from .machines import get_machine
+    from ..machines import get_machine
 
     if args.model_file and args.machine:
         raise MapError("give either a library MACHINE or --model-file, not both")

@@ -109,22 +109,22 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import DriveObsError, EstimateError
-from .estimation import EKFConfig, Estimate, run_ekf
-from .figures import Line, time_figure
-from .flux import InductionRoles
-from .frames import wrap_angle
-from .io import ReadReport, RecordingMapping, read_recording_report
-from .jsonfile import json_safe, write_json
-from .metrics import finite_max_abs, finite_rms
-from .model import Model
-from .modelfile import load_model
-from .names import check_identifier, check_label, check_text
-from .outdir import check_output_folder
-from .recording import Recording, span_slice, stack, write_parquet
+from ..errors import DriveObsError, EstimateError
+from ..estimation import EKFConfig, Estimate, run_ekf
+from ..flux import InductionRoles
+from ..frames import wrap_angle
+from ..io import ReadReport, RecordingMapping, read_recording_report
+from ..jsonfile import json_safe, write_json
+from ..model import Model
+from ..modelfile import load_model
+from ..names import check_identifier, check_label, check_text
+from ..outdir import check_output_folder
+from ..recording import Recording, span_slice, stack, write_parquet
+from ..report.figures import Line, time_figure
+from ..report.metrics import finite_max_abs, finite_rms
 
 if TYPE_CHECKING:
-    from .monitor import MonitorConfig
+    from ..monitor import MonitorConfig
 
 __all__ = [
     "AnalysisSpec",
@@ -876,7 +876,7 @@ class _Run:
 
 def _machine_kind(model: Model) -> str:
     """The monitor's machine kind (:func:`driveobs.monitor.machine_kind`), ``"generic"`` for any other model."""
-    from .monitor import MonitorError, machine_kind
+    from ..monitor import MonitorError, machine_kind
 
     try:
         return machine_kind(model)
@@ -885,7 +885,7 @@ def _machine_kind(model: Model) -> str:
 
 
 def _monitor_config(config: EstimateConfig, Ts: float) -> MonitorConfig:
-    from .monitor import MonitorConfig
+    from ..monitor import MonitorConfig
 
     try:
         return MonitorConfig(Ts=Ts, **config.analysis.monitor)
@@ -908,7 +908,7 @@ def _synchronous(
     """The synchronous machine's analysis: indicators and flags (the monitor, from the measured states when
     the recording has them and along each filter's estimates), error metrics against the measured position
     and speed (whole window, observable part, unobservable cores, by relative speed, zoom), figures."""
-    from .monitor import monitor_recording
+    from ..monitor import monitor_recording
 
     rec, t = run.rec, run.rec.t
     base_model = run.filters[0].model
@@ -1225,7 +1225,7 @@ def _induction(run: _Run, config: EstimateConfig, window: tuple[float, float], T
         run.indicators["measured"] = ind
         if flag is not None:
             run.flags["measured"] = {**flag, "source": "recording states"}
-    from .monitor import INDICATOR_UNITS
+    from ..monitor import INDICATOR_UNITS
 
     run.indicator_units.update({k: INDICATOR_UNITS[k] for k in run.indicators[ref]})
     spans = _spans_in(run.flags[ref]["spans"], window)
@@ -1422,7 +1422,7 @@ def _im_indicators(
     ``omega_s_v`` from the voltage frequency (``voltage``; :func:`~driveobs.monitor.voltage_frequency`), the
     level and the flag (:func:`~driveobs.monitor.flag_levels`) and the flag's summary
     (:func:`~driveobs.monitor.flag_summary`). Neither ``Delta_y2`` nor the windowed measure is evaluated."""
-    from .monitor import flag_levels, flag_summary, induction_indicators, voltage_frequency
+    from ..monitor import flag_levels, flag_summary, induction_indicators, voltage_frequency
 
     # the conditions depend on the dynamics only: filters that differ by their outputs share one derivation
     currents = tuple(o for o in model.outputs if o.name in ("i_sa", "i_sb")) or model.outputs[:1]
@@ -1458,7 +1458,7 @@ NIS_TOLERANCE = 0.1
 
 def _consistency(run: _Run, window_s: float) -> dict[str, Any]:
     """NIS of every filter per window (:mod:`driveobs.estimation.consistency`) and the warnings it implies."""
-    from .estimation.consistency import nis_windows, output_errors, output_fit, residual_statistic
+    from ..estimation.consistency import nis_windows, output_errors, output_fit, residual_statistic
 
     out: dict[str, Any] = {}
     for f in run.filters:
@@ -1532,7 +1532,7 @@ def _prediction(run: _Run, samples: int = 400) -> dict[str, Any]:
     growth of ``(omega Ts)^2 / 2`` and a phase lag of ``(omega Ts)^3 / 3`` per step), about ``rho Ts / 2``
     relative over one time constant (or one radian); RK4's, ``(rho Ts)^5 / 120`` per step, ``(rho Ts)^4 / 120``
     over one time constant."""
-    from .kernels import compile_model
+    from ..kernels import compile_model
 
     out: dict[str, Any] = {}
     for f in run.filters:
@@ -1993,7 +1993,7 @@ def _start(rec: Recording, start: float, source: str, notes: list[str]) -> Recor
 def _undefined(indicators: Mapping[str, Mapping[str, FloatArray]], t: FloatArray) -> list[dict[str, Any]]:
     """Where each indicator is NaN: source, name, count, and the spans ``[t_first, t_last]`` of the runs of
     undefined samples (at most 20, the longest kept; :func:`driveobs.monitor.flag_runs`)."""
-    from .monitor import flag_runs
+    from ..monitor import flag_runs
 
     rows = []
     for label, ind in indicators.items():
@@ -2024,7 +2024,7 @@ def _undefined(indicators: Mapping[str, Mapping[str, FloatArray]], t: FloatArray
 # ---------------------------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``driveobs estimate``."""
-    from .params import add_parameter_arguments
+    from ..params import add_parameter_arguments
 
     parser.add_argument(
         "recording", nargs="?", help="the recorded file: CSV (or .csv.gz), Parquet, MAT (v5 or v7.3) or HDF5"
@@ -2071,8 +2071,8 @@ def _span_arg(value: Sequence[float] | None, name: str) -> tuple[float, float] |
 def run(args: argparse.Namespace) -> int:
     """``driveobs estimate``: prints one line per output group; returns 0, or 1 when a filter's self-check says
     that its model does not fit the recording (``summary["untrusted_filters"]``; the warnings on stderr)."""
-    from .machines import get_machine
-    from .params import (
+    from ..machines import get_machine
+    from ..params import (
         LIBRARY_SOURCE,
         MODEL_FILE_SOURCE,
         apply_parameters,

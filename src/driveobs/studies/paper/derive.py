@@ -1,7 +1,7 @@
 """The paper's analytic results (sections 2-4), derived by the engine from the library models.
 
 Each function derives one result with :mod:`driveobs.observability` and nothing else; the printed
-formulas they are compared with are in :mod:`driveobs.paper.reference`.
+formulas they are compared with are in :mod:`driveobs.studies.paper.reference`.
 """
 
 from __future__ import annotations
@@ -11,21 +11,21 @@ from functools import cache
 
 import sympy as sp
 
-from ..errors import AnalysisError
-from ..machines import get_machine
-from ..model import Model, make_symbol
-from ..observability.conditions import (
+from ...errors import AnalysisError
+from ...machines import get_machine
+from ...model import Model, make_symbol
+from ...observability.conditions import (
     induction_conditions,
     observability_vector,
     unobservability_line,
 )
-from ..observability.determinant import (
+from ...observability.determinant import (
     determinant,
     rotor_frame_determinant,
     singular_set,
 )
-from ..observability.lie import lie_derivatives
-from ..observability.matrix import kalman_criterion, observability_matrix
+from ...observability.lie import lie_derivatives
+from ...observability.matrix import kalman_criterion, observability_matrix
 
 WRSM_ROWS = "i_sa:0 i_sb:0 i_f:0 i_sa:1 i_sb:1"
 WRSM_ROWS_6 = "i_sa:0 i_sb:0 i_f:0 i_sa:1 i_sb:1 i_f:1"
