@@ -2,13 +2,15 @@
 
 Every exported name is the object its module defines; the static imports that type checkers read (under
 ``if TYPE_CHECKING:``) list the same names from the same modules as the lazy table; no export is shadowed by
-a submodule of the same name; and ``import driveobs`` imports none of the heavy libraries.
+a submodule of the same name; every exported name resolves and has a docstring (a constant: a ``#:`` comment);
+and ``import driveobs`` imports none of the heavy libraries.
 """
 
 from __future__ import annotations
 
 import ast
 import importlib
+import inspect
 import subprocess
 import sys
 from pathlib import Path
@@ -24,12 +26,19 @@ LAZY_PACKAGES = (
     "driveobs.estimation",
     "driveobs.io",
     "driveobs.observability",
+    "driveobs.report",
+    "driveobs.studies",
     "driveobs.studies.paper",
     "driveobs.simulation",
 )
 
+#: every package with a curated ``__all__``: the lazy ones and the machine library (imported eagerly)
+PUBLIC_PACKAGES = (*LAZY_PACKAGES, "driveobs.machines")
+
 #: what users call, in the package itself (issue 10)
 USER_NAMES = (
+    "analyze",
+    "Analysis",
     "Model",
     "MonitorConfig",
     "ObservabilityMonitor",
@@ -108,6 +117,62 @@ def test_what_users_call_is_in_the_package() -> None:
 
     assert set(USER_NAMES) <= set(driveobs.__all__)
     assert driveobs.__version__ == importlib.import_module("driveobs.version").__version__
+
+
+def _documented_constant(package: ModuleType, name: str) -> bool:
+    """A value that is not a class or function is documented by a ``#:`` comment on the line above its
+    top-level assignment (or by a string right after it) in a module of ``package``."""
+    root = Path(package.__file__ or "").parent
+    for path in [*root.rglob("*.py"), SRC / "version.py"]:
+        text = path.read_text(encoding="utf-8")
+        lines = text.splitlines()
+        body = ast.parse(text).body
+        for i, node in enumerate(body):
+            targets = (
+                node.targets
+                if isinstance(node, ast.Assign)
+                else [node.target]
+                if isinstance(node, ast.AnnAssign)
+                else []
+            )
+            if any(isinstance(t, ast.Name) and t.id == name for t in targets):
+                after = body[i + 1] if i + 1 < len(body) else None
+                if lines[node.lineno - 2].lstrip().startswith("#:"):
+                    return True
+                if (
+                    isinstance(after, ast.Expr)
+                    and isinstance(after.value, ast.Constant)
+                    and isinstance(after.value.value, str)
+                ):
+                    return True
+    return False
+
+
+@pytest.mark.parametrize("package", PUBLIC_PACKAGES)
+def test_every_export_resolves_and_is_documented(package: str) -> None:
+    pkg = importlib.import_module(package)
+    assert pkg.__doc__ and pkg.__all__ and len(set(pkg.__all__)) == len(pkg.__all__)
+    undocumented = []
+    for name in pkg.__all__:
+        assert not name.startswith("_") or name == "__version__", f"{package}: {name} is private"
+        obj = getattr(pkg, name)  # resolves (AttributeError otherwise)
+        if inspect.isclass(obj):
+            documented = bool(vars(obj).get("__doc__"))  # its own docstring, not a base class's
+        elif inspect.isroutine(obj) or hasattr(obj, "py_func"):  # a function, or a numba-compiled one
+            documented = bool(obj.__doc__)
+        else:  # a constant or a type alias
+            documented = _documented_constant(pkg, name)
+        if not documented:
+            undocumented.append(name)
+    assert not undocumented, f"{package}: exported without a docstring: {', '.join(undocumented)}"
+
+
+def test_the_documentation_check_can_fail() -> None:
+    import driveobs.machines
+
+    assert _documented_constant(driveobs.machines, "MACHINES")
+    assert not _documented_constant(driveobs.machines, "no_such_constant")
+    assert not _documented_constant(driveobs.machines, "Callable")  # imported, not assigned
 
 
 def test_import_driveobs_is_light() -> None:

@@ -29,6 +29,8 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
         frozenset(
             {
                 "atomic",
+                "codegen",  # generated C for the controller (issue 11): from the core's plans
+                "observers",  # observers for the closed loop (issue 12): the contract and the observers
                 "errors",
                 "estimation",
                 "expressions",
@@ -52,6 +54,7 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
                 "recording",
                 "simulation",
                 "structure",
+                "tomltable",  # TOML tables read with errors naming file, table, key and line
                 "version",
             }
         ),
@@ -62,7 +65,7 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
         "applications",  # the paper's analysis, the section-5 studies, the section-6 recordings, maps
         frozenset({"studies"}),  # ``driveobs/studies/``
     ),
-    ("cli", frozenset({"cli"})),
+    ("cli", frozenset({"cli", "codegen.command"})),  # codegen.command: ``driveobs codegen`` (reads EKF.toml)
     ("api", frozenset({""})),  # ``driveobs/__init__.py``
 )
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from .errors import OutputError
 
-__all__ = ["TEMP_SUFFIX", "OutputError", "atomic_path", "write_bytes", "write_text"]
+__all__ = ["TEMP_SUFFIX", "OutputError", "atomic_path", "move_into_place", "write_bytes", "write_text"]
 
 #: suffix of the temporary files (they also start with ``.``, so they are hidden)
 TEMP_SUFFIX = ".tmp"
@@ -79,3 +79,21 @@ def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 def write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`atomic_path`); returns the path."""
     return write_bytes(path, text.encode("utf-8"))
+
+
+def move_into_place(staged: str | os.PathLike[str], path: str | os.PathLike[str]) -> Path:
+    """Put the finished file ``staged`` (written with :func:`atomic_path` into a staging folder of the same
+    file system, e.g. while a run was still computing) at ``path`` in one step; the folder is created.
+
+    Raises
+    ------
+    OutputError
+        If it cannot be moved; the message names the file and the reason.
+    """
+    target = Path(path)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(staged, target)
+    except OSError as exc:
+        raise OutputError(f"{target}: cannot be written ({exc.strerror or exc})") from None
+    return target

@@ -25,6 +25,7 @@ __all__ = [
     "RecordingFileError",
     "ScenarioError",
     "SimulationError",
+    "SweepError",
     "UnitError",
 ]
 
@@ -115,3 +116,11 @@ class MapError(DriveObsError):
 
 class BenchError(DriveObsError):
     """A bench-like recording was asked for with inconsistent settings."""
+
+
+class SweepError(DriveObsError):
+    """A sweep file is wrong or a sweep cannot run or resume; the message names the file and the field."""
+
+
+class ReportError(DriveObsError):
+    """An output folder cannot be turned into an HTML report; the message names the folder or the file."""

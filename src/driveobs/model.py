@@ -29,6 +29,19 @@ from .flux import MachineRoles
 from .limits import MAX_DERIVED, MAX_INPUTS, MAX_MODEL_NODES, MAX_OUTPUTS, MAX_PARAMETERS, MAX_STATES
 from .names import MAX_NAME_LENGTH, check_identifier, check_text
 
+__all__ = [
+    "CONSTRAINTS",
+    "Constraint",
+    "Derived",
+    "ExprLike",
+    "Model",
+    "Output",
+    "Parameter",
+    "Variable",
+    "make_symbol",
+    "symbols",
+]
+
 Constraint = Literal["real", "positive", "nonnegative", "nonzero"]
 CONSTRAINTS: tuple[str, ...] = ("real", "positive", "nonnegative", "nonzero")
 ExprLike = Union[sp.Expr, str, float, int]
@@ -183,6 +196,30 @@ def _derived_constraint(expr: sp.Expr) -> str:
     return "real"
 
 
+def _check_names(source: str, groups: Sequence[tuple[str, Sequence[str]]], outputs: Sequence[str]) -> None:
+    """Every name is a symbol name; states, inputs, parameters and derived quantities (``groups``, by kind)
+    share one namespace, outputs have their own."""
+    for kind, group in (*groups, ("output", outputs)):
+        for nm in group:
+            _symbol_name(nm, f"{source}: {kind}")
+    seen: dict[str, str] = {}
+    for kind, group in groups:
+        for nm in group:
+            if nm in seen:
+                raise ModelError(f"{source}: duplicate name {nm!r} (a {seen[nm]} and a {kind})")
+            seen[nm] = kind
+
+
+def _check_dynamics_keys(source: str, dynamics: Mapping[str, object], state_names: Sequence[str]) -> None:
+    """``dynamics`` has exactly one entry per state."""
+    missing = [n for n in state_names if n not in dynamics]
+    if missing:
+        raise ModelError(f"{source}: state {missing[0]!r} has no dynamics (d{missing[0]}/dt)")
+    extra = [n for n in dynamics if n not in state_names]
+    if extra:
+        raise ModelError(f"{source}: dynamics given for {extra[0]!r}, which is not a state")
+
+
 @dataclass(frozen=True)
 class Model:
     """An input-affine or general nonlinear state-space model ``dx/dt = f(x, u)``, ``y = h(x)``.
@@ -246,36 +283,21 @@ class Model:
         st = tuple(v if isinstance(v, Variable) else Variable(_symbol_name(v, f"{source}: state")) for v in states)
         ins = tuple(v if isinstance(v, Variable) else Variable(_symbol_name(v, f"{source}: input")) for v in inputs)
         state_names = [v.name for v in st]
-        seen: dict[str, str] = {}
         der_names = list(derived) if isinstance(derived, Mapping) else [d.name for d in derived]
         out_names = list(outputs)
         _check_counts(source, len(st), len(ins), len(out_names), len(parameters), len(der_names))
-        for kind, group in (
-            ("state", state_names),
-            ("input", [v.name for v in ins]),
-            ("parameter", [p.name for p in parameters]),
-            ("derived quantity", der_names),
-            ("output", out_names),
-        ):
-            for nm in group:
-                _symbol_name(nm, f"{source}: {kind}")
-        for kind, group in (
-            ("state", state_names),
-            ("input", [v.name for v in ins]),
-            ("parameter", [p.name for p in parameters]),
-            ("derived quantity", der_names),
-        ):
-            for nm in group:
-                if nm in seen:
-                    raise ModelError(f"{source}: duplicate name {nm!r} (a {seen[nm]} and a {kind})")
-                seen[nm] = kind
+        _check_names(
+            source,
+            (
+                ("state", state_names),
+                ("input", [v.name for v in ins]),
+                ("parameter", [p.name for p in parameters]),
+                ("derived quantity", der_names),
+            ),
+            out_names,
+        )
         if isinstance(dynamics, Mapping):
-            missing = [n for n in state_names if n not in dynamics]
-            if missing:
-                raise ModelError(f"{source}: state {missing[0]!r} has no dynamics (d{missing[0]}/dt)")
-            extra = [n for n in dynamics if n not in state_names]
-            if extra:
-                raise ModelError(f"{source}: dynamics given for {extra[0]!r}, which is not a state")
+            _check_dynamics_keys(source, dynamics, state_names)
         der_items = list(derived.items()) if isinstance(derived, Mapping) else [(d.name, d.expr) for d in derived]
         der_desc = {} if isinstance(derived, Mapping) else {d.name: d.description for d in derived}
         out_items: list[tuple[str, ExprLike]] = (

@@ -44,7 +44,8 @@ from .names import check_identifier, check_text
 TABLES = ("model", "variables", "dynamics", "outputs", "parameters", "derived", "output_units", "flux")
 _MODEL_KEYS = ("name", "states", "inputs", "description", "reference")
 _VARIABLE_KEYS = ("unit", "description", "nominal", "angle")
-_PARAMETER_KEYS = ("value", "unit", "description", "constraint")
+#: the keys of a parameter given as a table, ``NAME = { value = ..., ... }`` (also in ``--params`` files)
+PARAMETER_KEYS = ("value", "unit", "description", "constraint")
 
 
 def load_model(path: str | Path) -> Model:
@@ -119,88 +120,17 @@ def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
     or ``false``, never ``"no"``; a unit is a string, never a table), and the limits of
     :mod:`driveobs.limits` apply.
     """
-    if len(text) > MAX_MODEL_FILE_BYTES:
-        raise ModelError(f"{source}: the model file is larger than the limit of {MAX_MODEL_FILE_BYTES:,} bytes")
-    try:
-        data = tomllib.loads(text, parse_float=_parse_float)
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelError(f"{source}: not valid TOML: {exc}") from None
-    except _BadFloatError as exc:
-        value = re.compile(rf"=\s*[+-]?{re.escape(exc.literal)}(?![\w.])")
-        line = next((i for i, row in enumerate(text.splitlines(), start=1) if value.search(row)), None)
-        raise ModelError(f"{source}:{line}: {exc}" if line else f"{source}: {exc}") from None
-    except (RecursionError, MemoryError):
-        raise ModelError(f"{source}: not valid TOML: nested too deeply") from None
-    except ValueError:  # Python's limit of 4,300 digits on converting an integer
-        raise ModelError(f"{source}: a number has more than {MAX_LITERAL_DIGITS} digits") from None
-    lines = _line_numbers(text)
-
-    def at(table: str, key: str) -> str:
-        n = lines.get((table, key))
-        return f"{source}:{n}: [{table}] {key}" if n else f"{source}: [{table}] {key}"
-
-    def name(value: object, table: str, *, key: str | None = None, model_name: bool = False) -> str:
-        """A name read in ``[table]``, as a key or as the value of ``key``: validated before any message uses it."""
-        n = lines.get((table, key if key is not None else value)) if isinstance(value, str) else None
-        where = f"{source}:{n}: [{table}]" if n else f"{source}: [{table}]"
-        where = f"{where} {key}" if key is not None else where
-        try:
-            return check_identifier(value, where, reserved=() if model_name else RESERVED_NAMES)
-        except DriveObsError as exc:
-            raise _error(exc) from None
-
-    def text_of(value: object, where: str) -> str:
-        try:
-            return check_text(value, where)
-        except DriveObsError as exc:
-            raise _error(exc) from None
-
+    data = _parse_toml(text, source)
+    f = _File(source, _line_numbers(text))
     for key in data:
         if key not in TABLES:
             raise ModelError(f"{source}: unknown table [{_key(key)}] (known: {', '.join(TABLES)})")
-    model = _table(data, "model", source)
-    for key in model:
-        if key not in _MODEL_KEYS:
-            raise ModelError(f"{source}: [model] unknown key {_key(key)} (known: {', '.join(_MODEL_KEYS)})")
-    if "name" not in model:
-        raise ModelError(f"{source}: [model] needs a name")
-    model_name = name(model["name"], "model", key="name", model_name=True)
-    states = [name(n, "model", key="states") for n in _names(model, "states", source, required=True)]
-    if not states:
-        raise ModelError(f"{source}: [model] states is empty: a model needs at least one state")
-    inputs = [name(n, "model", key="inputs") for n in _names(model, "inputs", source, required=False)]
-    description = text_of(model.get("description", ""), at("model", "description"))
-    reference = text_of(model.get("reference", ""), at("model", "reference"))
-
+    model_name, states, inputs, description, reference = _read_model_table(_table(data, "model", source), f)
     info = _table(data, "variables", source, required=False)
     for key in info:
-        name(key, "variables")
+        f.name(key, "variables")
         if key not in states and key not in inputs:
             raise ModelError(f"{source}: [variables.{key}] names neither a state nor an input")
-
-    def variable(n: str) -> Variable:
-        spec = info.get(n, {})
-        tab = f"variables.{n}"
-        if not isinstance(spec, dict):
-            raise ModelError(f"{source}: [{tab}] must be a table")
-        for key in spec:
-            if key not in _VARIABLE_KEYS:
-                raise ModelError(f"{source}: [{tab}] unknown key {_key(key)} (known: {', '.join(_VARIABLE_KEYS)})")
-        angle = spec.get("angle", False)
-        if not isinstance(angle, bool):
-            raise ModelError(f"{at(tab, 'angle')}: must be true or false (a TOML boolean), got {_shown(angle)}")
-        try:
-            return Variable(
-                n,
-                unit=text_of(spec.get("unit", ""), at(tab, "unit")),
-                description=text_of(spec.get("description", ""), at(tab, "description")),
-                nominal=spec.get("nominal", 1.0),
-                angle=angle,
-            )
-        except ModelError as exc:
-            msg = str(exc).removeprefix(f"variable {n!r}: ")
-            raise ModelError(f"{at(tab, 'nominal')}: {msg}") from None
-
     dynamics = _table(data, "dynamics", source)
     outputs = _table(data, "outputs", source)
     if not outputs:
@@ -216,54 +146,17 @@ def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
         ("output_units", out_units),
     ):
         for key in tab:
-            name(key, tab_name)
+            f.name(key, tab_name)
     for key in out_units:
         if key not in outputs:
-            raise ModelError(f"{at('output_units', key)}: names no output (outputs: {', '.join(outputs)})")
-    units = {k: text_of(v, at("output_units", k)) for k, v in out_units.items()}
-
-    params: list[Parameter] = []
-    for pname, spec in params_tab.items():
-        where = at("parameters", pname)
-        try:
-            if isinstance(spec, dict):
-                for key in spec:
-                    if key not in _PARAMETER_KEYS:
-                        raise ModelError(f"unknown key {_key(key)} (known: {', '.join(_PARAMETER_KEYS)})")
-                if "value" not in spec:
-                    raise ModelError("missing 'value'")
-                constraint = spec.get("constraint", "real")
-                if not isinstance(constraint, str) or constraint not in CONSTRAINTS:
-                    raise ModelError(f"constraint must be one of {', '.join(CONSTRAINTS)}, got {_shown(constraint)}")
-                params.append(
-                    Parameter(
-                        pname,
-                        spec["value"],
-                        unit=text_of(spec.get("unit", ""), "unit"),
-                        description=text_of(spec.get("description", ""), "description"),
-                        constraint=constraint,
-                    )
-                )
-            else:
-                params.append(Parameter(pname, spec, constraint="real"))
-        except ModelError as exc:
-            msg = str(exc).removeprefix(f"parameter {pname!r}: ")
-            raise ModelError(f"{where}: {msg}") from None
-
-    exprs = {
-        tab_name: {k: _Located(_text(v, at(tab_name, k)), at(tab_name, k)) for k, v in tab.items()}
-        for tab_name, tab in (("dynamics", dynamics), ("outputs", outputs), ("derived", derived_tab))
-    }
-    total = sum(len(e) for tab in exprs.values() for e in tab.values())
-    if total > MAX_MODEL_EXPRESSION_TEXT:
-        raise ModelError(
-            f"{source}: the expressions have {total:,} characters together, more than the limit of "
-            f"{MAX_MODEL_EXPRESSION_TEXT:,}"
-        )
+            raise ModelError(f"{f.at('output_units', key)}: names no output (outputs: {', '.join(outputs)})")
+    units = {k: f.text(v, f.at("output_units", k)) for k, v in out_units.items()}
+    params = [_read_parameter(f, pname, spec) for pname, spec in params_tab.items()]
+    exprs = _read_expressions(f, {"dynamics": dynamics, "outputs": outputs, "derived": derived_tab})
     return Model.build(
         model_name,
-        states=[variable(n) for n in states],
-        inputs=[variable(n) for n in inputs],
+        states=[_read_variable(f, n, info.get(n, {})) for n in states],
+        inputs=[_read_variable(f, n, info.get(n, {})) for n in inputs],
         dynamics=exprs["dynamics"],
         outputs=exprs["outputs"],
         parameters=params,
@@ -274,6 +167,136 @@ def model_from_toml(text: str, *, source: str = "<toml>") -> Model:
         source=source,
         flux=_table(data, "flux", source, required=False) if "flux" in data else None,
     )
+
+
+def _parse_toml(text: str, source: str) -> dict[str, Any]:
+    """The TOML document, with the number checks of :func:`_parse_float`; every refusal names ``source``."""
+    if len(text) > MAX_MODEL_FILE_BYTES:
+        raise ModelError(f"{source}: the model file is larger than the limit of {MAX_MODEL_FILE_BYTES:,} bytes")
+    try:
+        return tomllib.loads(text, parse_float=_parse_float)
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelError(f"{source}: not valid TOML: {exc}") from None
+    except _BadFloatError as exc:
+        value = re.compile(rf"=\s*[+-]?{re.escape(exc.literal)}(?![\w.])")
+        line = next((i for i, row in enumerate(text.splitlines(), start=1) if value.search(row)), None)
+        raise ModelError(f"{source}:{line}: {exc}" if line else f"{source}: {exc}") from None
+    except (RecursionError, MemoryError):
+        raise ModelError(f"{source}: not valid TOML: nested too deeply") from None
+    except ValueError:  # Python's limit of 4,300 digits on converting an integer
+        raise ModelError(f"{source}: a number has more than {MAX_LITERAL_DIGITS} digits") from None
+
+
+class _File:
+    """Where a key stands in a model file, and the name and text checks whose messages say so."""
+
+    def __init__(self, source: str, lines: dict[tuple[str, str], int]) -> None:
+        self.source = source
+        self.lines = lines
+
+    def at(self, table: str, key: str) -> str:
+        """``file:line: [table] key`` (without the line if the key is not on a line of its own)."""
+        n = self.lines.get((table, key))
+        return f"{self.source}:{n}: [{table}] {key}" if n else f"{self.source}: [{table}] {key}"
+
+    def name(self, value: object, table: str, *, key: str | None = None, model_name: bool = False) -> str:
+        """A name read in ``[table]``, as a key or as the value of ``key``: validated before any message uses it."""
+        n = self.lines.get((table, key if key is not None else value)) if isinstance(value, str) else None
+        where = f"{self.source}:{n}: [{table}]" if n else f"{self.source}: [{table}]"
+        where = f"{where} {key}" if key is not None else where
+        try:
+            return check_identifier(value, where, reserved=() if model_name else RESERVED_NAMES)
+        except DriveObsError as exc:
+            raise _error(exc) from None
+
+    def text(self, value: object, where: str) -> str:
+        """A free text (description, unit, reference), printable."""
+        try:
+            return check_text(value, where)
+        except DriveObsError as exc:
+            raise _error(exc) from None
+
+
+def _read_model_table(model: dict[str, Any], f: _File) -> tuple[str, list[str], list[str], str, str]:
+    """The ``[model]`` table: name, states, inputs, description, reference."""
+    source = f.source
+    for key in model:
+        if key not in _MODEL_KEYS:
+            raise ModelError(f"{source}: [model] unknown key {_key(key)} (known: {', '.join(_MODEL_KEYS)})")
+    if "name" not in model:
+        raise ModelError(f"{source}: [model] needs a name")
+    model_name = f.name(model["name"], "model", key="name", model_name=True)
+    states = [f.name(n, "model", key="states") for n in _names(model, "states", source, required=True)]
+    if not states:
+        raise ModelError(f"{source}: [model] states is empty: a model needs at least one state")
+    inputs = [f.name(n, "model", key="inputs") for n in _names(model, "inputs", source, required=False)]
+    description = f.text(model.get("description", ""), f.at("model", "description"))
+    reference = f.text(model.get("reference", ""), f.at("model", "reference"))
+    return model_name, states, inputs, description, reference
+
+
+def _read_variable(f: _File, n: str, spec: object) -> Variable:
+    """State or input ``n`` with its ``[variables.n]`` table (empty if the file has none)."""
+    tab = f"variables.{n}"
+    if not isinstance(spec, dict):
+        raise ModelError(f"{f.source}: [{tab}] must be a table")
+    for key in spec:
+        if key not in _VARIABLE_KEYS:
+            raise ModelError(f"{f.source}: [{tab}] unknown key {_key(key)} (known: {', '.join(_VARIABLE_KEYS)})")
+    angle = spec.get("angle", False)
+    if not isinstance(angle, bool):
+        raise ModelError(f"{f.at(tab, 'angle')}: must be true or false (a TOML boolean), got {_shown(angle)}")
+    try:
+        return Variable(
+            n,
+            unit=f.text(spec.get("unit", ""), f.at(tab, "unit")),
+            description=f.text(spec.get("description", ""), f.at(tab, "description")),
+            nominal=spec.get("nominal", 1.0),
+            angle=angle,
+        )
+    except ModelError as exc:
+        msg = str(exc).removeprefix(f"variable {n!r}: ")
+        raise ModelError(f"{f.at(tab, 'nominal')}: {msg}") from None
+
+
+def _read_parameter(f: _File, pname: str, spec: Any) -> Parameter:
+    """``[parameters] pname = value`` (constraint ``"real"``) or ``pname = { value = ..., ... }``."""
+    try:
+        if not isinstance(spec, dict):
+            return Parameter(pname, spec, constraint="real")
+        for key in spec:
+            if key not in PARAMETER_KEYS:
+                raise ModelError(f"unknown key {_key(key)} (known: {', '.join(PARAMETER_KEYS)})")
+        if "value" not in spec:
+            raise ModelError("missing 'value'")
+        constraint = spec.get("constraint", "real")
+        if not isinstance(constraint, str) or constraint not in CONSTRAINTS:
+            raise ModelError(f"constraint must be one of {', '.join(CONSTRAINTS)}, got {_shown(constraint)}")
+        return Parameter(
+            pname,
+            spec["value"],
+            unit=f.text(spec.get("unit", ""), "unit"),
+            description=f.text(spec.get("description", ""), "description"),
+            constraint=constraint,
+        )
+    except ModelError as exc:
+        msg = str(exc).removeprefix(f"parameter {pname!r}: ")
+        raise ModelError(f"{f.at('parameters', pname)}: {msg}") from None
+
+
+def _read_expressions(f: _File, tables: dict[str, dict[str, Any]]) -> dict[str, dict[str, _Located]]:
+    """The expression texts of ``tables`` (by table name), located, within the total size limit."""
+    exprs = {
+        tab_name: {k: _Located(_text(v, f.at(tab_name, k)), f.at(tab_name, k)) for k, v in tab.items()}
+        for tab_name, tab in tables.items()
+    }
+    total = sum(len(e) for tab in exprs.values() for e in tab.values())
+    if total > MAX_MODEL_EXPRESSION_TEXT:
+        raise ModelError(
+            f"{f.source}: the expressions have {total:,} characters together, more than the limit of "
+            f"{MAX_MODEL_EXPRESSION_TEXT:,}"
+        )
+    return exprs
 
 
 def model_to_toml(model: Model) -> str:
@@ -393,4 +416,4 @@ def _text(v: object, where: str) -> str:
     return v
 
 
-__all__ = ["Derived", "load_model", "model_from_toml", "model_to_toml"]
+__all__ = ["PARAMETER_KEYS", "Derived", "load_model", "model_from_toml", "model_to_toml"]

@@ -446,11 +446,17 @@ def machine_kind(model: Model) -> Kind:
 
 
 @cache
+def _angle_speed_expression() -> tuple[tuple[sp.Symbol, ...], sp.Expr]:
+    """``d/dt atan2(b, a)`` in the symbols ``(a, b, da, db)``, derived by sympy (also for generated C)."""
+    a, b, da, db = sp.symbols("a b da db", real=True)
+    return (a, b, da, db), sp.simplify(sp.diff(sp.atan2(b, a), a) * da + sp.diff(sp.atan2(b, a), b) * db)
+
+
+@cache
 def _angle_speed() -> Callable[..., Any]:
     """``d/dt atan2(b, a)`` as a function of ``(a, b, da, db)``, derived by sympy."""
-    a, b, da, db = sp.symbols("a b da db", real=True)
-    expr = sp.simplify(sp.diff(sp.atan2(b, a), a) * da + sp.diff(sp.atan2(b, a), b) * db)
-    return sp.lambdify([a, b, da, db], expr, modules="numpy")  # type: ignore[no-any-return]
+    syms, expr = _angle_speed_expression()
+    return sp.lambdify(list(syms), expr, modules="numpy")  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True, eq=False)
@@ -532,6 +538,8 @@ def _induction(model: Model, determinant: bool = True) -> _Induction:
 class _DarctanGain:
     fn: Callable[..., Any]
     params: tuple[str, ...]
+    #: the gain in ``omega_e`` and the parameters (derived quantities expanded), for generated C
+    expr: sp.Expr
 
 
 @structure_cached()
@@ -545,7 +553,7 @@ def _darctan_gain(model: Model) -> _DarctanGain:
         raise MonitorError(f"monitor: cannot separate d/dt arctan(tau_r omega_e) of model {model.name!r}")
     gain = model.expand(gain)
     params = sorted((s for s in gain.free_symbols if s != w), key=str)
-    return _DarctanGain(sp.lambdify([w, *params], gain, modules="numpy"), tuple(str(p) for p in params))
+    return _DarctanGain(sp.lambdify([w, *params], gain, modules="numpy"), tuple(str(p) for p in params), gain)
 
 
 # ---------------------------------------------------------------------------------------------- indicator engine

@@ -16,17 +16,18 @@ must meet the parameter's constraint (positive, non-negative, ...); both are che
 from __future__ import annotations
 
 import argparse
-import math
 import os
-import tomllib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .errors import ModelError, ParameterError
-from .model import Model
+from .model import CONSTRAINTS, Model
+from .modelfile import PARAMETER_KEYS
 from .names import check_identifier
+from .points import parse_assignment
+from .tomltable import read_toml
 
 __all__ = [
     "LIBRARY_SOURCE",
@@ -34,6 +35,8 @@ __all__ = [
     "ParameterValues",
     "add_parameter_arguments",
     "apply_parameters",
+    "base_source",
+    "given_parameters",
     "library_note",
     "parameter_record",
     "read_parameter_options",
@@ -92,71 +95,55 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _finite(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{where}: expected a number, got {type(value).__name__} {value!r}"[:300])
-    try:
-        x = float(value)
-    except OverflowError:
-        raise ParameterError(f"{where}: the number is too large for a float") from None
-    if not math.isfinite(x):
-        raise ParameterError(f"{where}: the value must be finite, got {x!r}")
-    return x
+def given_parameters(args: argparse.Namespace) -> ParameterValues:
+    """The values given through the options of :func:`add_parameter_arguments` (``--params`` files, then
+    ``--param`` items; none for a command without them)."""
+    return read_parameter_options(getattr(args, "param", ()), getattr(args, "params", ()))
+
+
+def base_source(model_file: str | os.PathLike[str] | None) -> str:
+    """Where the values the user did not give come from: :data:`MODEL_FILE_SOURCE` with a model file, else
+    :data:`LIBRARY_SOURCE` (for :func:`parameter_record`)."""
+    return MODEL_FILE_SOURCE if model_file else LIBRARY_SOURCE
+
+
+def _described(value: Any) -> str:
+    """A wrong value in a message: ``bool True``, ``date 1979-05-27`` (its Python type and its repr)."""
+    return f"{type(value).__name__} {value!r}"[:200]
 
 
 def _read_file(path: str) -> list[tuple[str, float, str, str]]:
-    p = Path(path)
-    if not p.is_file():
-        raise ParameterError(f"--params {p}: no such file")
-    if p.stat().st_size > _MAX_PARAMS_FILE:
-        raise ParameterError(f"--params {p}: larger than {_MAX_PARAMS_FILE} bytes; a parameter file is a short table")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ParameterError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{p}: not valid TOML ({exc})") from None
-    extra = sorted(set(data) - {"parameters"})
-    if extra:
-        raise ParameterError(f"{p}: [{extra[0]}]: unknown table (a parameter file holds a [parameters] table)")
-    table = data.get("parameters")
-    if not isinstance(table, dict):
-        raise ParameterError(f"{p}: no [parameters] table")
+    """The ``[parameters]`` table of a ``--params`` file: errors name the file, the table, the key and its line."""
+    top = read_toml(path, "parameter file", ParameterError, max_bytes=_MAX_PARAMS_FILE, describe=_described)
+    for key in top:
+        if key != "parameters":
+            raise top.child_error(key, "unknown table (a parameter file holds a [parameters] table)")
+    if not isinstance(top.raw("parameters", None), dict):
+        raise top.error(None, "no [parameters] table")
+    table = top.table("parameters")
+    source = f"--params {Path(path)}"
     out = []
-    for name, spec in table.items():
-        where = f"{p}: [parameters] {name}"
-        check_identifier(name, f"{p}: [parameters]")
-        unit = ""
-        if isinstance(spec, dict):
-            unknown = sorted(set(spec) - {"value", "unit", "description", "constraint"})
-            if unknown:
-                raise ParameterError(
-                    f"{where}: unknown key {unknown[0]!r} (allowed: value, unit, description, constraint)"
-                )
-            if "value" not in spec:
-                raise ParameterError(f"{where}: missing 'value'")
-            unit = spec.get("unit", "")
-            if not isinstance(unit, str):
-                raise ParameterError(f"{where} unit: expected a string, got {type(unit).__name__}")
-            value = _finite(spec["value"], f"{where} value")
-        else:
-            value = _finite(spec, where)
-        out.append((name, value, f"--params {p}", unit))
+    for name in table:
+        table.checked(name, name, check_identifier, "name")
+        spec = table.raw(name)
+        if not isinstance(spec, dict):
+            out.append((name, table.value_number(name, spec), source, ""))
+            continue
+        entry = table.subtable(name, spec)
+        unknown = [k for k in entry if k not in PARAMETER_KEYS]
+        if unknown:
+            raise entry.error(unknown[0], f"unknown key {unknown[0]!r} (allowed: {', '.join(PARAMETER_KEYS)})")
+        value = entry.number("value")
+        unit = entry.string("unit", "")
+        entry.string("description", "")
+        entry.string("constraint", "", choices=CONSTRAINTS)
+        out.append((name, value, source, unit))
     return out
 
 
 def _read_option(item: str) -> tuple[str, float, str, str]:
-    name, sep, text = item.partition("=")
-    name = name.strip()
-    if not sep or not name:
-        raise ParameterError(f"--param {item!r}: expected NAME=VALUE")
+    name, value = parse_assignment(item, option="--param", error=ParameterError)
     check_identifier(name, f"--param {item!r}")
-    try:
-        value = float(text)
-    except ValueError:
-        raise ParameterError(f"--param {item!r}: {text.strip()!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ParameterError(f"--param {item!r}: the value must be finite")
     return name, value, "--param", ""
 
 

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 from .errors import DriveObsError
 
-__all__ = ["parse_at"]
+__all__ = ["parse_assignment", "parse_at"]
 
 
 def _expected(allowed: Sequence[str] | None, unit: str) -> str:
@@ -51,17 +51,39 @@ def parse_at(
     """
     point: dict[str, float] = {}
     for item in items:
-        name, sep, value = item.partition("=")
-        name = name.strip()
-        if not sep or not name or (allowed is not None and name not in allowed):
-            raise error(f"--at {item!r}: expected {_expected(allowed, unit)}")
-        try:
-            v = float(value)
-        except ValueError:
-            raise error(f"--at {item!r}: {value!r} is not a number") from None
-        if not math.isfinite(v):
-            raise error(f"--at {item!r}: the value must be finite")
+        name, v = parse_assignment(item, option="--at", allowed=allowed, expected=_expected(allowed, unit), error=error)
         if name in point:
             raise error(f"--at: {name!r} is given twice")
         point[name] = v
     return point
+
+
+def parse_assignment(
+    item: str,
+    *,
+    option: str,
+    allowed: Sequence[str] | None = None,
+    expected: str = "NAME=VALUE",
+    error: type[DriveObsError] = DriveObsError,
+) -> tuple[str, float]:
+    """One ``NAME=VALUE`` word typed after ``option`` (``--at``, ``--param``): the name and the finite value.
+
+    The name is checked against ``allowed`` (if given) before the value is read.
+
+    Raises
+    ------
+    DriveObsError
+        (``error``) ``"{option} {item!r}: expected {expected}"`` without ``=`` or an allowed name; a message
+        naming the item if the value is not a finite number.
+    """
+    name, sep, text = item.partition("=")
+    name = name.strip()
+    if not sep or not name or (allowed is not None and name not in allowed):
+        raise error(f"{option} {item!r}: expected {expected}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise error(f"{option} {item!r}: {text.strip()!r} is not a number") from None
+    if not math.isfinite(value):
+        raise error(f"{option} {item!r}: the value must be finite")
+    return name, value

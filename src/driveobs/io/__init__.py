@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from .mapping import Repairs as Repairs
     from .mapping import SignalSpec as SignalSpec
     from .mapping import TimeSpec as TimeSpec
+    from .read import ReadOptions as ReadOptions
     from .read import ReadReport as ReadReport
     from .read import detect_format as detect_format
     from .read import open_source as open_source
@@ -57,6 +58,7 @@ _EXPORTS: dict[str, str] = {
     "Repairs": ".mapping",
     "SignalSpec": ".mapping",
     "TimeSpec": ".mapping",
+    "ReadOptions": ".read",
     "ReadReport": ".read",
     "detect_format": ".read",
     "open_source": ".read",

@@ -21,24 +21,16 @@ import io
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import IO, Any, cast
+from typing import IO, TYPE_CHECKING, Any, cast
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from .base import (
-    DEFAULT_LIMITS,
-    SLACK_BYTES,
-    Chunks,
-    FloatArray,
-    NativeInfo,
-    ReadLimits,
-    RecordingFileError,
-    TableSource,
-    atomic_target,
-    parse_native_info,
-)
+from .base import DEFAULT_LIMITS, SLACK_BYTES, RecordingFileError, TableSource, atomic_target, parse_native_info
+
+if TYPE_CHECKING:
+    from .base import Chunks, FloatArray, NativeInfo, ReadLimits
 
 __all__ = ["CsvSource", "write_csv"]
 

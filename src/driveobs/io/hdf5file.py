@@ -16,16 +16,12 @@ import re
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .base import (
     DEFAULT_LIMITS,
-    Chunks,
-    FloatArray,
-    NativeInfo,
-    ReadLimits,
     RecordingFileError,
     TableSource,
     atomic_target,
@@ -33,6 +29,9 @@ from .base import (
     parse_native_info,
     strings_to_float,
 )
+
+if TYPE_CHECKING:
+    from .base import Chunks, FloatArray, NativeInfo, ReadLimits
 
 __all__ = ["Hdf5Source", "is_mat73", "matlab_names", "write_hdf5", "write_mat73"]
 
@@ -369,6 +368,15 @@ def _hdf5_names(names: Sequence[str]) -> list[str]:
     return out
 
 
+def _gzip_options(size: int, compression: bool, *, matlab: bool) -> dict[str, Any]:
+    """h5py dataset options: gzip level 4 with shuffle in chunks of 64 k rows (``1 x n`` for MATLAB's row layout),
+    or none for an empty column or ``compression=False``."""
+    if not (compression and size > 0):
+        return {}
+    rows = min(size, 1 << 16)
+    return {"compression": "gzip", "compression_opts": 4, "shuffle": True, "chunks": (1, rows) if matlab else (rows,)}
+
+
 def write_hdf5(
     columns: Mapping[str, np.ndarray],
     path: str | Path,
@@ -403,15 +411,7 @@ def write_hdf5(
             f.attrs[k] = v
         for name, values in columns.items():
             arr = np.asarray(values)
-            opts: dict[str, Any] = {}
-            if compression and arr.size > 0:
-                opts = {
-                    "compression": "gzip",
-                    "compression_opts": 4,
-                    "shuffle": True,
-                    "chunks": (min(arr.size, 1 << 16),),
-                }
-            ds = f.create_dataset(name, data=arr, **opts)
+            ds = f.create_dataset(name, data=arr, **_gzip_options(arr.size, compression, matlab=False))
             if units and name in units and "\x00" not in units[name]:  # HDF5 strings end at NUL (the JSON has it)
                 ds.attrs["unit"] = units[name]
     return target
@@ -453,15 +453,9 @@ def write_mat73(
                 if cls is None:
                     raise RecordingFileError(f"{target}: variable {name!r} has type {arr.dtype}, not a MATLAB class")
                 data = arr.astype(np.uint8) if cls == "logical" else arr
-                opts: dict[str, Any] = {}
-                if compression and arr.size > 0:
-                    opts = {
-                        "compression": "gzip",
-                        "compression_opts": 4,
-                        "shuffle": True,
-                        "chunks": (1, min(arr.size, 1 << 16)),
-                    }
-                ds = f.create_dataset(name, data=data.reshape(1, -1), **opts)
+                ds = f.create_dataset(
+                    name, data=data.reshape(1, -1), **_gzip_options(arr.size, compression, matlab=True)
+                )
                 ds.attrs["MATLAB_class"] = np.bytes_(cls)
             if info is not None:
                 codes = np.frombuffer(info.encode("ascii"), dtype=np.uint8).astype(np.uint16).reshape(-1, 1)

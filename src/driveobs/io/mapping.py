@@ -49,7 +49,8 @@ nothing is guessed (an angle must say whether it is mechanical, a mechanical one
 Channel names ending in ``_m`` are mechanical (DESIGN.md); any other angle or speed channel is electrical,
 so a mechanical source is multiplied by ``pole_pairs``.
 
-What is checked where it is read (each refusal names the file, the table and the key):
+What is checked where it is read (each refusal names the file, the table, the key and its line, see
+:mod:`driveobs.tomltable`):
 
 - the file is UTF-8 text of at most :data:`MAX_MAPPING_BYTES` bytes, and valid TOML;
 - every channel name (a ``[signals.<name>]`` key, the names in ``to``) is an ASCII identifier
@@ -68,17 +69,16 @@ What is checked where it is read (each refusal names the file, the table and the
 
 from __future__ import annotations
 
-import datetime
 import math
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
+from functools import partial
 from typing import Any
 
 from ..errors import DriveObsError, MappingError
 from ..names import check_identifier, check_text
+from ..tomltable import Table, describe_rich, parse_toml, read_toml
 from .units import Unit, UnitError, known_units, parse_unit, quantity_of
 
 __all__ = ["FORMATS", "FileOptions", "MappingError", "RecordingMapping", "Repairs", "SignalSpec", "TimeSpec"]
@@ -302,37 +302,15 @@ class RecordingMapping:
         MappingError
             With ``source`` and the offending key.
         """
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise MappingError(f"{source}: not valid TOML ({exc})") from None
-        except ValueError as exc:  # an integer of more than 4300 digits
-            raise MappingError(f"{source}: not a valid mapping ({exc})") from None
-        except RecursionError:
-            raise MappingError(f"{source}: not a valid mapping (arrays or tables nested too deeply)") from None
-        return _parse(data, source)
+        return _parse(parse_toml(text, source, MappingError, describe=describe_rich, what="mapping"))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> RecordingMapping:
         """Read a mapping file."""
-        p = Path(path)
-        if not p.is_file():
-            raise MappingError(f"{p}: no such mapping file")
-        try:
-            size = p.stat().st_size
-            if size > MAX_MAPPING_BYTES:
-                raise MappingError(f"{p}: the mapping file has {size} bytes, more than {MAX_MAPPING_BYTES}")
-            raw = p.read_bytes()
-        except OSError as exc:
-            raise MappingError(f"{p}: cannot read the mapping file ({exc.strerror or exc})") from None
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            line = raw[: exc.start].count(b"\n") + 1
-            raise MappingError(
-                f"{p}: line {line}: the mapping file is not UTF-8 text (byte {raw[exc.start]:#04x}); save it as UTF-8"
-            ) from None
-        return cls.from_toml(text, source=str(p))
+        top = read_toml(
+            path, "mapping file", MappingError, max_bytes=MAX_MAPPING_BYTES, describe=describe_rich, what="mapping"
+        )
+        return _parse(top)
 
     def check_units(self, expected: Mapping[str, str]) -> None:
         """Refuse a signal whose unit is not of the quantity a model expects for its channel.
@@ -361,111 +339,15 @@ class RecordingMapping:
 
 
 # ---------------------------------------------------------------------------------------------- parsing
-class _Table:
-    """A TOML table being parsed: typed getters that name the key, and a check for unknown keys."""
-
-    def __init__(self, source: str, where: str, data: Any) -> None:
-        if not isinstance(data, Mapping):
-            raise MappingError(f"{source}: [{where}] must be a table")
-        self.source, self.where, self.data = source, where, dict(data)
-        self.used: set[str] = set()
-
-    def err(self, key: str, text: str) -> MappingError:
-        shown = key if key.isascii() and key.isprintable() and len(key) <= 64 else repr(key[:64])
-        return MappingError(f"{self.source}: [{self.where}] {shown}: {text}")
-
-    def get(self, key: str) -> Any:
-        self.used.add(key)
-        return self.data.get(key)
-
-    def string(self, key: str, default: str | None = None) -> str | None:
-        v = self.get(key)
-        if v is None:
-            return default
-        if not isinstance(v, str):
-            raise self.err(key, f"expected a string, got {_kind(v)}")
-        try:
-            return check_text(v, "text")
-        except DriveObsError as exc:
-            raise self.err(key, str(exc).removeprefix("text: ")) from None
-
-    def number(self, key: str, default: float | None = None, *, positive: bool = False) -> float | None:
-        v = self.get(key)
-        if v is None:
-            return default
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.err(key, f"expected a number, got {_kind(v)}")
-        try:
-            value = float(v)
-        except OverflowError:  # an integer of hundreds of digits
-            raise self.err(key, "the integer is too large (more than 1e308)") from None
-        if not math.isfinite(value):
-            raise self.err(key, f"expected a finite number, got {v!r}")
-        if positive and not value > 0:
-            raise self.err(key, f"must be positive, got {v!r}")
-        return value
-
-    def count(self, key: str) -> int | None:
-        """A positive integer (``2`` or ``2.0``), or ``None`` when absent."""
-        v = self.number(key, positive=True)
-        if v is None:
-            return None
-        if v != int(v):
-            raise self.err(key, f"must be a whole number, got {v!r}")
-        return int(v)
-
-    def boolean(self, key: str, default: bool | None = None) -> bool | None:
-        v = self.get(key)
-        if v is None:
-            return default
-        if not isinstance(v, bool):
-            raise self.err(key, f"expected true or false, got {_kind(v)}")
-        return v
-
-    def strings(self, key: str) -> tuple[str, ...] | None:
-        v = self.get(key)
-        if v is None:
-            return None
-        if not (isinstance(v, list) and all(isinstance(x, str) and x for x in v)):
-            raise self.err(key, f"expected a list of non-empty strings, got {_kind(v)}")
-        for x in v:
-            try:
-                check_text(x, "text")
-            except DriveObsError as exc:
-                raise self.err(key, str(exc).removeprefix("text: ")) from None
-        return tuple(v)
-
-    def unit(self, key: str = "unit", default: str | None = None) -> Unit:
-        v = self.get(key)
-        if v is None:
-            v = default
-        if v is None:
-            raise self.err(key, f"missing: the unit of the column ({known_units()})")
-        try:
-            return parse_unit(v)
-        except UnitError as exc:
-            raise self.err(key, str(exc)) from None
-
-    def done(self) -> None:
-        extra = sorted(set(self.data) - self.used)
-        if extra:
-            raise self.err(extra[0], f"unknown key (allowed: {', '.join(sorted(self.used))})")
-
-
-def _kind(v: Any) -> str:
-    """What a TOML value is, for messages."""
-    if isinstance(v, bool):
-        return f"a boolean ({str(v).lower()})"
-    if isinstance(v, (datetime.datetime, datetime.date, datetime.time)):
-        return f"a TOML date/time ({v.isoformat()})"
-    if isinstance(v, Mapping):
-        return "a table"
-    if isinstance(v, list):
-        return f"an array of {len(v)}"
-    if isinstance(v, str):
-        shown = repr(v) if len(v) <= 40 else repr(v[:37] + "...")
-        return f"the string {shown}"
-    return f"{type(v).__name__} {v!r:.40}"
+def _unit(tab: Table, key: str = "unit") -> Unit:
+    """The unit of a column (:func:`~driveobs.io.units.parse_unit`)."""
+    v = tab.raw(key, None)
+    if v is None:
+        raise tab.error(key, f"missing: the unit of the column ({known_units()})")
+    try:
+        return parse_unit(v)
+    except UnitError as exc:
+        raise tab.error(key, str(exc)) from None
 
 
 #: deepest nesting of arrays and tables in ``[metadata]``
@@ -492,71 +374,26 @@ def _metadata(value: Any, where: str, depth: int = 0) -> Any:
         if not math.isfinite(value):
             raise MappingError(f"{where}: {value!r} is not a finite number")
         return value
-    raise MappingError(f"{where}: {_kind(value)} cannot be stored in the metadata (use a string)")
+    raise MappingError(f"{where}: {describe_rich(value)} cannot be stored in the metadata (use a string)")
 
 
-def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
-    top = _Table(source, "top level", data)
-    file_t = _Table(source, "file", top.get("file") or {})
-    fmt = file_t.string("format")
-    if fmt is not None and fmt not in FORMATS:
-        raise file_t.err("format", f"unknown format {fmt!r} (one of {', '.join(FORMATS)})")
-    delimiter = file_t.string("delimiter", ",")
-    decimal = file_t.string("decimal", ".")
-    comment = file_t.string("comment", "#")
-    assert delimiter is not None and decimal is not None and comment is not None
-    for key, value in (("delimiter", delimiter), ("decimal", decimal)):
-        if len(value) != 1:
-            raise file_t.err(key, f"must be one character, got {value!r}")
-    if delimiter == decimal:
-        raise file_t.err("decimal", f"the decimal mark cannot be the delimiter {delimiter!r}")
-    group = file_t.string("group", "") or ""
-    if "\x00" in group:
-        raise file_t.err("group", "contains a NUL character")
-    file_t.done()
-    options = FileOptions(fmt, delimiter, decimal, comment, group)
-
-    if top.get("time") is None:
+def _parse(top: Table) -> RecordingMapping:
+    source = top.source.name
+    options = _file_options(top.subtable("file", top.raw("file", {})))
+    if top.raw("time", None) is None:
         raise MappingError(f"{source}: [time] is missing: give a time column or a sample_time")
-    time_t = _Table(source, "time", top.get("time"))
-    column = time_t.string("column")
-    sample_time = time_t.number("sample_time", positive=True)
-    start = time_t.number("start", 0.0)
-    tolerance = time_t.number("tolerance", 1e-6)
-    assert start is not None and tolerance is not None
-    if not 0 <= tolerance < 0.5:
-        raise time_t.err("tolerance", f"must be in [0, 0.5) (a fraction of the sample time), got {tolerance!r}")
-    if column is None:
-        if sample_time is None:
-            raise MappingError(f"{source}: [time] needs a column or a sample_time (s)")
-        for key in ("unit", "scale", "offset"):
-            if time_t.data.get(key) is not None:
-                raise time_t.err(key, "only with a time column")
-        t_unit = parse_unit("s")
-        scale, offset = 1.0, 0.0
-    else:
-        if time_t.data.get("start") is not None:
-            raise time_t.err("start", "only without a time column (the column gives the times)")
-        t_unit = time_t.unit("unit")
-        if t_unit.quantity != "time":
-            raise time_t.err("unit", f"{t_unit.name!r} is not a unit of time")
-        scale_v = time_t.number("scale", 1.0)
-        offset_v = time_t.number("offset", 0.0)
-        assert scale_v is not None and offset_v is not None
-        scale, offset = scale_v, offset_v
-    time_t.done()
-    time = TimeSpec(column, t_unit, scale, offset, sample_time, start, tolerance)
-
-    sig_data = top.get("signals")
+    time = _time(top.table("time"))
+    sig_data = top.raw("signals", None)
     if not sig_data:
         raise MappingError(f"{source}: [signals] is missing or empty: map at least one column")
     if not isinstance(sig_data, Mapping):
         raise MappingError(f"{source}: signals must be a table of [signals.<name>] tables")
+    signals_t = top.table("signals")
     signals: list[SignalSpec] = []
     made: dict[str, str] = {}
-    for key, entry in sig_data.items():
+    for key in signals_t:
         check_identifier(key, f"{source}: [signals] channel name")
-        spec = _signal(source, key, entry)
+        spec = _signal(signals_t.table(key), key)
         for target in spec.targets:
             if target in made:
                 raise MappingError(
@@ -566,17 +403,8 @@ def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
                 raise MappingError(f"{source}: [signals.{key}]: 't' is the time, not a channel name")
             made[target] = key
         signals.append(spec)
-
-    rep_t = _Table(source, "repairs", top.get("repairs") or {})
-    drop = rep_t.get("drop_leading_rows")
-    if drop is None:
-        drop = 0
-    if isinstance(drop, bool) or not isinstance(drop, int) or drop < 0:
-        raise rep_t.err("drop_leading_rows", f"expected a non-negative integer, got {drop!r}")
-    interp = rep_t.boolean("interpolate_single_missing", False)
-    assert interp is not None
-    rep_t.done()
-    meta = top.get("metadata") or {}
+    repairs = _repairs(top.subtable("repairs", top.raw("repairs", {})))
+    meta = top.raw("metadata", {})
     if not isinstance(meta, Mapping):
         raise MappingError(f"{source}: [metadata] must be a table")
     try:
@@ -584,83 +412,150 @@ def _parse(data: dict[str, Any], source: str) -> RecordingMapping:
     except DriveObsError as exc:
         raise MappingError(str(exc)) from None
     top.done()
-    return RecordingMapping(source, options, time, tuple(signals), Repairs(int(drop), interp), dict(meta))
+    return RecordingMapping(source, options, time, tuple(signals), repairs, dict(meta))
 
 
-def _signal(source: str, key: str, entry: Any) -> SignalSpec:
-    tab = _Table(source, f"signals.{key}", entry)
-    column = tab.string("column")
-    phases = tab.strings("phases")
-    to = tab.strings("to")
+def _file_options(file_t: Table) -> FileOptions:
+    fmt = file_t.string("format", None)
+    if fmt is not None and fmt not in FORMATS:
+        raise file_t.error("format", f"unknown format {fmt!r} (one of {', '.join(FORMATS)})")
+    delimiter = file_t.string("delimiter", ",")
+    decimal = file_t.string("decimal", ".")
+    comment = file_t.string("comment", "#")
+    for key, value in (("delimiter", delimiter), ("decimal", decimal)):
+        if len(value) != 1:
+            raise file_t.error(key, f"must be one character, got {value!r}")
+    if delimiter == decimal:
+        raise file_t.error("decimal", f"the decimal mark cannot be the delimiter {delimiter!r}")
+    group = file_t.string("group", "")
+    if "\x00" in group:
+        raise file_t.error("group", "contains a NUL character")
+    file_t.done()
+    return FileOptions(fmt, delimiter, decimal, comment, group)
+
+
+def _time(time_t: Table) -> TimeSpec:
+    column = time_t.string("column", None)
+    sample_time = time_t.number("sample_time", None, positive=True)
+    start = time_t.number("start", 0.0)
+    tolerance = time_t.number("tolerance", 1e-6)
+    if not 0 <= tolerance < 0.5:
+        raise time_t.error("tolerance", f"must be in [0, 0.5) (a fraction of the sample time), got {tolerance!r}")
+    if column is None:
+        if sample_time is None:
+            raise MappingError(f"{time_t.source.name}: [time] needs a column or a sample_time (s)")
+        for key in ("unit", "scale", "offset"):
+            if time_t.has(key):
+                raise time_t.error(key, "only with a time column")
+        t_unit = parse_unit("s")
+        scale, offset = 1.0, 0.0
+    else:
+        if time_t.has("start"):
+            raise time_t.error("start", "only without a time column (the column gives the times)")
+        t_unit = _unit(time_t)
+        if t_unit.quantity != "time":
+            raise time_t.error("unit", f"{t_unit.name!r} is not a unit of time")
+        scale = time_t.number("scale", 1.0)
+        offset = time_t.number("offset", 0.0)
+    time_t.done()
+    return TimeSpec(column, t_unit, scale, offset, sample_time, start, tolerance)
+
+
+def _repairs(rep_t: Table) -> Repairs:
+    drop = rep_t.raw("drop_leading_rows", 0)
+    if isinstance(drop, bool) or not isinstance(drop, int) or drop < 0:
+        raise rep_t.error("drop_leading_rows", f"expected a non-negative integer, got {drop!r}")
+    interp = rep_t.boolean("interpolate_single_missing", False)
+    rep_t.done()
+    return Repairs(int(drop), interp)
+
+
+def _columns(tab: Table, key: str) -> tuple[tuple[str, ...], tuple[str, ...], bool]:
+    """The columns, the channels they make and ``balanced``: one ``column`` (the channel is the key) or
+    the ``phases`` of a Clarke transform (channels ``to``)."""
+    column = tab.string("column", None)
+    phases = tab.strings("phases", None, nonempty=True)
+    to = tab.strings("to", None, nonempty=True)
     if (column is None) == (phases is None):
-        raise tab.err("column", 'give either column = "..." (one column) or phases = [...] (Clarke)')
+        raise tab.error("column", 'give either column = "..." (one column) or phases = [...] (Clarke)')
     balanced = tab.boolean("balanced", False)
-    assert balanced is not None
     if phases is not None:
         if len(phases) == 2 and not balanced:
-            raise tab.err("phases", "two phase columns need balanced = true (third phase = -a - b)")
+            raise tab.error("phases", "two phase columns need balanced = true (third phase = -a - b)")
         if len(phases) not in (2, 3):
-            raise tab.err("phases", f"expected 3 phase columns (or 2 with balanced = true), got {len(phases)}")
+            raise tab.error("phases", f"expected 3 phase columns (or 2 with balanced = true), got {len(phases)}")
         if len(phases) == 3 and balanced:
-            raise tab.err("balanced", "only with two phase columns")
+            raise tab.error("balanced", "only with two phase columns")
         if len(set(phases)) != len(phases):
-            raise tab.err("phases", f"a column is named twice: {list(phases)}")
+            raise tab.error("phases", f"a column is named twice: {list(phases)}")
         targets = to if to is not None else (f"{key}a", f"{key}b")
         if len(targets) != 2:
-            raise tab.err("to", f"expected the alpha and beta channel names, got {list(targets)}")
+            raise tab.error("to", f"expected the alpha and beta channel names, got {list(targets)}")
         columns: tuple[str, ...] = phases
     else:
         if to is not None:
-            raise tab.err("to", "only with phases (the channel is the key)")
+            raise tab.error("to", "only with phases (the channel is the key)")
         if balanced:
-            raise tab.err("balanced", "only with phases")
+            raise tab.error("balanced", "only with phases")
         assert column is not None
         if not column:
-            raise tab.err("column", "must not be empty")
+            raise tab.error("column", "must not be empty")
         targets = (key,)
         columns = (column,)
     for target in targets:
-        try:
-            check_identifier(target, "channel name")
-        except DriveObsError as exc:
-            raise tab.err("to" if to is not None else "phases", str(exc)) from None
-    unit = tab.unit()
+        tab.wrap("to" if to is not None else "phases", partial(check_identifier, target, "channel name"))
+    return columns, tuple(targets), balanced
+
+
+def _signal(tab: Table, key: str) -> SignalSpec:
+    columns, targets, balanced = _columns(tab, key)
+    unit = _unit(tab)
     scale = tab.number("scale", 1.0)
     offset = tab.number("offset", 0.0)
-    assert scale is not None and offset is not None
     if scale == 0:
-        raise tab.err("scale", "must not be zero")
-    mechanical = tab.boolean("mechanical")
-    pole_pairs = tab.count("pole_pairs")
-    cpr = tab.count("counts_per_revolution")
-    description = tab.string("description", "") or ""
+        raise tab.error("scale", "must not be zero")
+    mechanical = tab.boolean("mechanical", None)
+    pole_pairs = tab.count("pole_pairs", None)
+    cpr = tab.count("counts_per_revolution", None)
+    description = tab.string("description", "")
     tab.done()
     if unit.is_angle_or_speed:
-        if phases is not None:
-            raise tab.err("phases", f"a Clarke transform of {unit.quantity}s makes no sense")
-        if mechanical is None:
-            raise tab.err(
-                "mechanical",
-                f"missing: say whether the {unit.quantity} in {column!r} is mechanical (true) or electrical (false)",
-            )
-        target_mech = targets[0].endswith("_m")
-        if mechanical != target_mech and pole_pairs is None:
-            what = "a mechanical column feeds an electrical" if mechanical else "an electrical one feeds a mechanical"
-            raise tab.err("pole_pairs", f"missing: {what} channel {targets[0]!r}")
-        if mechanical == target_mech and pole_pairs is not None:
-            raise tab.err(
-                "pole_pairs",
-                f"not used: column and channel {targets[0]!r} are both {'mechanical' if mechanical else 'electrical'}",
-            )
+        _check_angle(tab, unit, columns, targets, mechanical, pole_pairs)
     else:
         for k, v in (("mechanical", mechanical), ("pole_pairs", pole_pairs)):
             if v is not None:
-                raise tab.err(k, f"only for angles and speeds (this column is a {unit.quantity})")
+                raise tab.error(k, f"only for angles and speeds (this column is a {unit.quantity})")
     if unit.name == "count":
         if cpr is None:
-            raise tab.err("counts_per_revolution", 'missing: needed with unit = "count"')
+            raise tab.error("counts_per_revolution", 'missing: needed with unit = "count"')
     elif cpr is not None:
-        raise tab.err("counts_per_revolution", 'only with unit = "count"')
-    return SignalSpec(
-        key, columns, tuple(targets), unit, scale, offset, mechanical, pole_pairs, cpr, balanced, description
-    )
+        raise tab.error("counts_per_revolution", 'only with unit = "count"')
+    return SignalSpec(key, columns, targets, unit, scale, offset, mechanical, pole_pairs, cpr, balanced, description)
+
+
+def _check_angle(
+    tab: Table,
+    unit: Unit,
+    columns: tuple[str, ...],
+    targets: tuple[str, ...],
+    mechanical: bool | None,
+    pole_pairs: int | None,
+) -> None:
+    """An angle or a speed: one column, said to be mechanical or not, with the pole pairs when it feeds a
+    channel of the other kind (and only then)."""
+    if len(columns) > 1:
+        raise tab.error("phases", f"a Clarke transform of {unit.quantity}s makes no sense")
+    if mechanical is None:
+        raise tab.error(
+            "mechanical",
+            f"missing: say whether the {unit.quantity} in {columns[0]!r} is mechanical (true) or electrical (false)",
+        )
+    target_mech = targets[0].endswith("_m")
+    if mechanical != target_mech and pole_pairs is None:
+        what = "a mechanical column feeds an electrical" if mechanical else "an electrical one feeds a mechanical"
+        raise tab.error("pole_pairs", f"missing: {what} channel {targets[0]!r}")
+    if mechanical == target_mech and pole_pairs is not None:
+        raise tab.error(
+            "pole_pairs",
+            f"not used: column and channel {targets[0]!r} are both {'mechanical' if mechanical else 'electrical'}",
+        )

@@ -16,15 +16,12 @@ import struct
 import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .base import (
     DEFAULT_LIMITS,
-    Chunks,
-    FloatArray,
-    ReadLimits,
     RecordingFileError,
     TableSource,
     atomic_target,
@@ -32,6 +29,9 @@ from .base import (
     parse_native_info,
     strings_to_float,
 )
+
+if TYPE_CHECKING:
+    from .base import Chunks, FloatArray, ReadLimits
 
 __all__ = ["MatSource", "write_mat5"]
 

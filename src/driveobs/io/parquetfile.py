@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
@@ -20,15 +20,15 @@ import pyarrow.parquet as pq
 from .base import (
     DEFAULT_LIMITS,
     SLACK_BYTES,
-    Chunks,
-    FloatArray,
     NativeInfo,
-    ReadLimits,
     RecordingFileError,
     TableSource,
     atomic_target,
     strings_to_float,
 )
+
+if TYPE_CHECKING:
+    from .base import Chunks, FloatArray, ReadLimits
 
 __all__ = ["ParquetSource", "write_parquet"]
 

@@ -34,7 +34,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import numpy as np
 
@@ -45,7 +45,15 @@ from .base import DEFAULT_LIMITS, FloatArray, ReadLimits, RecordingFileError, Ta
 from .mapping import FORMATS, FileOptions, RecordingMapping, SignalSpec
 from .units import quantity_of
 
-__all__ = ["ReadLimits", "ReadReport", "detect_format", "open_source", "read_recording", "read_recording_report"]
+__all__ = [
+    "ReadLimits",
+    "ReadOptions",
+    "ReadReport",
+    "detect_format",
+    "open_source",
+    "read_recording",
+    "read_recording_report",
+]
 
 #: default block size, rows
 CHUNK_ROWS = 1 << 20
@@ -178,14 +186,19 @@ class ReadReport:
         }
 
 
+class ReadOptions(TypedDict, total=False):
+    """The keyword options of :func:`read_recording` and :func:`read_recording_report` (defaults there)."""
+
+    format: str | None
+    chunk_rows: int
+    limits: ReadLimits
+    expected_units: Mapping[str, str] | None
+
+
 def read_recording(
     path: str | os.PathLike[str],
     mapping: RecordingMapping | str | os.PathLike[str] | None = None,
-    *,
-    format: str | None = None,
-    chunk_rows: int = CHUNK_ROWS,
-    limits: ReadLimits = DEFAULT_LIMITS,
-    expected_units: Mapping[str, str] | None = None,
+    **options: Unpack[ReadOptions],
 ) -> Recording:
     """Read a recorded file (see the module docstring).
 
@@ -197,12 +210,12 @@ def read_recording(
         A :class:`RecordingMapping` or the path of a mapping file; ``None`` for files written by driveobs
         (or with a ``t`` column).
     format
-        Overrides the format told by the mapping or the file name.
+        Overrides the format told by the mapping or the file name (default: ``None``, told by them).
     chunk_rows
-        Rows per block.
+        Rows per block (default :data:`CHUNK_ROWS`).
     limits
         What the file may claim (rows, bytes per byte of file, blank lines, chunk size): a file beyond them
-        is refused before any array of its size is allocated.
+        is refused before any array of its size is allocated (default :data:`~driveobs.io.base.DEFAULT_LIMITS`).
     expected_units
         Channel -> the unit a model has for it: with a mapping, a signal whose unit is of another quantity
         is refused before the file is opened (:meth:`RecordingMapping.check_units`), and a channel whose
@@ -213,9 +226,7 @@ def read_recording(
     RecordingFileError, MappingError
         With the file, the column and the row.
     """
-    return read_recording_report(
-        path, mapping, format=format, chunk_rows=chunk_rows, limits=limits, expected_units=expected_units
-    )[0]
+    return read_recording_report(path, mapping, **options)[0]
 
 
 def read_recording_report(

@@ -12,6 +12,8 @@ import sympy as sp
 from ..model import Model, Parameter, Variable, make_symbol, symbols
 from .mechanics import with_mechanics
 
+__all__ = ["pm_dc", "series_dc"]
+
 #: the electrical states; the mechanics (:func:`~.mechanics.with_mechanics`) add the load torque ``T_l``
 _STATES = (
     Variable("i_a", "A", "armature current", nominal=10.0),

@@ -27,6 +27,8 @@ from ..flux import InductionRoles
 from ..model import Model, Parameter, Variable, make_symbol, symbols
 from .synchronous import Torque, torque_factor
 
+__all__ = ["IM_APPENDIX", "im", "im_plant", "im_scaled"]
+
 #: appendix A of the paper
 IM_APPENDIX = {
     "R_s": 2.8e-3,

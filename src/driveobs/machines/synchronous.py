@@ -36,6 +36,20 @@ from ..flux import SynchronousFlux, rotor_frame_symbol
 from ..model import Model, Parameter, Variable, make_symbol, symbols
 from .mechanics import LOAD_TORQUE, with_mechanics
 
+__all__ = [
+    "TORQUE_FACTOR",
+    "WRSM_APPENDIX",
+    "Rotor",
+    "Torque",
+    "hesm",
+    "ipmsm",
+    "spmsm",
+    "synchronous_machine",
+    "syrm",
+    "torque_factor",
+    "wrsm",
+]
+
 Rotor = Literal["wound", "hybrid", "pm", "reluctance"]
 Torque = Literal["physical", "paper"]
 
@@ -117,8 +131,7 @@ def synchronous_machine(
     """
     wound = rotor in ("wound", "hybrid")
     magnets = rotor in ("hybrid", "pm")
-    i_sa, i_sb, i_f, omega, theta = symbols("i_sa i_sb i_f omega theta")
-    v_sa, v_sb, v_f = symbols("v_sa v_sb v_f")
+    i_f, omega, theta = symbols("i_f omega theta")
     P = {n: make_symbol(n, _constraint(n)) for n in _PARAM_INFO}
     if salient:
         L_d, L_q = P["L_d"], P["L_q"]
@@ -143,17 +156,7 @@ def synchronous_machine(
     if L_dq.free_symbols & set(dq_currents):
         raise ValueError(f"{name}: the flux linkages are not linear in the currents")
     psi0 = flux_vec.xreplace({c: 0 for c in dq_currents})
-    Rot = _rotation(theta)
-    if wound:
-        T = sp.diag(Rot, sp.Integer(1))
-        current = sp.Matrix([i_sa, i_sb, i_f])
-        voltage = sp.Matrix([v_sa, v_sb, v_f])
-        resistance = sp.diag(P["R_s"], P["R_s"], P["R_f"])
-    else:
-        T = Rot
-        current = sp.Matrix([i_sa, i_sb])
-        voltage = sp.Matrix([v_sa, v_sb])
-        resistance = sp.diag(P["R_s"], P["R_s"])
+    T, current, voltage, resistance = _windings(wound, theta, P)
     didt, i_rot, psi_rot = _current_derivative(T, L_dq, psi0, resistance, current, voltage, theta, omega)
     states, inputs, outputs = _variables(wound)
     dynamics: dict[str, sp.Expr] = {"i_sa": didt[0], "i_sb": didt[1]}
@@ -183,6 +186,18 @@ def synchronous_machine(
     T_e = factor * P["p"] * (flux_rot[0] * i_rot[1] - flux_rot[1] * i_rot[0])
     J, p, f_v = (_parameter(name, pname, values) for pname in ("J", "p", "f_v"))
     return with_mechanics(electrical, T_e, J=J, f_v=f_v, pole_pairs=p, speed="omega", load=LOAD_TORQUE, name=name)
+
+
+def _windings(wound: bool, theta: sp.Symbol, P: dict[str, sp.Symbol]) -> tuple[sp.Matrix, ...]:
+    """The stator (and field) windings: the frame change ``T`` (Park for the stator, 1 for the field), the
+    stator-frame currents and voltages, and the resistance matrix."""
+    i_sa, i_sb, i_f = symbols("i_sa i_sb i_f")
+    v_sa, v_sb, v_f = symbols("v_sa v_sb v_f")
+    Rot = _rotation(theta)
+    if wound:
+        T = sp.diag(Rot, sp.Integer(1))
+        return T, sp.Matrix([i_sa, i_sb, i_f]), sp.Matrix([v_sa, v_sb, v_f]), sp.diag(P["R_s"], P["R_s"], P["R_f"])
+    return Rot, sp.Matrix([i_sa, i_sb]), sp.Matrix([v_sa, v_sb]), sp.diag(P["R_s"], P["R_s"])
 
 
 def _current_derivative(

@@ -2,7 +2,7 @@
 
 - :mod:`.lie`, :mod:`.matrix`: Lie derivatives of the outputs and the observability matrix (eq. 2-4);
 - :mod:`.rank`, :mod:`.taylor`, :mod:`.canonical`: the generic rank (exact, from Taylor jets over a prime
-  field) and the rank at a point;
+  field), the kernel at generic points and the rank at a point;
 - :mod:`.determinant`, :mod:`.conditions`: the determinant in the rotor frame, its singular set, the
   observability vector of synchronous machines and the conditions of induction machines (section 4);
 - :mod:`.measures`, :mod:`.gramian`: numeric measures along a trajectory and empirical Gramians.
@@ -41,9 +41,11 @@ if TYPE_CHECKING:
     from .measures import TrajectoryMeasures as TrajectoryMeasures
     from .measures import measures_along as measures_along
     from .measures import measures_at as measures_at
+    from .rank import GenericKernel as GenericKernel
     from .rank import GenericRank as GenericRank
     from .rank import NumericRank as NumericRank
     from .rank import PointRank as PointRank
+    from .rank import generic_kernel as generic_kernel
     from .rank import generic_rank as generic_rank
     from .rank import numeric_rank as numeric_rank
     from .rank import rank_at as rank_at
@@ -57,9 +59,11 @@ _EXPORTS: dict[str, str] = {
     "kalman_criterion": ".matrix",
     "observability_matrix": ".matrix",
     "parse_rows": ".matrix",
+    "GenericKernel": ".rank",
     "GenericRank": ".rank",
     "NumericRank": ".rank",
     "PointRank": ".rank",
+    "generic_kernel": ".rank",
     "generic_rank": ".rank",
     "numeric_rank": ".rank",
     "rank_at": ".rank",

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from ..errors import AnalysisError
 from ..kernels import compile_model, load_generated_module, module_doc, source_policy
 from ..model import Model
+from ..structure import StructureCache
 from .measures import name_direction
 
 if TYPE_CHECKING:
@@ -95,36 +96,66 @@ def gramian_windows(X0, U, starts, length, p, dt, substeps, eps, scale, yscale, 
                 out_W[w, j, i] = acc * inv
 '''
 
-_MODULES: dict[str, ModuleType] = {}
+#: the loaded window loops by digest (bounded: a sweep over model structures does not hold them all)
+_MODULES: StructureCache[ModuleType] = StructureCache(64)
 
 
 def gramian_module(model: Model) -> ModuleType:
     """The compiled window loop of ``model`` (generated next to its kernels, cached on disk)."""
     k = compile_model(model)
     digest = hashlib.sha256("\n".join([GRAMIAN_VERSION, k.key, _TEMPLATE]).encode()).hexdigest()
-    hit = _MODULES.get(digest)
-    if hit is not None:
-        return hit
-    name = f"driveobs_gramian_{k.module_name.removeprefix('driveobs_kernels_')}_{digest[:12]}"
-    doc = module_doc("Empirical-Gramian loop of one model", GRAMIAN_VERSION, digest)
-    source = (
-        f'"""{doc}"""\nimport numba\nimport numpy as np\n\n'
-        f"from {k.module_name} import NY, h_into, step_rk4_into\n" + _TEMPLATE
-    )
-    module = load_generated_module(
-        name,
-        source,
-        key=digest,
-        policy=lambda: source_policy(
-            [_TEMPLATE], identifiers=["NY", "h_into", "step_rk4_into"], strings=[doc], modules=[k.module_name]
-        ),
-    )
-    _MODULES[digest] = module
-    return module
+
+    def load() -> ModuleType:
+        name = f"driveobs_gramian_{k.module_name.removeprefix('driveobs_kernels_')}_{digest[:12]}"
+        doc = module_doc("Empirical-Gramian loop of one model", GRAMIAN_VERSION, digest)
+        source = (
+            f'"""{doc}"""\nimport numba\nimport numpy as np\n\n'
+            f"from {k.module_name} import NY, h_into, step_rk4_into\n" + _TEMPLATE
+        )
+        return load_generated_module(
+            name,
+            source,
+            key=digest,
+            policy=lambda: source_policy(
+                [_TEMPLATE], identifiers=["NY", "h_into", "step_rk4_into"], strings=[doc], modules=[k.module_name]
+            ),
+        )
+
+    return _MODULES.get(digest, load)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class _GramianScaling:
+    """The perturbation and scales of empirical Gramians (keyword fields, after a subclass's own).
+
+    Attributes
+    ----------
+    epsilon
+        The perturbation, in scaled units.
+    column_scale, output_scale
+        The scales used.
+    state_names
+        Names of the coordinates.
+    """
+
+    epsilon: float
+    column_scale: tuple[float, ...]
+    output_scale: tuple[float, ...]
+    state_names: tuple[str, ...]
+
+
+def _scaling(model: Model, epsilon: float, output_scale: Sequence[float] | None) -> dict[str, Any]:
+    """The :class:`_GramianScaling` fields of Gramians of ``model``."""
+    return {
+        "epsilon": float(epsilon),
+        "column_scale": tuple(v.nominal for v in model.states),
+        "output_scale": tuple(float(v) for v in _output_scale(model, output_scale)),
+        "state_names": model.state_names,
+    }
 
 
 @dataclass(frozen=True, eq=False)
-class Gramian:
+class Gramian(_GramianScaling):
     """The empirical observability Gramian of one window.
 
     Attributes
@@ -138,12 +169,8 @@ class Gramian:
         Columns, unit norm, in scaled coordinates.
     t0, t1
         The window, s.
-    epsilon
-        The perturbation, in scaled units.
-    column_scale, output_scale
-        The scales used.
-    state_names
-        Names of the coordinates.
+    epsilon, column_scale, output_scale, state_names
+        The perturbation and the scales of the coordinates (see :class:`_GramianScaling`).
     """
 
     W: FloatArray
@@ -151,10 +178,6 @@ class Gramian:
     eigenvectors: FloatArray
     t0: float
     t1: float
-    epsilon: float
-    column_scale: tuple[float, ...]
-    output_scale: tuple[float, ...]
-    state_names: tuple[str, ...]
 
     @property
     def lambda_min(self) -> float:
@@ -191,7 +214,7 @@ def _signed(v: FloatArray) -> FloatArray:
 
 
 @dataclass(frozen=True, eq=False)
-class GramianSeries:
+class GramianSeries(_GramianScaling):
     """Empirical Gramians on sliding windows.
 
     Attributes
@@ -204,6 +227,8 @@ class GramianSeries:
         ``(n_w, n)`` ascending.
     directions
         ``(n_w, n)`` least observable direction of each window (unit, scaled, largest entry positive).
+    epsilon, column_scale, output_scale, state_names
+        As for :class:`Gramian`.
     """
 
     t0: FloatArray
@@ -211,10 +236,6 @@ class GramianSeries:
     W: FloatArray
     eigenvalues: FloatArray
     directions: FloatArray
-    epsilon: float
-    column_scale: tuple[float, ...]
-    output_scale: tuple[float, ...]
-    state_names: tuple[str, ...]
 
     def __len__(self) -> int:
         return int(self.t0.shape[0])
@@ -237,10 +258,10 @@ class GramianSeries:
             np.linalg.eigh(self.W[w])[1],
             float(self.t0[w]),
             float(self.t1[w]),
-            self.epsilon,
-            self.column_scale,
-            self.output_scale,
-            self.state_names,
+            epsilon=self.epsilon,
+            column_scale=self.column_scale,
+            output_scale=self.output_scale,
+            state_names=self.state_names,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -406,10 +427,7 @@ def empirical_gramian(
         vec[0],
         float(t0),
         float(t0 + length * Ts),
-        float(epsilon),
-        tuple(v.nominal for v in model.states),
-        tuple(float(v) for v in _output_scale(model, output_scale)),
-        model.state_names,
+        **_scaling(model, epsilon, output_scale),
     )
 
 
@@ -488,8 +506,5 @@ def sliding_gramians(
         W=W,
         eigenvalues=ev,
         directions=dirs,
-        epsilon=float(epsilon),
-        column_scale=tuple(v.nominal for v in model.states),
-        output_scale=tuple(float(v) for v in _output_scale(model, output_scale)),
-        state_names=model.state_names,
+        **_scaling(model, epsilon, output_scale),
     )

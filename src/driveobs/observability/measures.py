@@ -49,7 +49,7 @@ from ..model import Model
 from ..structure import structure_cached
 from .matrix import Row, parse_rows
 from .rank import _row_selector
-from .taylor import Program, program_for
+from .taylor import Node, Program, program_for
 
 if TYPE_CHECKING:
     from ..estimation.ekf import Estimate
@@ -57,6 +57,10 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+#: :attr:`ProgramArrays.kernel_arrays`: kind, arg_ptr, args, coef, ival, fval, cls, last, f_nodes, h_nodes, slot
+KernelArrays = tuple[
+    IntArray, IntArray, IntArray, IntArray, IntArray, FloatArray, IntArray, IntArray, IntArray, IntArray, IntArray
+]
 
 __all__ = [
     "ProgramArrays",
@@ -139,9 +143,30 @@ class ProgramArrays:
     ny: int
     n_params: int
 
+    @property
+    def kernel_arrays(self) -> KernelArrays:
+        """The arrays as the compiled interpreter takes them (one tuple argument)."""
+        return (
+            self.kind,
+            self.arg_ptr,
+            self.args,
+            self.coef,
+            self.ival,
+            self.fval,
+            self.cls,
+            self.last,
+            self.f_nodes,
+            self.h_nodes,
+            self.slot,
+        )
+
 
 class _Rewriter:
-    """Builds the interpreter's node list from a program (see :class:`ProgramArrays`)."""
+    """Builds the interpreter's node list from a program (see :class:`ProgramArrays`).
+
+    ``rep[i] = (c, b)``: node ``i`` of the program is the constant node ``c`` (``-1``: 1) times the node ``b``
+    of the interpreter.
+    """
 
     def __init__(self) -> None:
         self.kind: list[int] = []
@@ -151,6 +176,9 @@ class _Rewriter:
         self.fval: list[float] = []
         self.cls: list[int] = []
         self.one = -1
+        self.rep: list[tuple[int, int]] = []
+        self.mat: dict[int, int] = {}
+        self.partner: dict[int, int] = {}
 
     def emit(
         self,
@@ -168,8 +196,6 @@ class _Rewriter:
         self.fval.append(fval)
         if cls is None:
             cls = max((self.cls[a] for a in args), default=_C_CONST)
-            if kind == _LIN:
-                cls = max((self.cls[a] for a in args), default=_C_CONST)
         self.cls.append(cls)
         return len(self.kind) - 1
 
@@ -192,113 +218,101 @@ class _Rewriter:
             return a
         return self.emit(_DIV, (self.const_one() if a < 0 else a, b), cls=_C_CONST)
 
+    def materialise(self, i: int) -> int:
+        """An interpreter node equal to program node ``i`` (its coefficient applied)."""
+        c, b = self.rep[i]
+        if c < 0:
+            return b
+        if i not in self.mat:
+            self.mat[i] = self.emit(_LIN, (b,), (c,))
+        return self.mat[i]
+
+    def rewrite(self, i: int, node: Node) -> tuple[int, int]:
+        """``rep[i]`` of program node ``i`` (its arguments rewritten before)."""
+        kd = node.kind
+        a = node.args
+        if kd in ("const", "param", "state", "input"):
+            fv = float(node.value) if kd == "const" else 0.0
+            iv = int(node.value) if kd != "const" else 0
+            cl = {"const": _C_CONST, "param": _C_CONST, "state": _C_STATE, "input": _C_TIME}[kd]
+            return -1, self.emit(_KIND_CODES[kd], ival=iv, fval=fv, cls=cl)
+        if kd == "abs":  # |a| = (a a)^(1/2), the interpreter's real power
+            arg = self.materialise(a[0])
+            return -1, self.emit(_RPOW, (self.emit(_MUL, (arg, arg)),), fval=0.5)
+        if kd == "cos":
+            return -1, self.partner[i]
+        if max(self.cls[self.rep[j][1]] for j in a) == _C_CONST and kd != "sin":
+            if kd == "add":
+                return -1, self.emit(_LIN, tuple(self.rep[j][1] for j in a), cls=_C_CONST)
+            fv = float(node.value) if kd == "rpow" else 0.0
+            return -1, self.emit(_KIND_CODES[kd], tuple(self.rep[j][1] for j in a), fval=fv, cls=_C_CONST)
+        if kd == "mul":
+            (ca, ba), (cb, bb) = self.rep[a[0]], self.rep[a[1]]
+            if self.cls[ba] == _C_CONST:
+                return self.cmul(ba, cb), bb
+            if self.cls[bb] == _C_CONST:
+                return self.cmul(bb, ca), ba
+            return self.cmul(ca, cb), self.emit(_MUL, (ba, bb))
+        if kd == "div":
+            (ca, ba), (cb, bb) = self.rep[a[0]], self.rep[a[1]]
+            if self.cls[bb] == _C_CONST:
+                return self.cdiv(ca, bb), ba
+            return self.cdiv(ca, cb), self.emit(_DIV, (ba, bb))
+        if kd == "add":
+            terms = [self.rep[j] for j in a]
+            return -1, self.emit(_LIN, tuple(b for _, b in terms), tuple(c for c, _ in terms))
+        if kd == "sin":
+            arg = self.materialise(a[0])
+            cl = self.cls[arg]
+            s_id = self.emit(_SIN, (arg,), cls=cl)
+            c_id = self.emit(_COS, (arg,), cls=cl)
+            self.ival[s_id], self.ival[c_id] = c_id, s_id
+            self.partner[int(node.value)] = c_id
+            return -1, s_id
+        if kd == "atan2":  # arguments (y, x, x^2 + y^2), as the Taylor engine compiles atan2 and atan
+            return -1, self.emit(_ATAN2, tuple(self.materialise(j) for j in a))
+        # exp, log, rpow
+        arg = self.materialise(a[0])
+        return -1, self.emit(_KIND_CODES[kd], (arg,), fval=float(node.value) if kd == "rpow" else 0.0)
+
+    def cone(self, h_nodes: list[int]) -> IntArray:
+        """``1`` for the nodes the outputs depend on (the only nodes needed at the highest order)."""
+        last = np.zeros(len(self.kind), dtype=np.int64)
+        stack = list(h_nodes)
+        while stack:
+            i = stack.pop()
+            if last[i]:
+                continue
+            last[i] = 1
+            stack.extend(self.args[i])
+            if self.kind[i] in (_SIN, _COS):
+                stack.append(self.ival[i])
+        return last
+
 
 def program_arrays(program: Program) -> ProgramArrays:
     """Rewrite and flatten a program for the interpreter (see :class:`ProgramArrays`)."""
     rw = _Rewriter()
-    # rep[i] = (coefficient node or -1, base node): original node i is coefficient * base
-    rep: list[tuple[int, int]] = []
-    mat: dict[int, int] = {}
-    partner: dict[int, int] = {}
-
-    def materialise(i: int) -> int:
-        c, b = rep[i]
-        if c < 0:
-            return b
-        if i not in mat:
-            mat[i] = rw.emit(_LIN, (b,), (c,))
-        return mat[i]
-
     for i, node in enumerate(program.nodes):
-        kd = node.kind
-        a = node.args
-        if kd in ("const", "param", "state", "input"):
-            code = _KIND_CODES[kd]
-            fv = float(node.value) if kd == "const" else 0.0
-            iv = int(node.value) if kd != "const" else 0
-            cl = {"const": _C_CONST, "param": _C_CONST, "state": _C_STATE, "input": _C_TIME}[kd]
-            rep.append((-1, rw.emit(code, ival=iv, fval=fv, cls=cl)))
-            continue
-        if kd == "abs":  # |a| = (a a)^(1/2), the interpreter's real power
-            arg = materialise(a[0])
-            rep.append((-1, rw.emit(_RPOW, (rw.emit(_MUL, (arg, arg)),), fval=0.5)))
-            continue
-        classes = [rw.cls[rep[j][1]] for j in a]
-        if kd == "cos":
-            rep.append((-1, partner[i]))
-            continue
-        if max(classes) == _C_CONST and kd != "sin":
-            code = _KIND_CODES[kd]
-            if kd == "add":
-                new = rw.emit(_LIN, tuple(rep[j][1] for j in a), cls=_C_CONST)
-            else:
-                new = rw.emit(
-                    code, tuple(rep[j][1] for j in a), fval=float(node.value) if kd == "rpow" else 0.0, cls=_C_CONST
-                )
-            rep.append((-1, new))
-            continue
-        if kd == "mul":
-            (ca, ba), (cb, bb) = rep[a[0]], rep[a[1]]
-            if rw.cls[ba] == _C_CONST:
-                rep.append((rw.cmul(ba, cb), bb))
-            elif rw.cls[bb] == _C_CONST:
-                rep.append((rw.cmul(bb, ca), ba))
-            else:
-                rep.append((rw.cmul(ca, cb), rw.emit(_MUL, (ba, bb))))
-        elif kd == "div":
-            (ca, ba), (cb, bb) = rep[a[0]], rep[a[1]]
-            if rw.cls[bb] == _C_CONST:
-                rep.append((rw.cdiv(ca, bb), ba))
-            else:
-                rep.append((rw.cdiv(ca, cb), rw.emit(_DIV, (ba, bb))))
-        elif kd == "add":
-            terms = [rep[j] for j in a]
-            rep.append((-1, rw.emit(_LIN, tuple(b for _, b in terms), tuple(c for c, _ in terms))))
-        elif kd == "sin":
-            arg = materialise(a[0])
-            cl = rw.cls[arg]
-            s_id = rw.emit(_SIN, (arg,), cls=cl)
-            c_id = rw.emit(_COS, (arg,), cls=cl)
-            rw.ival[s_id], rw.ival[c_id] = c_id, s_id
-            partner[int(node.value)] = c_id
-            rep.append((-1, s_id))
-        elif kd == "atan2":  # arguments (y, x, x^2 + y^2), as the Taylor engine compiles atan2 and atan
-            rep.append((-1, rw.emit(_ATAN2, tuple(materialise(j) for j in a))))
-        else:  # exp, log, rpow
-            arg = materialise(a[0])
-            rep.append((-1, rw.emit(_KIND_CODES[kd], (arg,), fval=float(node.value) if kd == "rpow" else 0.0)))
-    f_nodes = [materialise(i) for i in program.f]
-    h_nodes = [materialise(i) for i in program.h]
-
+        rw.rep.append(rw.rewrite(i, node))
+    f_nodes = [rw.materialise(i) for i in program.f]
+    h_nodes = [rw.materialise(i) for i in program.h]
     nn = len(rw.kind)
     ptr = np.zeros(nn + 1, dtype=np.int64)
     for i in range(nn):
         ptr[i + 1] = ptr[i] + len(rw.args[i])
-    # the dependency cone of the outputs (the only nodes needed at the highest order)
-    last = np.zeros(nn, dtype=np.int64)
-    stack = list(h_nodes)
-    while stack:
-        i = stack.pop()
-        if last[i]:
-            continue
-        last[i] = 1
-        stack.extend(rw.args[i])
-        if rw.kind[i] in (_SIN, _COS):
-            stack.append(rw.ival[i])
     slot = np.full(nn, -1, dtype=np.int64)
     nonconst = [i for i in range(nn) if rw.cls[i] != _C_CONST]
     slot[nonconst] = np.arange(len(nonconst))
-    flat = [x for t in rw.args for x in t]
-    flat_c = [x for t in rw.coef for x in t]
     return ProgramArrays(
         kind=np.array(rw.kind, dtype=np.int64),
         arg_ptr=ptr,
-        args=np.array(flat, dtype=np.int64),
-        coef=np.array(flat_c, dtype=np.int64),
+        args=np.array([x for t in rw.args for x in t], dtype=np.int64),
+        coef=np.array([x for t in rw.coef for x in t], dtype=np.int64),
         ival=np.array(rw.ival, dtype=np.int64),
         fval=np.array(rw.fval, dtype=np.float64),
         cls=np.array(rw.cls, dtype=np.int64),
-        last=last,
+        last=rw.cone(h_nodes),
         f_nodes=np.array(f_nodes, dtype=np.int64),
         h_nodes=np.array(h_nodes, dtype=np.int64),
         slot=slot,
@@ -323,18 +337,9 @@ BLOCK = 64
 
 
 @njit(cache=True, error_model="numpy")
-def _eval_constants(
-    kind: IntArray,
-    aptr: IntArray,
-    args: IntArray,
-    coef: IntArray,
-    ival: IntArray,
-    fval: FloatArray,
-    cls: IntArray,
-    params: FloatArray,
-    cv: FloatArray,
-) -> None:  # pragma: no cover - compiled
+def _eval_constants(prog: KernelArrays, params: FloatArray, cv: FloatArray) -> None:  # pragma: no cover - compiled
     """Values of the parameter-constant nodes into ``cv`` (in node order: arguments come first)."""
+    kind, aptr, args, coef, ival, fval, cls, _last, _f_nodes, _h_nodes, _slot = prog
     for i in range(kind.shape[0]):
         if cls[i] != _C_CONST:
             continue
@@ -369,6 +374,26 @@ def _eval_constants(
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _bconv_term(
+    T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, j: int, w: float, Gi: int, out: FloatArray
+) -> None:  # pragma: no cover - compiled
+    """``out[g, :] += w (T[sa, j] (x) T[sb, k-j])[g, :]`` in dual numbers, lane by lane (the gradient parts
+    of a node that is not state-dependent are zero and skipped); ``Gi = 1`` computes the values only."""
+    B = T.shape[3]
+    for b in range(B):
+        out[0, b] += w * T[sa, j, 0, b] * T[sb, k - j, 0, b]
+    if Gi > 1:
+        if cb == _C_STATE:
+            for g in range(1, Gi):
+                for b in range(B):
+                    out[g, b] += w * T[sa, j, 0, b] * T[sb, k - j, g, b]
+        if ca == _C_STATE:
+            for g in range(1, Gi):
+                for b in range(B):
+                    out[g, b] += w * T[sa, j, g, b] * T[sb, k - j, 0, b]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _bconv(
     T: FloatArray,
     sa: int,
@@ -379,28 +404,19 @@ def _bconv(
     j0: int,
     j1: int,
     weighted: bool,
+    sign: float,
     Gi: int,
     out: FloatArray,
 ) -> None:  # pragma: no cover - compiled
-    """``out[g, :] = sum_{j=j0..j1} w_j (T[sa, j] (x) T[sb, k-j])[g, :]`` in dual numbers, lane by lane
-    (``w_j = j`` if weighted, else 1); ``Gi = 1`` computes the values only."""
+    """``out[g, :] = sign sum_{j=j0..j1} w_j (T[sa, j] (x) T[sb, k-j])[g, :]`` in dual numbers, lane by lane
+    (``w_j = j`` if weighted, else 1; ``sign`` is 1 or -1); ``Gi = 1`` computes the values only. An empty
+    range (``j1 < j0``) gives zeros."""
     B = T.shape[3]
     for g in range(Gi):
         for b in range(B):
             out[g, b] = 0.0
     for j in range(j0, j1 + 1):
-        w = float(j) if weighted else 1.0
-        for b in range(B):
-            out[0, b] += w * T[sa, j, 0, b] * T[sb, k - j, 0, b]
-        if Gi > 1:
-            if cb == _C_STATE:
-                for g in range(1, Gi):
-                    for b in range(B):
-                        out[g, b] += w * T[sa, j, 0, b] * T[sb, k - j, g, b]
-            if ca == _C_STATE:
-                for g in range(1, Gi):
-                    for b in range(B):
-                        out[g, b] += w * T[sa, j, g, b] * T[sb, k - j, 0, b]
+        _bconv_term(T, sa, ca, sb, cb, k, j, sign * (float(j) if weighted else 1.0), Gi, out)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -408,35 +424,28 @@ def _bconv_add(
     T: FloatArray, sa: int, ca: int, sb: int, cb: int, k: int, sign: float, Gi: int, out: FloatArray
 ) -> None:  # pragma: no cover - compiled
     """``out[g, :] += sign sum_{j=1..k} j (T[sa, j] (x) T[sb, k-j])[g, :]`` in dual numbers, lane by lane
-    (:func:`_bconv` weighted, accumulated; both nodes non-constant)."""
-    B = T.shape[3]
+    (:func:`_bconv` weighted, accumulated)."""
     for j in range(1, k + 1):
-        w = sign * j
+        _bconv_term(T, sa, ca, sb, cb, k, j, sign * j, Gi, out)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _bdiv_lead(T: FloatArray, si: int, k: int, sd: int, Gi: int, tmp: FloatArray) -> None:  # pragma: no cover
+    """Order ``k`` of node ``si`` as the dual quotient ``tmp / d_0`` (``d`` the node in slot ``sd``, state-
+    dependent or a function of time): ``v = tmp_0 / d_0``, ``grad = (grad tmp - v grad d_0) / d_0``."""
+    B = T.shape[3]
+    for b in range(B):
+        T[si, k, 0, b] = tmp[0, b] / T[sd, 0, 0, b]
+    for g in range(1, Gi):
         for b in range(B):
-            out[0, b] += w * T[sa, j, 0, b] * T[sb, k - j, 0, b]
-        if Gi > 1:
-            if cb == _C_STATE:
-                for g in range(1, Gi):
-                    for b in range(B):
-                        out[g, b] += w * T[sa, j, 0, b] * T[sb, k - j, g, b]
-            if ca == _C_STATE:
-                for g in range(1, Gi):
-                    for b in range(B):
-                        out[g, b] += w * T[sa, j, g, b] * T[sb, k - j, 0, b]
+            T[si, k, g, b] = (tmp[g, b] - T[si, k, 0, b] * T[sd, 0, g, b]) / T[sd, 0, 0, b]
 
 
+# a numba kernel, exempt from the ~100-line limit of functions: one compiled loop over the lanes, whose parts
+# are inlined helpers where they repeat (a call per node and order would cost more than the arithmetic)
 @njit(cache=True, error_model="numpy")
 def _jets_block(
-    kind: IntArray,
-    aptr: IntArray,
-    args: IntArray,
-    coef: IntArray,
-    ival: IntArray,
-    fval: FloatArray,
-    cls: IntArray,
-    last: IntArray,
-    f_nodes: IntArray,
-    slot: IntArray,
+    prog: KernelArrays,
     cv: FloatArray,
     Xb: FloatArray,
     Ub: FloatArray,
@@ -452,6 +461,7 @@ def _jets_block(
     ``Xb (n, B)`` holds the states, ``Ub (m, K+1, B)`` the input series ``u_j^(k) / k!``. ``tmp`` is
     ``(G, B)`` work.
     """
+    kind, aptr, args, coef, ival, fval, cls, last, f_nodes, _h_nodes, slot = prog
     nn = kind.shape[0]
     G = T.shape[2]
     B = T.shape[3]
@@ -521,7 +531,7 @@ def _jets_block(
             elif kd == _MUL:
                 a = args[aptr[i]]
                 bb = args[aptr[i] + 1]
-                _bconv(T, slot[a], cls[a], slot[bb], cls[bb], k, 0, k, False, Gi, tmp)
+                _bconv(T, slot[a], cls[a], slot[bb], cls[bb], k, 0, k, False, 1.0, Gi, tmp)
                 for g in range(Gi):
                     for b in range(B):
                         T[si, k, g, b] = tmp[g, b]
@@ -530,15 +540,7 @@ def _jets_block(
                 a = args[aptr[i]]
                 d = args[aptr[i] + 1]
                 sd = slot[d]
-                if k > 0:
-                    _bconv(T, sd, cls[d], si, c, k, 1, k, False, Gi, tmp)
-                    for g in range(Gi):
-                        for b in range(B):
-                            tmp[g, b] = -tmp[g, b]
-                else:
-                    for g in range(Gi):
-                        for b in range(B):
-                            tmp[g, b] = 0.0
+                _bconv(T, sd, cls[d], si, c, k, 1, k, False, -1.0, Gi, tmp)
                 ca = cls[a]
                 if ca == _C_STATE:
                     sa = slot[a]
@@ -552,11 +554,7 @@ def _jets_block(
                 elif k == 0:
                     for b in range(B):
                         tmp[0, b] += cv[a]
-                for b in range(B):
-                    T[si, k, 0, b] = tmp[0, b] / T[sd, 0, 0, b]
-                for g in range(1, Gi):
-                    for b in range(B):
-                        T[si, k, g, b] = (tmp[g, b] - T[si, k, 0, b] * T[sd, 0, g, b]) / T[sd, 0, 0, b]
+                _bdiv_lead(T, si, k, sd, Gi, tmp)
             elif kd == _SIN:
                 a = args[aptr[i]]
                 sa = slot[a]
@@ -573,11 +571,11 @@ def _jets_block(
                             T[sc, 0, g, b] = -T[sa, 0, g, b] * sv
                 else:
                     inv = 1.0 / k
-                    _bconv(T, sa, ca, sc, c, k, 1, k, True, Gi, tmp)
+                    _bconv(T, sa, ca, sc, c, k, 1, k, True, 1.0, Gi, tmp)
                     for g in range(Gi):
                         for b in range(B):
                             T[si, k, g, b] = tmp[g, b] * inv
-                    _bconv(T, sa, ca, si, c, k, 1, k, True, Gi, tmp)
+                    _bconv(T, sa, ca, si, c, k, 1, k, True, 1.0, Gi, tmp)
                     for g in range(Gi):
                         for b in range(B):
                             T[sc, k, g, b] = -tmp[g, b] * inv
@@ -593,7 +591,7 @@ def _jets_block(
                         for g in range(1, Gi):
                             T[si, 0, g, b] = T[sa, 0, g, b] * ev
                 else:
-                    _bconv(T, sa, cls[a], si, c, k, 1, k, True, Gi, tmp)
+                    _bconv(T, sa, cls[a], si, c, k, 1, k, True, 1.0, Gi, tmp)
                     inv = 1.0 / k
                     for g in range(Gi):
                         for b in range(B):
@@ -609,24 +607,12 @@ def _jets_block(
                         for g in range(1, Gi):
                             T[si, 0, g, b] = T[sa, 0, g, b] / a0
                 else:
-                    if k > 1:
-                        _bconv(T, si, c, sa, cls[a], k, 1, k - 1, True, Gi, tmp)
-                        inv = 1.0 / k
-                        for g in range(Gi):
-                            for b in range(B):
-                                tmp[g, b] = -tmp[g, b] * inv
-                    else:
-                        for g in range(Gi):
-                            for b in range(B):
-                                tmp[g, b] = 0.0
+                    _bconv(T, si, c, sa, cls[a], k, 1, k - 1, True, -1.0, Gi, tmp)
+                    inv = 1.0 / k
                     for g in range(Gi):
                         for b in range(B):
-                            tmp[g, b] += T[sa, k, g, b]
-                    for b in range(B):
-                        T[si, k, 0, b] = tmp[0, b] / T[sa, 0, 0, b]
-                    for g in range(1, Gi):
-                        for b in range(B):
-                            T[si, k, g, b] = (tmp[g, b] - T[si, k, 0, b] * T[sa, 0, g, b]) / T[sa, 0, 0, b]
+                            tmp[g, b] = tmp[g, b] * inv + T[sa, k, g, b]
+                    _bdiv_lead(T, si, k, sa, Gi, tmp)
             elif kd == _ATAN2:
                 # w = atan2(y, x), r = x^2 + y^2: r w' = x y' - y x', whose coefficient of t^(k-1) gives
                 # k r_0 w_k = sum_{j=1..k} j (y_j x_{k-j} - x_j y_{k-j}) - sum_{j=1..k-1} j w_j r_{k-j}
@@ -672,15 +658,7 @@ def _jets_block(
                         for b in range(B):
                             T[si, 0, g, b] = tmp[g, b] / T[sr, 0, 0, b]
                 else:
-                    if k > 1:
-                        _bconv(T, si, c, sr, cls[rn_], k, 1, k - 1, True, Gi, tmp)
-                        for g in range(Gi):
-                            for b in range(B):
-                                tmp[g, b] = -tmp[g, b]
-                    else:
-                        for g in range(Gi):
-                            for b in range(B):
-                                tmp[g, b] = 0.0
+                    _bconv(T, si, c, sr, cls[rn_], k, 1, k - 1, True, -1.0, Gi, tmp)
                     if cx == _C_CONST:  # sum_j j y_j x_{k-j} = k x_0 y_k, and x_j = 0 for j >= 1
                         wx = k * cv[xn]
                         for b in range(B):
@@ -737,6 +715,25 @@ def _jets_block(
                             T[si, k, g, b] = (tmp[g, b] - v * k * T[sa, 0, g, b]) / den
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _rotate(
+    M: FloatArray, rows: int, jp: int, jq: int, cs: FloatArray, sn: FloatArray, tp: FloatArray, tq: FloatArray
+) -> None:  # pragma: no cover - compiled
+    """Rotate the columns ``jp``, ``jq`` of the first ``rows`` rows of ``M (rows, n, B)`` lane by lane:
+    ``(m_p, m_q) <- (c m_p - s m_q, s m_p + c m_q)``; ``tp``, ``tq`` are ``(B,)`` work."""
+    B = M.shape[2]
+    for i in range(rows):
+        for b in range(B):
+            tp[b] = M[i, jp, b]
+            tq[b] = M[i, jq, b]
+        for b in range(B):
+            M[i, jp, b] = cs[b] * tp[b] - sn[b] * tq[b]
+        for b in range(B):
+            M[i, jq, b] = sn[b] * tp[b] + cs[b] * tq[b]
+
+
+# a numba kernel, exempt from the ~100-line limit of functions: one compiled loop over the lanes, whose parts
+# are inlined helpers where they repeat (a call per node and order would cost more than the arithmetic)
 @njit(cache=True, error_model="numpy")
 def _svd_block(
     A: FloatArray, m: int, n: int, W: FloatArray, V: FloatArray, sv: FloatArray, hv: FloatArray, warm: bool
@@ -852,22 +849,8 @@ def _svd_block(
                     sn[b] = c_ * t
                 for b in range(B):
                     rotated += ga[b] * ga[b] > 1e-8 * al[b] * be[b]
-                for i in range(p):
-                    for b in range(B):
-                        tp[b] = W[i, jp, b]
-                        tq[b] = W[i, jq, b]
-                    for b in range(B):
-                        W[i, jp, b] = cs[b] * tp[b] - sn[b] * tq[b]
-                    for b in range(B):
-                        W[i, jq, b] = sn[b] * tp[b] + cs[b] * tq[b]
-                for i in range(n):
-                    for b in range(B):
-                        tp[b] = V[i, jp, b]
-                        tq[b] = V[i, jq, b]
-                    for b in range(B):
-                        V[i, jp, b] = cs[b] * tp[b] - sn[b] * tq[b]
-                    for b in range(B):
-                        V[i, jq, b] = sn[b] * tp[b] + cs[b] * tq[b]
+                _rotate(W, p, jp, jq, cs, sn, tp, tq)
+                _rotate(V, n, jp, jq, cs, sn, tp, tq)
         if rotated == 0:
             break
     for j in range(n):
@@ -880,19 +863,11 @@ def _svd_block(
             sv[j, b] = math.sqrt(sv[j, b])
 
 
+# a numba kernel, exempt from the ~100-line limit of functions: one compiled loop over the lanes, whose parts
+# are inlined helpers where they repeat (a call per node and order would cost more than the arithmetic)
 @njit(cache=True, error_model="numpy", parallel=True)
 def _measures_kernel(
-    kind: IntArray,
-    aptr: IntArray,
-    args: IntArray,
-    coef: IntArray,
-    ival: IntArray,
-    fval: FloatArray,
-    cls: IntArray,
-    last: IntArray,
-    f_nodes: IntArray,
-    h_nodes: IntArray,
-    slot: IntArray,
+    prog: KernelArrays,
     n_slots: int,
     params: FloatArray,
     X: FloatArray,
@@ -916,6 +891,7 @@ def _measures_kernel(
     scaled matrix to ``out_sv (N, n)`` (descending, padded with zeros) and the least observable direction
     to ``out_dir (N, n)``.
     """
+    kind, _aptr, _args, _coef, _ival, _fval, cls, _last, _f_nodes, h_nodes, slot = prog
     N = X.shape[0]
     n = X.shape[1]
     nn = kind.shape[0]
@@ -937,7 +913,7 @@ def _measures_kernel(
         if lo >= hi:
             continue
         cv = np.zeros(nn)
-        _eval_constants(kind, aptr, args, coef, ival, fval, cls, params, cv)
+        _eval_constants(prog, params, cv)
         T = np.zeros((max(n_slots, 1), K + 1, G, B))
         tmp = np.zeros((G, B))
         Xb = np.zeros((n, B))
@@ -966,7 +942,7 @@ def _measures_kernel(
                 for j in range(m):
                     for k in range(K + 1):
                         Ub[j, k, b] = UD[s, j, k] * ifact[k]
-            _jets_block(kind, aptr, args, coef, ival, fval, cls, last, f_nodes, slot, cv, Xb, Ub, K, T, tmp)
+            _jets_block(prog, cv, Xb, Ub, K, T, tmp)
             for q in range(R):
                 row = rowsel[q]
                 k = row // ny
@@ -1237,17 +1213,7 @@ def _run(
     try:
         with np.errstate(all="ignore"):
             _measures_kernel(
-                arr.kind,
-                arr.arg_ptr,
-                arr.args,
-                arr.coef,
-                arr.ival,
-                arr.fval,
-                arr.cls,
-                arr.last,
-                arr.f_nodes,
-                arr.h_nodes,
-                arr.slot,
+                arr.kernel_arrays,
                 arr.n_slots,
                 p,
                 X,

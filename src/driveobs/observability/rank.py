@@ -24,7 +24,29 @@ from .taylor import FIELDS, P, Program, program_for, rank_profile, taylor_jets
 
 
 @dataclass(frozen=True)
-class GenericRank:
+class _RankProfile:
+    """The rank reached by the rows of the orders ``0..orders_tried`` (fields of both ranks below)."""
+
+    rank: int
+    n: int
+    order: int
+    orders_tried: int
+    profile: tuple[int, ...]
+
+    @property
+    def observable(self) -> bool:
+        return self.rank == self.n
+
+
+def _profile_fields(profile: Sequence[int], n: int, K: int) -> dict[str, Any]:
+    """The :class:`_RankProfile` fields of a profile (rank after each order ``0..K``; the rank is the last)."""
+    rank = profile[-1]
+    order = next(k for k, r in enumerate(profile) if r == rank)
+    return {"rank": rank, "n": n, "order": order, "orders_tried": K, "profile": tuple(profile)}
+
+
+@dataclass(frozen=True)
+class GenericRank(_RankProfile):
     """The generic rank of the observability matrix.
 
     Attributes
@@ -53,11 +75,6 @@ class GenericRank:
         point at random real points, singular values below ``1e-40`` times the largest counting as zero).
     """
 
-    rank: int
-    n: int
-    order: int
-    orders_tried: int
-    profile: tuple[int, ...]
     trials: int
     error_probability: float
     degree_bound: int
@@ -65,13 +82,9 @@ class GenericRank:
     constant_inputs: bool
     parameters: str
 
-    @property
-    def observable(self) -> bool:
-        return self.rank == self.n
-
 
 @dataclass(frozen=True)
-class PointRank:
+class PointRank(_RankProfile):
     """Rank of the observability matrix at one point, with numeric measures.
 
     Attributes
@@ -92,11 +105,6 @@ class PointRank:
         All ``n`` singular values (descending).
     """
 
-    rank: int
-    n: int
-    order: int
-    orders_tried: int
-    profile: tuple[int, ...]
     sigma_min: float
     sigma_max: float
     condition_number: float
@@ -104,10 +112,6 @@ class PointRank:
     column_scale: tuple[float, ...]
     row_scaling: str
     singular_values: tuple[float, ...] = field(default=())
-
-    @property
-    def observable(self) -> bool:
-        return self.rank == self.n
 
 
 def _degree_bound(program: Program, K: int) -> int:
@@ -204,15 +208,9 @@ def generic_rank(
         if not best or profile[-1] > best[-1]:
             best = profile
         done += 1
-    rank = best[-1]
-    order = next(k for k, r in enumerate(best) if r == rank)
     d = _degree_bound(program, K)
     return GenericRank(
-        rank=rank,
-        n=n,
-        order=order,
-        orders_tried=K,
-        profile=tuple(best),
+        **_profile_fields(best, n, K),
         trials=trials,
         error_probability=min(1.0, (d / field.support) ** trials),
         degree_bound=d,
@@ -259,22 +257,47 @@ def mp_cost(program: Program, K: int) -> int:
     return (K + 1) ** 2 * len(program.nodes) * (program.n + 1)
 
 
+def _mp_scaled(A: np.ndarray, nominal: np.ndarray, rows: int) -> Any:
+    """``A`` (``mpf``) with the columns times ``nominal`` and the rows of unit norm (zero rows stay zero), as
+    an mpmath matrix of ``rows >= A.shape[0]`` rows (zeros below ``A``)."""
+    import mpmath
+
+    M = mpmath.matrix(rows, A.shape[1])
+    for i in range(A.shape[0]):
+        row = [A[i, j] * nominal[j] for j in range(A.shape[1])]
+        norm = mpmath.sqrt(mpmath.fsum(v * v for v in row))
+        for j, v in enumerate(row):
+            M[i, j] = v / norm if norm else v
+    return M
+
+
 def _mp_rank(A: np.ndarray, nominal: np.ndarray, tolerance: float) -> int:
     """Rank of an ``mpf`` matrix (columns scaled by ``nominal``, rows to unit norm) by its singular values."""
     import mpmath
 
     if A.shape[0] == 0:
         return 0
-    M = mpmath.matrix(A.shape[0], A.shape[1])
-    for i in range(A.shape[0]):
-        row = [A[i, j] * nominal[j] for j in range(A.shape[1])]
-        norm = mpmath.sqrt(mpmath.fsum(v * v for v in row))
-        for j, v in enumerate(row):
-            M[i, j] = v / norm if norm else v
-    sv = mpmath.svd_r(M, compute_uv=False)
+    sv = mpmath.svd_r(_mp_scaled(A, nominal, A.shape[0]), compute_uv=False)
     values = [abs(sv[i]) for i in range(len(sv))]
     top = max(values) if values else 0
     return sum(1 for v in values if top and v > tolerance * top)
+
+
+def _real_point(
+    base: Model, K: int, rng: np.random.Generator, spread: tuple[float, float], constant_inputs: bool, parameters: str
+) -> tuple[list[float], np.ndarray, list[float]]:
+    """A random real point near the nominal values: states times a factor in the interval ``spread``,
+    input derivatives ``(m, K + 1)`` in ``[-1, 1]`` times the inputs' nominal values (only the values with
+    ``constant_inputs``), the parameters' values (times a factor in ``[0.8, 1.2]`` if ``"generic"``)."""
+    nominal = np.array([v.nominal for v in base.states])
+    x0 = list(nominal * rng.uniform(spread[0], spread[1], size=base.n))
+    ud = rng.uniform(-1, 1, size=(len(base.inputs), K + 1)) * np.array([v.nominal for v in base.inputs])[:, None]
+    if constant_inputs:
+        ud[:, 1:] = 0
+    pv = base.parameter_array()
+    if parameters == "generic":
+        pv = pv * rng.uniform(0.8, 1.2, size=pv.shape)
+    return x0, ud, list(pv)
 
 
 def _generic_rank_float(
@@ -308,15 +331,9 @@ def _generic_rank_float(
             attempts += 1
             if attempts > 10 * trials:
                 raise AnalysisError(f"model {model.name!r}: cannot be evaluated at random real points ({why})")
-            x0 = list(nominal * rng.uniform(0.5, 1.5, size=program.n))
-            ud = rng.uniform(-1, 1, size=(program.m, K + 1)) * np.array([v.nominal for v in base.inputs])[:, None]
-            if constant_inputs:
-                ud[:, 1:] = 0
-            pv = base.parameter_array()
-            if parameters == "generic":
-                pv = pv * rng.uniform(0.8, 1.2, size=pv.shape)
+            x0, ud, pv = _real_point(base, K, rng, (0.5, 1.5), constant_inputs, parameters)
             try:
-                jets = taylor_jets(program, x0, ud, list(pv), K, field="mp", rng=rng)
+                jets = taylor_jets(program, x0, ud, pv, K, field="mp", rng=rng)
             except (ZeroDivisionError, ValueError) as exc:
                 why = str(exc) or type(exc).__name__
                 continue
@@ -325,13 +342,8 @@ def _generic_rank_float(
             profile = [_mp_rank(full[:e], nominal, MP_TOLERANCE) if e else 0 for e in ends]
             if not best or profile[-1] > best[-1]:
                 best = profile
-    rank = best[-1]
     return GenericRank(
-        rank=rank,
-        n=program.n,
-        order=next(k for k, r in enumerate(best) if r == rank),
-        orders_tried=K,
-        profile=tuple(best),
+        **_profile_fields(best, program.n, K),
         trials=trials,
         error_probability=float("nan"),
         degree_bound=0,
@@ -476,16 +488,11 @@ def rank_at(
         r, s = _numeric_rank(_scaled(full[:e], base), tol) if e else (0, np.zeros(0))
         profile.append(r)
         s_final = s
-    rank = profile[-1]
     s_n = np.zeros(model.n)
     s_n[: min(model.n, s_final.size)] = s_final[: model.n]
     smin, smax = float(s_n[-1]), float(s_n[0])
     return PointRank(
-        rank=rank,
-        n=model.n,
-        order=next(k for k, r in enumerate(profile) if r == rank),
-        orders_tried=K,
-        profile=tuple(profile),
+        **_profile_fields(profile, model.n, K),
         sigma_min=smin,
         sigma_max=smax,
         condition_number=(smax / smin) if smin > 0 else math.inf,
@@ -666,26 +673,14 @@ def _kernel_float(
     why = ""
     with mpmath.workdps(MP_DIGITS):
         for _ in range(10):
-            x0 = list(nominal * rng.uniform(0.6, 1.4, size=program.n))
-            ud = rng.uniform(-1, 1, size=(program.m, K + 1)) * np.array([v.nominal for v in base.inputs])[:, None]
-            if rank.constant_inputs:
-                ud[:, 1:] = 0
-            pv = base.parameter_array()
-            if rank.parameters == "generic":
-                pv = pv * rng.uniform(0.8, 1.2, size=pv.shape)
+            x0, ud, pv = _real_point(base, K, rng, (0.6, 1.4), rank.constant_inputs, rank.parameters)
             try:
-                jets = taylor_jets(program, x0, ud, list(pv), K, field="mp", rng=rng)
+                jets = taylor_jets(program, x0, ud, pv, K, field="mp", rng=rng)
             except (ZeroDivisionError, ValueError) as exc:
                 why = str(exc) or type(exc).__name__
                 continue
             A = jets.matrix()[_row_selector(model, rows, K)]
-            M = mpmath.matrix(max(A.shape[0], program.n), program.n)  # zero rows: V is n x n
-            for i in range(A.shape[0]):
-                row = [A[i, j] * nominal[j] for j in range(program.n)]
-                norm = mpmath.sqrt(mpmath.fsum(v * v for v in row))
-                for j, v in enumerate(row):
-                    M[i, j] = v / norm if norm else v
-            _, S, V = mpmath.svd_r(M)
+            _, S, V = mpmath.svd_r(_mp_scaled(A, nominal, max(A.shape[0], program.n)))  # zero rows: V is n x n
             top = max(abs(S[i]) for i in range(len(S)))
             null = [
                 [V[i, j] for j in range(program.n)] for i in range(len(S)) if not top or abs(S[i]) <= MP_TOLERANCE * top

@@ -32,16 +32,17 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
-from functools import lru_cache
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import sympy as sp
 
 from ..errors import AnalysisError
 from ..model import Model
+from ..structure import structure_cached
 
 #: the prime of the exact arithmetic
 P = 2_147_483_647
@@ -68,6 +69,166 @@ class Program:
     reason: str  # why not, if not exact
 
 
+class _Compiler:
+    """Builds a :class:`Program` from sympy expressions, node by node (common subexpressions shared)."""
+
+    def __init__(self, states: list[sp.Symbol], inputs: list[sp.Symbol], params: list[sp.Symbol]) -> None:
+        self.nodes: list[Node] = []
+        self.memo: dict[sp.Basic, int] = {}
+        self.index = {s: ("state", i) for i, s in enumerate(states)}
+        self.index.update({s: ("input", i) for i, s in enumerate(inputs)})
+        self.index.update({s: ("param", i) for i, s in enumerate(params)})
+        self.exact = True
+        self.reason = ""
+        self.related: dict[str, list[sp.Expr]] = {"trig": [], "exp": []}
+
+    def inexact(self, why: str) -> None:
+        """Mark the program as needing floating point (the first reason is kept)."""
+        if self.exact:
+            self.exact = False
+            self.reason = why
+
+    def add(self, node: Node) -> int:
+        self.nodes.append(node)
+        return len(self.nodes) - 1
+
+    def const(self, v: sp.Expr) -> int:
+        key = sp.Float(v) if isinstance(v, sp.Float) else v
+        if key in self.memo:
+            return self.memo[key]
+        if not isinstance(v, sp.Rational):
+            self.inexact(f"the constant {v} is not rational")
+        self.memo[key] = self.add(Node("const", (), v))
+        return self.memo[key]
+
+    def reciprocal(self, i: int) -> int:
+        return self.add(Node("div", (self.const(sp.Integer(1)), i)))
+
+    def power(self, base: int, k: int) -> int:
+        """``base ** k`` for ``k >= 1``, by repeated squaring."""
+        result: int | None = None
+        sq = base
+        while k:
+            if k & 1:
+                result = sq if result is None else self.add(Node("mul", (result, sq)))
+            k >>= 1
+            if k:
+                sq = self.add(Node("mul", (sq, sq)))
+        assert result is not None
+        return result
+
+    def product(self, ids: list[int]) -> int:
+        if not ids:
+            return self.const(sp.Integer(1))
+        acc = ids[0]
+        for i in ids[1:]:
+            acc = self.add(Node("mul", (acc, i)))
+        return acc
+
+    def check_related(self, kind: str, arg: sp.Expr) -> None:
+        """Arguments of one function that differ by a rational factor are identities the exact field misses."""
+        c1, m1 = sp.sympify(arg).as_coeff_Mul()
+        for other in self.related[kind]:
+            c2, m2 = sp.sympify(other).as_coeff_Mul()
+            if m1 == m2 and abs(c1) != abs(c2):
+                self.inexact(f"{kind} arguments {arg} and {other} are rationally related")
+        self.related[kind].append(arg)
+
+    def build(self, e: sp.Expr) -> int:
+        """The node of ``e`` (memoised)."""
+        if e in self.memo:
+            return self.memo[e]
+        if e.is_Number or e is sp.pi or e is sp.E:
+            return self.const(e)
+        if e.is_Pow and e.exp.is_Integer and int(e.exp) == 0:
+            return self.const(sp.Integer(1))
+        if e.is_Pow and not (e.exp.is_Rational or e.exp.is_Float):
+            return self.build(sp.exp(e.exp * sp.log(e.base)))  # a**b = exp(b log a)
+        if isinstance(e, (sp.sin, sp.cos)):
+            return self.trig(e)
+        if isinstance(e, (sp.tanh, sp.tan)):
+            from .canonical import canonical
+
+            return self.build(canonical(e))
+        out = self.operation(e)
+        self.memo[e] = out
+        return out
+
+    def operation(self, e: sp.Expr) -> int:
+        """A new node (or nodes) for ``e``: a symbol, a sum, a product, a power or a function."""
+        if e.is_Symbol:
+            if e not in self.index:
+                raise AnalysisError(f"symbol {e} is not a state, input or parameter of the model")
+            kind, i = self.index[e]
+            return self.add(Node(kind, (), i))
+        if e.is_Add:
+            return self.add(Node("add", tuple(self.build(a) for a in e.args)))
+        if e.is_Mul:
+            return self.mul(e)
+        if e.is_Pow:
+            return self.pow(e)
+        if isinstance(e, sp.exp):
+            return self.exp(e)
+        if isinstance(e, sp.log):
+            return self.add(Node("log", (self.build(e.args[0]),)))
+        if isinstance(e, sp.Abs):
+            # |a| = sign(a) a: locally a constant multiple of a away from a = 0
+            return self.add(Node("abs", (self.build(e.args[0]),)))
+        if isinstance(e, (sp.atan2, sp.atan)):
+            yy, xx = (e.args[0], sp.Integer(1)) if isinstance(e, sp.atan) else e.args
+            yi, xi = self.build(yy), self.build(xx)
+            r = self.add(Node("add", (self.add(Node("mul", (xi, xi))), self.add(Node("mul", (yi, yi))))))
+            return self.add(Node("atan2", (yi, xi, r)))
+        raise AnalysisError(f"the Taylor engine cannot evaluate {type(e).__name__} (in {e})")
+
+    def mul(self, e: sp.Expr) -> int:
+        """A product: one division by the product of the factors with negative integer exponents."""
+        num: list[int] = []
+        den: list[int] = []
+        for a in e.args:
+            if a.is_Pow and a.exp.is_Integer and a.exp < 0:
+                den.append(self.build(a.base) if a.exp == -1 else self.build(a.base ** (-a.exp)))
+            elif a.is_Rational and not a.is_Integer:
+                num.append(self.const(sp.Integer(a.p)))
+                den.append(self.const(sp.Integer(a.q)))
+            else:
+                num.append(self.build(a))
+        return self.product(num) if not den else self.add(Node("div", (self.product(num), self.product(den))))
+
+    def pow(self, e: sp.Expr) -> int:
+        """A power with a non-zero integer (exact) or a non-integer numeric exponent (floating point only)."""
+        base, ex = e.args
+        if ex.is_Integer:
+            k = int(ex)
+            out = self.power(self.build(base), abs(k))
+            return self.reciprocal(out) if k < 0 else out
+        self.inexact(f"non-integer power in {e}")
+        return self.add(Node("rpow", (self.build(base),), float(ex)))
+
+    def trig(self, e: sp.Expr) -> int:
+        """``sin`` and ``cos`` of one argument: a pair of nodes, each holding its partner's index."""
+        arg = e.args[0]
+        key_s, key_c = sp.sin(arg), sp.cos(arg)
+        a = self.build(arg)
+        self.check_related("trig", arg)
+        s_id = self.add(Node("sin", (a,), len(self.nodes) + 1))
+        c_id = self.add(Node("cos", (a,), s_id))
+        self.memo[key_s], self.memo[key_c] = s_id, c_id
+        return self.memo[e]
+
+    def exp(self, e: sp.Expr) -> int:
+        """``exp(k a) = exp(a)^k`` for an integer ``k``: one atom per monomial, so that ``exp(2x)`` and
+        ``exp(x)`` stay related."""
+        c, rest = sp.sympify(e.args[0]).as_coeff_Mul()
+        if c.is_Integer and abs(int(c)) > 1 and not rest.is_Number:
+            out = self.power(self.build(sp.exp(rest)), abs(int(c)))
+            return self.reciprocal(out) if c < 0 else out
+        if c == -1 and not rest.is_Number:
+            return self.reciprocal(self.build(sp.exp(rest)))
+        self.check_related("exp", e.args[0])
+        return self.add(Node("exp", (self.build(e.args[0]),)))
+
+
 def _compile(
     exprs_f: list[sp.Expr],
     exprs_h: list[sp.Expr],
@@ -75,148 +236,20 @@ def _compile(
     inputs: list[sp.Symbol],
     params: list[sp.Symbol],
 ) -> Program:
-    nodes: list[Node] = []
-    memo: dict[sp.Basic, int] = {}
-    index = {s: ("state", i) for i, s in enumerate(states)}
-    index.update({s: ("input", i) for i, s in enumerate(inputs)})
-    index.update({s: ("param", i) for i, s in enumerate(params)})
-    exact = [True]
-    reason = [""]
-    related: dict[str, list[sp.Expr]] = {"trig": [], "exp": []}
-
-    def inexact(why: str) -> None:
-        if exact[0]:
-            exact[0] = False
-            reason[0] = why
-
-    def add(node: Node) -> int:
-        nodes.append(node)
-        return len(nodes) - 1
-
-    def const(v: sp.Expr) -> int:
-        key = sp.Float(v) if isinstance(v, sp.Float) else v
-        if key in memo:
-            return memo[key]
-        if not isinstance(v, sp.Rational):
-            inexact(f"the constant {v} is not rational")
-        memo[key] = add(Node("const", (), v))
-        return memo[key]
-
-    def power(base: int, k: int) -> int:
-        result: int | None = None
-        sq = base
-        while k:
-            if k & 1:
-                result = sq if result is None else add(Node("mul", (result, sq)))
-            k >>= 1
-            if k:
-                sq = add(Node("mul", (sq, sq)))
-        assert result is not None
-        return result
-
-    def product(ids: list[int]) -> int:
-        if not ids:
-            return const(sp.Integer(1))
-        acc = ids[0]
-        for i in ids[1:]:
-            acc = add(Node("mul", (acc, i)))
-        return acc
-
-    def check_related(kind: str, arg: sp.Expr) -> None:
-        c1, m1 = sp.sympify(arg).as_coeff_Mul()
-        for other in related[kind]:
-            c2, m2 = sp.sympify(other).as_coeff_Mul()
-            if m1 == m2 and abs(c1) != abs(c2):
-                inexact(f"{kind} arguments {arg} and {other} are rationally related")
-        related[kind].append(arg)
-
-    def build(e: sp.Expr) -> int:
-        if e in memo:
-            return memo[e]
-        if e.is_Symbol:
-            if e not in index:
-                raise AnalysisError(f"symbol {e} is not a state, input or parameter of the model")
-            kind, i = index[e]
-            out = add(Node(kind, (), i))
-        elif e.is_Number or e is sp.pi or e is sp.E:
-            return const(e)
-        elif e.is_Add:
-            out = add(Node("add", tuple(build(a) for a in e.args)))
-        elif e.is_Mul:
-            num: list[int] = []
-            den: list[int] = []
-            for a in e.args:
-                if a.is_Pow and a.exp.is_Integer and a.exp < 0:
-                    den.append(build(a.base) if a.exp == -1 else build(a.base ** (-a.exp)))
-                elif a.is_Rational and not a.is_Integer:
-                    num.append(const(sp.Integer(a.p)))
-                    den.append(const(sp.Integer(a.q)))
-                else:
-                    num.append(build(a))
-            out = product(num) if not den else add(Node("div", (product(num), product(den))))
-        elif e.is_Pow:
-            base, ex = e.args
-            if ex.is_Integer:
-                k = int(ex)
-                if k == 0:
-                    return const(sp.Integer(1))
-                out = power(build(base), abs(k))
-                if k < 0:
-                    out = add(Node("div", (const(sp.Integer(1)), out)))
-            elif ex.is_Rational or ex.is_Float:
-                inexact(f"non-integer power in {e}")
-                out = add(Node("rpow", (build(base),), float(ex)))
-            else:
-                # a**b = exp(b log a)
-                return build(sp.exp(ex * sp.log(base)))
-        elif isinstance(e, (sp.sin, sp.cos)):
-            arg = e.args[0]
-            key_s, key_c = sp.sin(arg), sp.cos(arg)
-            a = build(arg)
-            check_related("trig", arg)
-            s_id = add(Node("sin", (a,), len(nodes) + 1))
-            c_id = add(Node("cos", (a,), s_id))
-            memo[key_s], memo[key_c] = s_id, c_id
-            return memo[e]
-        elif isinstance(e, sp.exp):
-            c, rest = sp.sympify(e.args[0]).as_coeff_Mul()
-            if c.is_Integer and abs(int(c)) > 1 and not rest.is_Number:
-                # exp(k a) = exp(a)^k: one atom per monomial, so that exp(2x) and exp(x) stay related
-                out = power(build(sp.exp(rest)), abs(int(c)))
-                if c < 0:
-                    out = add(Node("div", (const(sp.Integer(1)), out)))
-            elif c == -1 and not rest.is_Number:
-                out = add(Node("div", (const(sp.Integer(1)), build(sp.exp(rest)))))
-            else:
-                check_related("exp", e.args[0])
-                out = add(Node("exp", (build(e.args[0]),)))
-        elif isinstance(e, sp.log):
-            out = add(Node("log", (build(e.args[0]),)))
-        elif isinstance(e, sp.Abs):
-            # |a| = sign(a) a: locally a constant multiple of a away from a = 0
-            out = add(Node("abs", (build(e.args[0]),)))
-        elif isinstance(e, (sp.atan2, sp.atan)):
-            yy, xx = (e.args[0], sp.Integer(1)) if isinstance(e, sp.atan) else e.args
-            yi, xi = build(yy), build(xx)
-            r = add(Node("add", (add(Node("mul", (xi, xi))), add(Node("mul", (yi, yi))))))
-            out = add(Node("atan2", (yi, xi, r)))
-        elif isinstance(e, (sp.tanh, sp.tan)) or (e.is_Pow and e.base is sp.E):
-            from .canonical import canonical
-
-            return build(canonical(e))
-        else:
-            raise AnalysisError(f"the Taylor engine cannot evaluate {type(e).__name__} (in {e})")
-        memo[e] = out
-        return out
-
-    f_ids = tuple(build(sp.expand_trig(e)) for e in exprs_f)
-    h_ids = tuple(build(sp.expand_trig(e)) for e in exprs_h)
-    return Program(tuple(nodes), f_ids, h_ids, len(states), len(inputs), len(params), exact[0], reason[0])
+    c = _Compiler(states, inputs, params)
+    f_ids = tuple(c.build(sp.expand_trig(e)) for e in exprs_f)
+    h_ids = tuple(c.build(sp.expand_trig(e)) for e in exprs_h)
+    return Program(tuple(c.nodes), f_ids, h_ids, len(states), len(inputs), len(params), c.exact, c.reason)
 
 
-@lru_cache(maxsize=64)
-def program_for(model: Model, free_parameters: tuple[str, ...] = ()) -> Program:
-    """Compile ``model`` (derived quantities expanded); parameters are program inputs."""
+@structure_cached(maxsize=64)
+def program_for(model: Model) -> Program:
+    """Compile ``model`` (derived quantities expanded); parameters are program inputs.
+
+    The program does not depend on the parameter values (they are its inputs), so it is cached on the
+    model's structure (:func:`~driveobs.structure.structure_cached`): the parameter variants of a model
+    share one program.
+    """
     from .canonical import canonical_model
 
     base = canonical_model(model.expand_derived())
@@ -525,154 +558,221 @@ def taylor_jets(
     ZeroDivisionError
         In an exact field, when a denominator vanishes at the point (draw another point).
     """
-    n, K = program.n, order
-    G = n + 1
-    F = FIELDS[field or ("modp" if modp else "float")](G, rng)
-    dt = F.dtype
-    nodes = program.nodes
-    S = [np.zeros((K + 1, G), dtype=dt) for _ in nodes]
-    if dt is object:
-        for arr in S:
-            arr[...] = F.number(0)
-    x0a = list(np.asarray(x0, dtype=object).ravel())
-    ud = np.asarray(input_derivs, dtype=object) if program.m else np.zeros((0, K + 1), dtype=object)
-    pa = list(np.asarray(params, dtype=object).ravel())
-    fact = [math.factorial(k) for k in range(K + 2)]
-    # input series coefficients u^(k)/k!
-    useries = np.zeros((program.m, K + 1), dtype=dt)
-    for j in range(program.m):
-        for k in range(K + 1):
-            val = ud[j, k] if k < ud.shape[1] else 0
-            useries[j, k] = F.number(val) * F.inv_int(fact[k])
-    useries = F.red(useries)
-    # state series (rows filled as they become known)
-    X = np.zeros((n, K + 1, G), dtype=dt)
-    if dt is object:
-        X[...] = F.number(0)
-    for i in range(n):
-        X[i, 0, 0] = F.number(x0a[i])
-        X[i, 0, 1 + i] = F.number(1)
-    w = np.array([F.number(k) for k in range(K + 1)], dtype=dt)
-    values_p = [F.number(v) for v in pa]
+    F = FIELDS[field or ("modp" if modp else "float")](program.n + 1, rng)
+    return _JetEvaluator(program, F, x0, input_derivs, params, order).run()
 
-    aux: dict[int, Any] = {}  # per-node state: sign of abs, derivative series of atan2
-    for k in range(K + 1):
-        for idx, node in enumerate(nodes):
-            row = S[idx]
-            kind = node.kind
-            if kind == "const":
-                if k == 0:
-                    row[0, 0] = F.number(node.value)
-            elif kind == "state":
-                row[k] = X[int(node.value), k]
-            elif kind == "input":
-                row[k, 0] = useries[int(node.value), k]
-            elif kind == "param":
-                if k == 0:
-                    row[0, 0] = values_p[int(node.value)]
-            elif kind == "add":
-                acc = S[node.args[0]][k].copy()
-                for a in node.args[1:]:
-                    acc = acc + S[a][k]
-                row[k] = F.red(acc)
-            elif kind == "mul":
-                A, B = S[node.args[0]], S[node.args[1]]
-                row[k] = F.conv(A[: k + 1], B[k::-1])
-            elif kind == "div":
-                A, B = S[node.args[0]], S[node.args[1]]
-                r = A[k].copy()
-                if k:
-                    r = F.red(r - F.conv(B[1 : k + 1], row[k - 1 :: -1][:k]))
-                row[k] = F.div(r, B[0])
-            elif kind in ("sin", "cos"):
-                if kind == "cos":
-                    continue  # computed with its sine partner
-                s_row, c_row = row, S[int(node.value)]
-                A = S[node.args[0]]
-                if k == 0:
-                    sv, cv = F.sin_cos(A[0, 0])
-                    s_row[0, 0], c_row[0, 0] = sv, cv
-                    s_row[0, 1:] = F.red(A[0, 1:] * cv)
-                    c_row[0, 1:] = F.red(-A[0, 1:] * sv)
-                else:
-                    Aw = F.weighted(A[1 : k + 1], w[1 : k + 1])
-                    inv_k = F.inv_int(k)
-                    s_row[k] = F.red(F.conv(Aw, c_row[k - 1 :: -1][:k]) * inv_k)
-                    c_row[k] = F.red(-F.conv(Aw, s_row[k - 1 :: -1][:k]) * inv_k)
-            elif kind == "exp":
-                A = S[node.args[0]]
-                if k == 0:
-                    ev = F.exp_value(A[0, 0])
-                    row[0, 0] = ev
-                    row[0, 1:] = F.red(A[0, 1:] * ev)
-                else:
-                    Aw = F.weighted(A[1 : k + 1], w[1 : k + 1])
-                    row[k] = F.red(F.conv(Aw, row[k - 1 :: -1][:k]) * F.inv_int(k))
-            elif kind == "log":
-                A = S[node.args[0]]
-                if k == 0:
-                    row[0, 0] = F.log_value(A[0, 0])
-                    grad = np.empty(G, dtype=dt)
-                    grad[0] = F.number(0)
-                    grad[1:] = A[0, 1:]
-                    row[0, 1:] = F.div(grad, A[0])[1:]
-                else:
-                    r = A[k].copy()
-                    if k > 1:
-                        Lw = F.weighted(row[1:k], w[1:k])
-                        r = F.red(r - F.red(F.conv(Lw, A[k - 1 : 0 : -1]) * F.inv_int(k)))
-                    row[k] = F.div(r, A[0])
-            elif kind == "abs":
-                A = S[node.args[0]]
-                if k == 0:
-                    aux[idx] = F.sign_value(A[0, 0])
-                row[k] = F.red(A[k] * aux[idx])
-            elif kind == "atan2":
-                Y, Xn, R = (S[a] for a in node.args)
-                if k == 0:
-                    num = np.empty(G, dtype=dt)
-                    num[0] = F.number(0)
-                    num[1:] = F.red(Xn[0, 0] * Y[0, 1:] - Y[0, 0] * Xn[0, 1:])
-                    row[0, 0] = F.atan2_value(Y[0, 0], Xn[0, 0])
-                    row[0, 1:] = F.div(num, R[0])[1:]
-                    aux[idx] = np.zeros((K + 1, G), dtype=dt) if dt is not object else _object_zeros(F, K + 1, G)
-                else:
-                    # a' = q = (x y' - y x') / (x^2 + y^2); a_k = q_{k-1} / k
-                    Q = aux[idx]
-                    Yw = F.weighted(Y[1 : k + 1], w[1 : k + 1])
-                    Xw = F.weighted(Xn[1 : k + 1], w[1 : k + 1])
-                    wk = F.red(F.conv(Xn[k - 1 :: -1][:k], Yw) - F.conv(Y[k - 1 :: -1][:k], Xw))
-                    if k > 1:
-                        wk = F.red(wk - F.conv(R[1:k], Q[k - 2 :: -1][: k - 1]))
-                    Q[k - 1] = F.div(wk, R[0])
-                    row[k] = F.red(Q[k - 1] * F.inv_int(k))
-            elif kind == "rpow":  # float only (the compiler marks such programs inexact)
-                A = S[node.args[0]]
-                rr = float(node.value)
-                if k == 0:
-                    row[0, 0] = A[0, 0] ** rr
-                    row[0, 1:] = rr * A[0, 0] ** (rr - 1) * A[0, 1:]
-                else:
-                    jj = np.arange(1, k + 1, dtype=float)
-                    Aw = A[1 : k + 1] * (rr * jj - (k - jj))[:, None]
-                    num = F.conv(Aw, row[k - 1 :: -1][:k])
-                    row[k] = F.div(num, A[0] * k)
-            else:  # pragma: no cover - _compile emits no other kinds
-                raise AssertionError(kind)
-        if k < K:
-            inv = F.inv_int(k + 1)
-            for i, fid in enumerate(program.f):
-                X[i, k + 1] = F.red(S[fid][k] * inv)
-    ny = len(program.h)
-    values = np.zeros((K + 1, ny), dtype=dt)
-    grads = np.zeros((K + 1, ny, n), dtype=dt)
-    for k in range(K + 1):
-        scale = F.number(fact[k])
-        for o, hid in enumerate(program.h):
-            row = F.red(S[hid][k] * scale)
-            values[k, o] = row[0]
-            grads[k, o] = row[1:]
-    return Jets(values, grads)
+
+class _JetEvaluator:
+    """The working state of :func:`taylor_jets`: the Taylor series (dual rows) of every node and state.
+
+    ``S[i][k]`` is the k-th Taylor coefficient of node ``i`` (value and gradient), ``X[i, k]`` that of state
+    ``i``; order ``k`` of every node is computed from the lower orders (relaxed arithmetic), then the states'
+    order ``k + 1`` from ``f``: ``x_{k+1} = [f]_k / (k + 1)``.
+    """
+
+    def __init__(self, program: Program, F: Field, x0: Any, input_derivs: Any, params: Any, K: int) -> None:
+        n = program.n
+        G = n + 1
+        dt = F.dtype
+        self.program, self.F, self.K, self.G, self.dt = program, F, K, G, dt
+        self.S = [self.zeros(K + 1, G) for _ in program.nodes]
+        x0a = list(np.asarray(x0, dtype=object).ravel())
+        ud = np.asarray(input_derivs, dtype=object) if program.m else np.zeros((0, K + 1), dtype=object)
+        self.fact = [math.factorial(k) for k in range(K + 2)]
+        # input series coefficients u^(k)/k!
+        useries = np.zeros((program.m, K + 1), dtype=dt)
+        for j in range(program.m):
+            for k in range(K + 1):
+                val = ud[j, k] if k < ud.shape[1] else 0
+                useries[j, k] = F.number(val) * F.inv_int(self.fact[k])
+        self.useries = F.red(useries)
+        # state series (rows filled as they become known)
+        self.X = np.zeros((n, K + 1, G), dtype=dt)
+        if dt is object:
+            self.X[...] = F.number(0)
+        for i in range(n):
+            self.X[i, 0, 0] = F.number(x0a[i])
+            self.X[i, 0, 1 + i] = F.number(1)
+        self.w = np.array([F.number(k) for k in range(K + 1)], dtype=dt)
+        self.values_p = [F.number(v) for v in np.asarray(params, dtype=object).ravel()]
+        self.aux: dict[int, Any] = {}  # per-node state: sign of abs, derivative series of atan2
+
+    def zeros(self, rows: int, cols: int) -> np.ndarray:
+        """A zero array of the field (object arrays hold the field's own zero)."""
+        if self.dt is object:
+            return _object_zeros(self.F, rows, cols)
+        return np.zeros((rows, cols), dtype=self.dt)
+
+    def run(self) -> Jets:
+        F, K, program = self.F, self.K, self.program
+        steps = []
+        for node in program.nodes:
+            step = self._STEPS.get(node.kind)
+            if step is None:  # pragma: no cover - _compile emits no other kinds
+                raise AssertionError(node.kind)
+            steps.append(step)
+        for k in range(K + 1):
+            for idx, (node, step) in enumerate(zip(program.nodes, steps)):
+                step(self, idx, node, k)
+            if k < K:
+                inv = F.inv_int(k + 1)
+                for i, fid in enumerate(program.f):
+                    self.X[i, k + 1] = F.red(self.S[fid][k] * inv)
+        ny = len(program.h)
+        values = np.zeros((K + 1, ny), dtype=self.dt)
+        grads = np.zeros((K + 1, ny, program.n), dtype=self.dt)
+        for k in range(K + 1):
+            scale = F.number(self.fact[k])
+            for o, hid in enumerate(program.h):
+                row = F.red(self.S[hid][k] * scale)
+                values[k, o] = row[0]
+                grads[k, o] = row[1:]
+        return Jets(values, grads)
+
+    def lagged(self, row: np.ndarray, k: int) -> np.ndarray:
+        """Orders ``k - 1, ..., 0`` of ``row`` (the second factor of a convolution)."""
+        return row[k - 1 :: -1][:k]
+
+    def weighted(self, A: np.ndarray, k: int) -> np.ndarray:
+        """Orders ``1..k`` of ``A``, each times its order (the series of ``t a'``)."""
+        return self.F.weighted(A[1 : k + 1], self.w[1 : k + 1])
+
+    # one method per node kind: order k of node idx
+    def step_const(self, idx: int, node: Node, k: int) -> None:
+        if k == 0:
+            self.S[idx][0, 0] = self.F.number(node.value)
+
+    def step_state(self, idx: int, node: Node, k: int) -> None:
+        self.S[idx][k] = self.X[int(node.value), k]
+
+    def step_input(self, idx: int, node: Node, k: int) -> None:
+        self.S[idx][k, 0] = self.useries[int(node.value), k]
+
+    def step_param(self, idx: int, node: Node, k: int) -> None:
+        if k == 0:
+            self.S[idx][0, 0] = self.values_p[int(node.value)]
+
+    def step_add(self, idx: int, node: Node, k: int) -> None:
+        S = self.S
+        acc = S[node.args[0]][k].copy()
+        for a in node.args[1:]:
+            acc = acc + S[a][k]
+        S[idx][k] = self.F.red(acc)
+
+    def step_mul(self, idx: int, node: Node, k: int) -> None:
+        A, B = self.S[node.args[0]], self.S[node.args[1]]
+        self.S[idx][k] = self.F.conv(A[: k + 1], B[k::-1])
+
+    def step_div(self, idx: int, node: Node, k: int) -> None:
+        F, row = self.F, self.S[idx]
+        A, B = self.S[node.args[0]], self.S[node.args[1]]
+        r = A[k].copy()
+        if k:
+            r = F.red(r - F.conv(B[1 : k + 1], self.lagged(row, k)))
+        row[k] = F.div(r, B[0])
+
+    def step_sin(self, idx: int, node: Node, k: int) -> None:
+        """The sine and its cosine partner together."""
+        F = self.F
+        s_row, c_row = self.S[idx], self.S[int(node.value)]
+        A = self.S[node.args[0]]
+        if k == 0:
+            sv, cv = F.sin_cos(A[0, 0])
+            s_row[0, 0], c_row[0, 0] = sv, cv
+            s_row[0, 1:] = F.red(A[0, 1:] * cv)
+            c_row[0, 1:] = F.red(-A[0, 1:] * sv)
+        else:
+            Aw = self.weighted(A, k)
+            inv_k = F.inv_int(k)
+            s_row[k] = F.red(F.conv(Aw, self.lagged(c_row, k)) * inv_k)
+            c_row[k] = F.red(-F.conv(Aw, self.lagged(s_row, k)) * inv_k)
+
+    def step_cos(self, idx: int, node: Node, k: int) -> None:
+        """Computed with its sine partner."""
+
+    def step_exp(self, idx: int, node: Node, k: int) -> None:
+        F, row = self.F, self.S[idx]
+        A = self.S[node.args[0]]
+        if k == 0:
+            ev = F.exp_value(A[0, 0])
+            row[0, 0] = ev
+            row[0, 1:] = F.red(A[0, 1:] * ev)
+        else:
+            row[k] = F.red(F.conv(self.weighted(A, k), self.lagged(row, k)) * F.inv_int(k))
+
+    def step_log(self, idx: int, node: Node, k: int) -> None:
+        F, row = self.F, self.S[idx]
+        A = self.S[node.args[0]]
+        if k == 0:
+            row[0, 0] = F.log_value(A[0, 0])
+            grad = np.empty(self.G, dtype=self.dt)
+            grad[0] = F.number(0)
+            grad[1:] = A[0, 1:]
+            row[0, 1:] = F.div(grad, A[0])[1:]
+        else:
+            r = A[k].copy()
+            if k > 1:
+                Lw = F.weighted(row[1:k], self.w[1:k])
+                r = F.red(r - F.red(F.conv(Lw, A[k - 1 : 0 : -1]) * F.inv_int(k)))
+            row[k] = F.div(r, A[0])
+
+    def step_abs(self, idx: int, node: Node, k: int) -> None:
+        A = self.S[node.args[0]]
+        if k == 0:
+            self.aux[idx] = self.F.sign_value(A[0, 0])
+        self.S[idx][k] = self.F.red(A[k] * self.aux[idx])
+
+    def step_atan2(self, idx: int, node: Node, k: int) -> None:
+        F, row = self.F, self.S[idx]
+        Y, Xn, R = (self.S[a] for a in node.args)
+        if k == 0:
+            num = np.empty(self.G, dtype=self.dt)
+            num[0] = F.number(0)
+            num[1:] = F.red(Xn[0, 0] * Y[0, 1:] - Y[0, 0] * Xn[0, 1:])
+            row[0, 0] = F.atan2_value(Y[0, 0], Xn[0, 0])
+            row[0, 1:] = F.div(num, R[0])[1:]
+            self.aux[idx] = self.zeros(self.K + 1, self.G)
+        else:
+            # a' = q = (x y' - y x') / (x^2 + y^2); a_k = q_{k-1} / k
+            Q = self.aux[idx]
+            wk = F.red(
+                F.conv(self.lagged(Xn, k), self.weighted(Y, k)) - F.conv(self.lagged(Y, k), self.weighted(Xn, k))
+            )
+            if k > 1:
+                wk = F.red(wk - F.conv(R[1:k], self.lagged(Q, k - 1)))
+            Q[k - 1] = F.div(wk, R[0])
+            row[k] = F.red(Q[k - 1] * F.inv_int(k))
+
+    def step_rpow(self, idx: int, node: Node, k: int) -> None:
+        """Float only (the compiler marks such programs inexact)."""
+        F, row = self.F, self.S[idx]
+        A = self.S[node.args[0]]
+        rr = float(node.value)
+        if k == 0:
+            row[0, 0] = A[0, 0] ** rr
+            row[0, 1:] = rr * A[0, 0] ** (rr - 1) * A[0, 1:]
+        else:
+            jj = np.arange(1, k + 1, dtype=float)
+            Aw = A[1 : k + 1] * (rr * jj - (k - jj))[:, None]
+            num = F.conv(Aw, self.lagged(row, k))
+            row[k] = F.div(num, A[0] * k)
+
+    _STEPS: ClassVar[dict[str, Callable[[_JetEvaluator, int, Node, int], None]]] = {
+        "const": step_const,
+        "state": step_state,
+        "input": step_input,
+        "param": step_param,
+        "add": step_add,
+        "mul": step_mul,
+        "div": step_div,
+        "sin": step_sin,
+        "cos": step_cos,
+        "exp": step_exp,
+        "log": step_log,
+        "abs": step_abs,
+        "atan2": step_atan2,
+        "rpow": step_rpow,
+    }
 
 
 def _object_zeros(F: Field, rows: int, cols: int) -> np.ndarray:

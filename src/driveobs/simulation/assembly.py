@@ -135,6 +135,8 @@ class Assembly:
         self.feedback: tuple[FloatArray, FloatArray] | None = None
         self.measurements: list[str] | None = None
         self.source_channels: dict[str, tuple[FloatArray, str]] = {}
+        #: the steps' internal states at the end of the run, in step order (set by the run, read by recorders)
+        self.final_memories: tuple[FloatArray, ...] = ()
         self._seed, self._rng = seed, rng
         self._t_half: FloatArray | None = None
 

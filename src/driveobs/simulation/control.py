@@ -36,6 +36,7 @@ class with its own step, not a branch of the loop.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
@@ -66,6 +67,7 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+#: how a PI controller stops its integrator from winding up at the voltage limit
 AntiWindup = Literal["clamping", "back_calculation"]
 _AW_CODES = {"clamping": 0.0, "back_calculation": 1.0}
 
@@ -114,8 +116,35 @@ def imc_gains(L: float, R: float, bandwidth: float) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------------------------------------- drivers
+class _ProfileDriver:
+    """A driver that makes one variable follow a profile.
+
+    The frozen dataclass below declares the variable's field (named by ``_target``) and ``profile``; the
+    profile is checked and replaced by the :class:`Profile` it stands for in ``__post_init__``. The type in
+    :meth:`describe` is the class name in snake case.
+    """
+
+    role: ClassVar[Role] = "driver"
+    #: the field naming the driven variable
+    _target: ClassVar[str]
+    profile: ProfileLike
+
+    def __post_init__(self) -> None:
+        where = f"{type(self).__name__}({getattr(self, self._target)!r}).profile"
+        object.__setattr__(self, "profile", as_profile(self.profile, where))
+
+    @property
+    def _profile(self) -> Profile:
+        assert isinstance(self.profile, Profile)
+        return self.profile
+
+    def describe(self) -> dict[str, Any]:
+        kind = re.sub(r"(?<!^)(?=[A-Z])", "_", type(self).__name__).lower()  # ImposedSpeed -> imposed_speed
+        return {"type": kind, self._target: getattr(self, self._target), "profile": self._profile.describe()}
+
+
 @dataclass(frozen=True)
-class ImposedState:
+class ImposedState(_ProfileDriver):
     """A state follows a profile instead of its own dynamics.
 
     The state is overwritten at every Runge-Kutta stage (at ``t``, ``t + dt/2``, ``t + dt``, the last with
@@ -132,21 +161,13 @@ class ImposedState:
         Values in the state's unit.
     """
 
-    role: ClassVar[Role] = "driver"
+    _target: ClassVar[str] = "state"
     state: str
     profile: ProfileLike
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "profile", as_profile(self.profile, f"{type(self).__name__}.profile"))
-
     def bind(self, asm: Assembly, who: str) -> None:
         """Impose the state on ``asm`` (see :meth:`.Assembly.impose`)."""
-        assert isinstance(self.profile, Profile)
-        asm.impose(asm.state(self.state, f"{who}.state"), self.profile, who)
-
-    def describe(self) -> dict[str, Any]:
-        assert isinstance(self.profile, Profile)
-        return {"type": "imposed_state", "state": self.state, "profile": self.profile.describe()}
+        asm.impose(asm.state(self.state, f"{who}.state"), self._profile, who)
 
 
 class ImposedSpeed(ImposedState):
@@ -160,12 +181,9 @@ class ImposedSpeed(ImposedState):
     def __init__(self, profile: ProfileLike, state: str = "omega") -> None:
         super().__init__(state, profile)
 
-    def describe(self) -> dict[str, Any]:
-        return {**super().describe(), "type": "imposed_speed"}
-
 
 @dataclass(frozen=True)
-class InputProfile:
+class InputProfile(_ProfileDriver):
     """An input follows a profile (load torque, constant voltage, ...).
 
     Attributes
@@ -176,22 +194,14 @@ class InputProfile:
         Values in the input's unit.
     """
 
-    role: ClassVar[Role] = "driver"
+    _target: ClassVar[str] = "input"
     input: str
     profile: ProfileLike
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "profile", as_profile(self.profile, f"InputProfile({self.input!r}).profile"))
 
     def bind(self, asm: Assembly, who: str) -> None:
         """Drive the input with the profile on the control grid."""
         i = asm.claim(self.input, who)
-        assert isinstance(self.profile, Profile)
-        asm.U_open[:, i] = self.profile(asm.t)
-
-    def describe(self) -> dict[str, Any]:
-        assert isinstance(self.profile, Profile)
-        return {"type": "input_profile", "input": self.input, "profile": self.profile.describe()}
+        asm.U_open[:, i] = self._profile(asm.t)
 
 
 @dataclass(frozen=True)

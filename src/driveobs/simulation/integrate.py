@@ -206,9 +206,25 @@ def simulate(
     loop = loop_for_model(model, steps) if f is None else loop_for_field(f, steps)
     X, U = _run(asm, loop, p)
     channels = _channels(asm, X, U, p)
-    meta: dict[str, Any] = {
+    meta = _metadata(model, float(t_end), asm, drivers, controllers, injections, noise, seed)
+    meta.update(metadata or {})
+    return Recording(asm.t, {c[0]: c[1] for c in channels}, {c[0]: c[2] for c in channels}, meta)
+
+
+def _metadata(
+    model: Model,
+    t_end: float,
+    asm: Assembly,
+    drivers: Sequence[Piece],
+    controllers: Sequence[Piece],
+    injections: Sequence[Piece],
+    noise: Piece | None,
+    seed: int | None,
+) -> dict[str, Any]:
+    """What a simulated recording says about how it was made: the grid, the variables, every piece."""
+    return {
         "model": model.name,
-        "t_end": float(t_end),
+        "t_end": t_end,
         "Ts": asm.Ts,
         "substeps": asm.substeps,
         "integrator": "rk4",
@@ -222,8 +238,6 @@ def simulate(
         "noise": noise.describe() if noise is not None else None,
         "seed": seed,
     }
-    meta.update(metadata or {})
-    return Recording(asm.t, {c[0]: c[1] for c in channels}, {c[0]: c[2] for c in channels}, meta)
 
 
 def _check_piece(piece: object, role: Role, who: str) -> Piece:
@@ -303,6 +317,7 @@ def _run(asm: Assembly, loop: Loop, p: FloatArray) -> tuple[FloatArray, FloatArr
             f"(sample {status}); check the step (Ts/substeps = {asm.Ts / asm.substeps:g} s), the gains and the "
             "limits"
         )
+    asm.final_memories = c_mem if steps else ()
     return X, U
 
 

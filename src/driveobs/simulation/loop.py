@@ -26,6 +26,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from ..model import Model
+from ..structure import StructureCache, structure_key
 from .profiles import SimulationError
 
 __all__ = ["Loop", "loop_for_field", "loop_for_model"]
@@ -239,33 +240,38 @@ def _importable(step: Any) -> tuple[str, str] | None:
     return module, name
 
 
-_MODEL_LOOPS: dict[tuple[Model, tuple[int, ...]], tuple[tuple[Any, ...], Any]] = {}
+#: loops by (model structure, identities of the steps), bounded: parameter variants of a model share one loop
+#: (parameters are an argument of the compiled loop, never baked in); the steps are held with the loop, so
+#: their identities cannot be reused while it is kept
+_MODEL_LOOPS: StructureCache[tuple[tuple[Any, ...], Any]] = StructureCache(64)
 _FIELD_LOOPS: dict[tuple[int, tuple[int, ...]], tuple[tuple[Any, ...], Any]] = {}
 
 
 def loop_for_model(model: Model, steps: Sequence[Any] = ()) -> Loop:
     """The loop bound to the kernels of ``model`` (:func:`driveobs.kernels.compile_model`) and to the compiled
-    ``steps``; memoised per model and steps, cached on disk per model structure and steps when every step is
-    importable by name.
+    ``steps``; memoised per model structure and steps, cached on disk per model structure and steps when every
+    step is importable by name.
 
     The module's key covers the kernels' key, the numba version, the source of this module and of the
     steps' modules (whose compiled functions numba embeds in the cached loop), so that any change compiles
     the loop again.
     """
-    memo = (model, tuple(id(s) for s in steps))
-    hit = _MODEL_LOOPS.get(memo)
-    if hit is not None and all(a is b for a, b in zip(hit[0], steps, strict=True)):
-        return cast(Loop, hit[1])
+    memo = (structure_key(model), tuple(id(s) for s in steps))
+    held, loop = _MODEL_LOOPS.get(memo, lambda: (tuple(steps), _build_loop(model, steps)))
+    if all(a is b for a, b in zip(held, steps, strict=True)):
+        return cast(Loop, loop)
+    return cast(Loop, _build_loop(model, steps))
+
+
+def _build_loop(model: Model, steps: Sequence[Any]) -> Any:
+    """The loop of ``model``'s kernels and the compiled ``steps`` (see :func:`loop_for_model`)."""
     from .. import kernels
 
     k = kernels.compile_model(model)
     refs = [_importable(s) for s in steps]
     if any(r is None for r in refs):
-        loop = _in_process(k.module.f_into, steps)
-    else:
-        loop = _generated(k, [r for r in refs if r is not None])
-    _MODEL_LOOPS[memo] = (tuple(steps), loop)
-    return cast(Loop, loop)
+        return _in_process(k.module.f_into, steps)
+    return _generated(k, [r for r in refs if r is not None])
 
 
 def _generated(k: Any, refs: Sequence[tuple[str, str]]) -> Any:

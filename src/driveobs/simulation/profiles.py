@@ -71,6 +71,7 @@ class Profile(ABC):
         return Sum((as_profile(other, "profile"), self))
 
 
+#: a profile, or a number for a constant one (see :func:`as_profile`)
 ProfileLike = Union[Profile, float, int]
 
 
