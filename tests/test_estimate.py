@@ -35,7 +35,7 @@ def wrsm_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], 
         model=get_machine("wrsm"),
         config=EstimateConfig.load(CFG / "wrsm-6.1.toml"),
         out=out,
-    )
+    ).to_json()
     return s, out
 
 
@@ -49,7 +49,7 @@ def im_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Pa
         model=get_machine("im", torque="paper"),
         config=EstimateConfig.load(CFG / "im-6.2.toml"),
         out=out,
-    )
+    ).to_json()
     return s, out
 
 
@@ -143,7 +143,7 @@ def test_wrsm_paper_tuning_runs_and_is_reported(tmp_path: Path) -> None:
         config=EstimateConfig.load(CFG / "wrsm-6.1-paper.toml"),
         out=tmp_path,
         figures=False,
-    )
+    ).to_json()
     assert s["filters"]["ekf"]["Q"] == [1e10, 1e10, 0.02, 2.0, 1e-8]
     assert s["metrics"]["filters"]["ekf"]["observable"]["omega_error_rms"] > 30.0
 
@@ -420,7 +420,7 @@ def im_fits(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], P
     out = tmp / "out"
     s = estimate(
         _im_recording(tmp, 1.0), model=get_machine("im"), config=default_config("im"), out=out, window=(0.0, 0.6)
-    )
+    ).to_json()
     return s, out
 
 
@@ -479,7 +479,7 @@ def test_an_rk4_filter_is_not_warned_for_euler(tmp_path: Path) -> None:
         out=tmp_path / "out",
         window=(0.0, 0.6),
         figures=False,
-    )
+    ).to_json()
     assert not any("forward-Euler" in w for w in s["warnings"])
     assert all(p["method"] == "rk4" for p in s["prediction"].values())
 

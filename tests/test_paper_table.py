@@ -67,3 +67,22 @@ def test_a_misprint_is_exactly_the_declared_entries() -> None:
 def test_the_declared_comparison_is_checked() -> None:
     with pytest.raises(TypeError, match="pm_dc_determinant"):
         evaluate(dataclasses.replace(ROWS["pm_dc_determinant"], by="entries"))
+
+
+def test_the_report_is_typed_and_serialised_by_one_path() -> None:
+    import json
+
+    from driveobs.studies.paper import PaperReport
+
+    results = tuple(evaluate(r) for r in DC_RESULTS)
+    report = PaperReport(results, (), 1.23456)
+    assert dataclasses.is_dataclass(report) and report.counts == Counts.of(list(results))
+    data = json.loads(json.dumps(report.to_json()))
+    assert data["counts"] == dataclasses.asdict(report.counts) and data["summary"] == report.summary
+    assert [d["key"] for d in data["results"]] == [r.key for r in DC_RESULTS]
+    assert [d["status"] for d in data["results"]] == [r.status for r in results]
+    assert data["total_seconds"] == 1.235 and data["generic_ranks"] == []
+    md = report.to_markdown()
+    assert all(r.equation in md for r in DC_RESULTS)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        report.total_seconds = 0.0  # type: ignore[misc]

@@ -333,3 +333,18 @@ def test_monitor_flag_marks_the_unobservable_windows(wrsm: Run, im: Run) -> None
     assert _covered(spans, zero[0] + 0.3, zero[1] - 0.3)
     five = summary["windows"]["5 Hz"]["t"]
     assert not _overlaps(spans, five[0] + 0.1, five[1])
+
+
+def test_a_bad_scenario_value_is_named_with_its_line(tmp_path: Path) -> None:
+    """The message ends with the line of the key (tomllib gives no positions: driveobs.tomltable finds it)."""
+    base = (Path(__file__).parents[1] / "scenarios" / "wrsm-standstill-hf.toml").read_text(encoding="utf-8")
+    lines = base.splitlines()
+    for old, new, match in [
+        ("t_end = 6.0", "t_end = 'six'", r"\[plant\] t_end: expected a number, got a string 'six'"),
+        ('tuning = "paper"', 'tuning = "mine"', r"\[ekf\.ekf\] tuning: no tuning 'mine'"),
+    ]:
+        line = next(i + 1 for i, text in enumerate(lines) if text.startswith(old))
+        path = tmp_path / "bad.toml"
+        path.write_text(base.replace(old, new, 1), encoding="utf-8")
+        with pytest.raises(ScenarioError, match=rf"bad\.toml: {match}.* \(line {line}\)$"):
+            load_scenario(path)

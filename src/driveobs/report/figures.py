@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from ..atomic import atomic_path
@@ -71,22 +72,48 @@ def thin(t: FloatArray, y: FloatArray, max_points: int) -> tuple[FloatArray, Flo
     In each of ``max_points // 2`` blocks the samples of the minimum and of the maximum are kept, in time order
     (with the first and the last sample and the remainder after the last full block). A line with NaN (a
     break, an undefined indicator) is strided instead (every ``n // (4 max_points)``-th sample), so that its
-    breaks stay where they are.
+    breaks stay where they are. One compiled pass over ``y`` (any stride: a column of the estimates is not
+    copied).
     """
     n = y.size
     if n <= max_points:
         return t, y
-    if not np.isfinite(y).all():
-        step = max(1, n // (4 * max_points))
-        return t[::step], y[::step]
     bins = max(1, max_points // 2)
     width = n // bins
+    i, j, finite = _block_extremes(np.asarray(y, dtype=np.float64), bins, width)
+    if not finite:
+        step = max(1, n // (4 * max_points))
+        return t[::step], y[::step]
     used = bins * width
-    blocks = np.ascontiguousarray(y[:used]).reshape(bins, width)
-    base = np.arange(bins) * width
-    i, j = base + np.argmin(blocks, axis=1), base + np.argmax(blocks, axis=1)
     keep = np.unique(np.concatenate([[0], i, j, np.arange(used, n), [n - 1]]))
     return t[keep], y[keep]
+
+
+@njit(cache=True)
+def _block_extremes(
+    y: FloatArray, bins: int, width: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64], bool]:  # pragma: no cover - compiled
+    """The index of the first minimum and of the first maximum of each block ``[b width, (b + 1) width)``, and
+    whether every sample of ``y`` is finite (the indices are meaningless when not)."""
+    lo = np.empty(bins, dtype=np.int64)
+    hi = np.empty(bins, dtype=np.int64)
+    for b in range(bins):
+        base = b * width
+        k_lo = k_hi = base
+        v_lo = v_hi = y[base]
+        for k in range(base, base + width):
+            v = y[k]
+            if not np.isfinite(v):
+                return lo, hi, False
+            if v < v_lo:
+                v_lo, k_lo = v, k
+            if v > v_hi:
+                v_hi, k_hi = v, k
+        lo[b], hi[b] = k_lo, k_hi
+    for k in range(bins * width, y.size):
+        if not np.isfinite(y[k]):
+            return lo, hi, False
+    return lo, hi, True
 
 
 def broken_line(t: FloatArray, y: FloatArray, max_points: int) -> tuple[FloatArray, FloatArray]:

@@ -25,8 +25,8 @@ import math
 import multiprocessing
 import re
 import time
-from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import sympy as sp
@@ -47,6 +47,8 @@ from ..observability.rank import (
 )
 from ..observability.taylor import program_for
 from ..report.latex import latex
+
+__all__ = ["DEFAULT_BUDGET", "MAX_ORDER", "MAX_SYMBOLIC_OPS", "Analysis", "Stage", "analyze", "max_order"]
 
 #: default time budget (seconds) of the symbolic stage
 DEFAULT_BUDGET = 10.0
@@ -477,29 +479,12 @@ def analyze(
         raise AnalysisError(f"the symbolic time budget must be a finite number of seconds >= 0, got {budget!r}")
     unknown = tuple(unknown)
     original = model
-    if unknown:
-        bad = [u for u in unknown if u not in model.parameter_names]
-        if bad:
-            known = ", ".join(model.parameter_names) or "none"
-            raise AnalysisError(f"--unknown {bad[0]!r}: not a parameter of {model.name!r} (parameters: {known})")
-        if len(set(unknown)) != len(unknown):
-            raise AnalysisError("--unknown: a parameter is named twice")
-        # the augmented model is a Model: the state-count limit of driveobs.limits applies to it as well
-        model = model.augment_parameters(unknown)
+    model = _augmented(model, unknown)
     if order is not None:
-        if order < 0:
-            raise AnalysisError("--order must be >= 0")
-        if order > max_order(model.n):
-            raise AnalysisError(
-                f"--order {order}: above the order limit {max_order(model.n)} for {model.n} states "
-                f"(4 n, at most {MAX_ORDER}); the generic rank never needs more than n - 1 = {model.n - 1}"
-            )
+        _check_order(order, model)
     partial = rows is not None
-    sel = parse_rows(rows, model) if rows is not None else full_rows(model, order)
+    sel = _selection(model, rows, order)
     K = max(r.order for r in sel)
-    limit = max_order(model.n)
-    if limit < K:
-        raise AnalysisError(f"--rows: the order {K} is above the order limit {limit} for {model.n} states")
     g = generic_rank(
         model,
         constant_inputs=constant_inputs,
@@ -509,13 +494,92 @@ def analyze(
         arithmetic=arithmetic,
     )
     stages: list[Stage] = []
+    check = _cross_check(model, g, sel if partial else None, stages)
+    kernel = _kernel(model, g, sel if partial else None, stages)
+    point = rank_at(model, at, order=order, rows=sel if partial else None, tol=tol) if at is not None else None
+
+    note = _UNKNOWN_ROLES_NOTE if unknown and original.flux is not None else ""
+    sym = _symbolic_stage(model, sel, g, constant_inputs, symbolic, max_ops, budget, note)
+    stages[:0] = [st for st in sym.stages if st.status == "done"]
+    stages += [st for st in sym.stages if st.status != "done"]
+    det, conds = sym.determinant, sym.conditions
+    if det is not None:
+        det, conds = _check_determinant(det, conds, g, len(sel), parameters, model)
+    return Analysis(
+        model,
+        sel,
+        K,
+        g,
+        kernel,
+        sym.lie,
+        sym.matrix,
+        det,
+        sym.determinant_dq,
+        conds,
+        sym.nonvanishing,
+        sym.machine,
+        point,
+        partial,
+        tuple(stages),
+        unknown,
+        budget,
+        check,
+    )
+
+
+#: why the machine conditions are not derived for a model whose parameters became states
+_UNKNOWN_ROLES_NOTE = (
+    "not derived with --unknown: the unknown parameters become states, and the machine's roles "
+    "(its [flux] table) are stated for the machine with known parameters"
+)
+
+
+def _selection(model: Model, rows: str | Sequence[str] | None, order: int | None) -> tuple[Row, ...]:
+    """The rows analysed: ``rows`` parsed, or the full matrix up to ``order``; within the order limit."""
+    sel = parse_rows(rows, model) if rows is not None else full_rows(model, order)
+    K = max(r.order for r in sel)
+    limit = max_order(model.n)
+    if limit < K:
+        raise AnalysisError(f"--rows: the order {K} is above the order limit {limit} for {model.n} states")
+    return tuple(sel)
+
+
+def _augmented(model: Model, unknown: tuple[str, ...]) -> Model:
+    """``model`` with the ``unknown`` parameters as constant states (``model`` itself if there are none)."""
+    if not unknown:
+        return model
+    bad = [u for u in unknown if u not in model.parameter_names]
+    if bad:
+        known = ", ".join(model.parameter_names) or "none"
+        raise AnalysisError(f"--unknown {bad[0]!r}: not a parameter of {model.name!r} (parameters: {known})")
+    if len(set(unknown)) != len(unknown):
+        raise AnalysisError("--unknown: a parameter is named twice")
+    # the augmented model is a Model: the state-count limit of driveobs.limits applies to it as well
+    return model.augment_parameters(unknown)
+
+
+def _check_order(order: int, model: Model) -> None:
+    if order < 0:
+        raise AnalysisError("--order must be >= 0")
+    if order > max_order(model.n):
+        raise AnalysisError(
+            f"--order {order}: above the order limit {max_order(model.n)} for {model.n} states "
+            f"(4 n, at most {MAX_ORDER}); the generic rank never needs more than n - 1 = {model.n - 1}"
+        )
+
+
+def _cross_check(model: Model, g: GenericRank, rows: Sequence[Row] | None, stages: list[Stage]) -> NumericRank | None:
+    """The generic rank again in floating point at a random real point; a disagreement is an engine error,
+    unless the model uses ``abs`` (whose sign region the exact engine draws at random). Appends to ``stages``
+    what is skipped or failed."""
     check: NumericRank | None = None
     try:
-        check = numeric_rank(model, g, rows=sel if partial else None)
+        check = numeric_rank(model, g, rows=rows)
     except AnalysisError as exc:
         stages.append(Stage("numeric cross-check", "skipped", str(exc)))
-    regions = any(node.kind == "abs" for node in program_for(model).nodes)
-    if check is not None and check.rank != g.rank and regions:
+    if check is None or check.rank == g.rank:
+        return check
+    if any(node.kind == "abs" for node in program_for(model).nodes):
         # abs(a) is a different analytic function on each side of a = 0: the ranks may differ by region
         stages.append(
             Stage(
@@ -525,93 +589,103 @@ def analyze(
                 "the exact engine draws at random; the rank depends on the region",
             )
         )
-        check = None
-    if check is not None and check.rank != g.rank:
-        raise AnalysisError(
-            f"engine inconsistency on model {model.name!r}: the generic rank is {g.rank} ({g.method}) but "
-            f"{check.rank} in {check.digits}-digit floating point at a random real point; an identity between the "
-            "model's functions is not seen by the exact engine; please report this model"
-        )
-    kernel: GenericKernel | None = None
+        return None
+    raise AnalysisError(
+        f"engine inconsistency on model {model.name!r}: the generic rank is {g.rank} ({g.method}) but "
+        f"{check.rank} in {check.digits}-digit floating point at a random real point; an identity between the "
+        "model's functions is not seen by the exact engine; please report this model"
+    )
+
+
+def _kernel(model: Model, g: GenericRank, rows: Sequence[Row] | None, stages: list[Stage]) -> GenericKernel | None:
+    """The kernel at generic points, or None (and a skipped stage appended to ``stages``) where it cannot be had."""
     try:
-        kernel = generic_kernel(model, g, rows=sel if partial else None)
+        return generic_kernel(model, g, rows=rows)
     except AnalysisError as exc:
         stages.append(Stage("kernel", "skipped", str(exc)))
-    point = None
-    if at is not None:
-        point = rank_at(model, at, order=order, rows=sel if partial else None, tol=tol)
+        return None
 
-    square = len(sel) == model.n
-    want_lie = symbolic if symbolic is not None else (square or K <= 2)
-    lie = matrix = det = det_dq = None
-    conds: tuple[str, ...] = ()
-    nonvan: tuple[str, ...] = ()
+
+@dataclass
+class _Symbolic:
+    """What the symbolic stage delivered (None or empty where it did not), and its stages: the ``done`` ones
+    in the order expected, then those skipped or failed in the order they were reported."""
+
+    lie: tuple[sp.Expr, ...] | None = None
+    matrix: sp.Matrix | None = None
+    determinant: sp.Expr | None = None
+    determinant_dq: sp.Expr | None = None
+    conditions: tuple[str, ...] = ()
+    nonvanishing: tuple[str, ...] = ()
     machine: tuple[str, ...] = ()
+    stages: list[Stage] = field(default_factory=list)
+
+
+def _symbolic_stage(
+    model: Model,
+    sel: tuple[Row, ...],
+    g: GenericRank,
+    constant_inputs: bool,
+    symbolic: bool | None,
+    max_ops: int,
+    budget: float,
+    note: str,
+) -> _Symbolic:
+    """The symbolic stage of :func:`analyze` on the canonical form of ``model``: the Lie derivatives (when
+    ``symbolic``, by default for a square selection or one of order <= 2), the determinant of a square
+    selection, the machine conditions (``note``: why they are not derived, if so)."""
+    square = len(sel) == model.n
+    want_lie = symbolic if symbolic is not None else (square or max(r.order for r in sel) <= 2)
+    full_rank = g.rank == len(sel)
+    return _collect_symbolic(
+        lambda: _Job(canonical_model(model), sel, constant_inputs, square, full_rank, want_lie, max_ops, note),
+        budget,
+        want_lie=want_lie,
+        square=square,
+    )
+
+
+def _collect_symbolic(job: Callable[[], _Job], budget: float, *, want_lie: bool, square: bool) -> _Symbolic:
+    """Run the symbolic stage (:func:`_run_symbolic`) of the job ``job()`` within ``budget`` seconds and collect
+    its items; with a budget of 0 the job is not even built."""
     expected = ["machine conditions"]
     if want_lie:
         expected.insert(0, "Lie derivatives")
     if square:
         expected.insert(len(expected) - 1, "determinant")
+    out = _Symbolic()
     if budget == 0:
-        stages += [Stage(name, "skipped", "symbolic stage not run (time budget 0 s)") for name in expected]
-    else:
-        note = ""
-        if unknown and original.flux is not None:
-            note = (
-                "not derived with --unknown: the unknown parameters become states, and the machine's roles "
-                "(its [flux] table) are stated for the machine with known parameters"
-            )
-        job = _Job(canonical_model(model), sel, constant_inputs, square, g.rank == len(sel), want_lie, max_ops, note)
-        done: set[str] = set()
-        for kind, value in _run_symbolic(job, budget):
-            if kind == "lie":
-                lie, matrix = value
-                done.add("Lie derivatives")
-            elif kind == "determinant":
-                det = value
-                done.add("determinant")
-            elif kind == "determinant_dq":
-                det_dq = value
-            elif kind == "singular":
-                conds, nonvan = value
-            elif kind == "machine":
-                machine = value
-                done.add("machine conditions")
-            elif kind in ("skipped", "failed"):
-                name, reason = value
-                stages.append(Stage(name, kind, reason))
-                done.add(name)
-            elif kind == "timeout":
-                for name in expected:
-                    if name not in done:
-                        stages.append(
-                            Stage(name, "skipped", f"time budget of {budget:g} s used up (raise it with --budget)")
-                        )
-        for name in expected:
-            if name in done and not any(s.name == name for s in stages):
-                stages.insert(0, Stage(name, "done"))
-    if det is not None:
-        det, conds = _check_determinant(det, conds, g, len(sel), parameters, model)
-    return Analysis(
-        model,
-        sel,
-        K,
-        g,
-        kernel,
-        lie,
-        matrix,
-        det,
-        det_dq,
-        conds,
-        nonvan,
-        machine,
-        point,
-        partial,
-        tuple(stages),
-        unknown,
-        budget,
-        check,
-    )
+        out.stages += [Stage(name, "skipped", "symbolic stage not run (time budget 0 s)") for name in expected]
+        return out
+    done: set[str] = set()
+    for kind, value in _run_symbolic(job(), budget):
+        if kind == "lie":
+            out.lie, out.matrix = value
+            done.add("Lie derivatives")
+        elif kind == "determinant":
+            out.determinant = value
+            done.add("determinant")
+        elif kind == "determinant_dq":
+            out.determinant_dq = value
+        elif kind == "singular":
+            out.conditions, out.nonvanishing = value
+        elif kind == "machine":
+            out.machine = value
+            done.add("machine conditions")
+        elif kind in ("skipped", "failed"):
+            name, reason = value
+            out.stages.append(Stage(name, kind, reason))
+            done.add(name)
+        elif kind == "timeout":
+            out.stages += [
+                Stage(name, "skipped", f"time budget of {budget:g} s used up (raise it with --budget)")
+                for name in expected
+                if name not in done
+            ]
+    for name in expected:
+        if name in done and not any(s.name == name for s in out.stages):
+            out.stages.insert(0, Stage(name, "done"))
+    return out
 
 
 def _check_determinant(

@@ -39,7 +39,7 @@ import dataclasses
 import sys
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -51,7 +51,7 @@ from tqdm import tqdm
 
 from ..errors import DriveObsError
 from ..estimation import Estimate, nis_windows, run_ekf
-from ..jsonfile import json_safe, write_json
+from ..jsonfile import OMIT_IF_NONE, json_safe, write_json
 from ..model import Model
 from ..monitor import INDICATOR_UNITS as MONITOR_UNITS
 from ..monitor import induction_indicators, model_signals, monitor_recording, synchronous_indicators
@@ -62,9 +62,29 @@ from ..recording import Recording, stack, write_parquet
 from ..report.metrics import error_metrics, indicator_metrics, window_mask
 from ..report.plots import PlotData, render_figure
 from ..version import __version__
-from .scenario import Scenario, ScenarioError, list_scenarios, load_scenario, scenario_summary
+from .scenario import (
+    EKFSummary,
+    PlantSummary,
+    Scenario,
+    ScenarioError,
+    list_scenarios,
+    load_scenario,
+    scenario_summary,
+)
 
-__all__ = ["Run", "indicators", "reproduce", "run_scenario", "true_states", "write_run"]
+__all__ = [
+    "FigureSummary",
+    "IndicatorsSummary",
+    "Run",
+    "RunSummary",
+    "Timings",
+    "WindowSummary",
+    "indicators",
+    "reproduce",
+    "run_scenario",
+    "true_states",
+    "write_run",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -179,6 +199,77 @@ def indicators(
     raise ScenarioError(f"unknown indicator kind {kind!r}")
 
 
+# ---------------------------------------------------------------------------------------------- summary
+@dataclass(frozen=True)
+class IndicatorsSummary:
+    """Which indicators were computed: their kind, the model they are written in, and from which signals
+    (``"true"`` and the labels of the filters whose estimates they were evaluated at)."""
+
+    kind: str
+    model: str
+    sources: list[str] = field(metadata={"json_name": "from"})
+
+
+@dataclass(frozen=True)
+class WindowSummary:
+    """The metrics of one named window: per filter the RMS and maximum of every estimation error, per
+    source the statistics of every indicator (:mod:`driveobs.report.metrics`)."""
+
+    t: list[float]
+    description: str
+    errors: dict[str, dict[str, dict[str, float]]]
+    indicators: dict[str, dict[str, dict[str, float]]]
+    samples: int
+
+
+@dataclass(frozen=True)
+class Timings:
+    """Wall times of the stages, s (``ekf``: per filter); ``figures`` and ``total`` once written."""
+
+    simulate: float
+    ekf: dict[str, float]
+    indicators: float
+    monitor: float
+    run_total: float
+    figures: float | None = field(default=None, metadata=OMIT_IF_NONE)
+    total: float | None = field(default=None, metadata=OMIT_IF_NONE)
+
+
+@dataclass(frozen=True)
+class FigureSummary:
+    """A figure written: its title and where it is in the paper."""
+
+    title: str
+    paper: str
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """``summary.json`` of a scenario run (see the module docstring); :func:`driveobs.jsonfile.json_safe`
+    turns it into JSON, fields in order."""
+
+    scenario: str
+    title: str
+    paper: str
+    source: str
+    driveobs_version: str
+    description: str
+    samples: int
+    plant: PlantSummary
+    ekf: dict[str, EKFSummary]
+    indicators: IndicatorsSummary | None
+    units: dict[str, str]
+    windows: dict[str, WindowSummary]
+    #: the monitor's summary (flag spans, hysteresis, thresholds) per source
+    observability_flag: dict[str, dict[str, Any]]
+    #: each filter's self-check: its normalised innovation squared per window against the chi-square bounds
+    consistency: dict[str, Any]
+    timings_s: Timings
+    #: the parameter values used and their sources (``driveobs reproduce``)
+    parameters: dict[str, Any] | None = field(default=None, metadata=OMIT_IF_NONE)
+    figures: dict[str, FigureSummary] | None = field(default=None, metadata=OMIT_IF_NONE)
+
+
 # ---------------------------------------------------------------------------------------------- running
 @dataclass(frozen=True)
 class Run:
@@ -197,7 +288,7 @@ class Run:
     estimated_indicators
         EKF label -> indicator -> values from the filter's estimates.
     summary
-        The content of ``summary.json``.
+        The content of ``summary.json`` (without the figures, which :func:`write_run` adds).
     """
 
     scenario: Scenario
@@ -205,7 +296,7 @@ class Run:
     estimates: dict[str, Estimate]
     true_indicators: dict[str, FloatArray]
     estimated_indicators: dict[str, dict[str, FloatArray]]
-    summary: dict[str, Any]
+    summary: RunSummary
 
     def plot_data(self) -> PlotData:
         """Everything the figures draw."""
@@ -282,14 +373,13 @@ def _window_metrics(
     estimates: Mapping[str, Estimate],
     true_ind: Mapping[str, FloatArray],
     est_ind: Mapping[str, Mapping[str, FloatArray]],
-) -> tuple[dict[str, str], dict[str, dict[str, Any]]]:
+) -> tuple[dict[str, str], dict[str, WindowSummary]]:
     """Per window: the estimation errors of each filter and the indicators' statistics (true and estimated),
     and the units of the quantities."""
     windows = sc.windows
     units: dict[str, str] = {}
-    per_window: dict[str, dict[str, Any]] = {
-        w.name: {"t": [w.t0, w.t1], "description": w.description, "errors": {}, "indicators": {}} for w in windows
-    }
+    errors: dict[str, dict[str, Any]] = {w.name: {} for w in windows}
+    stats: dict[str, dict[str, Any]] = {w.name: {} for w in windows}
     for e in sc.ekfs:
         est = estimates[e.label]
         truth = {s: rec[s] for s in est.state_names}
@@ -298,18 +388,61 @@ def _window_metrics(
             rec.t, {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}, truth, windows, angles=angles
         )
         for w in windows:
-            per_window[w.name]["errors"][e.label] = errs[w.name]
+            errors[w.name][e.label] = errs[w.name]
         units.update({v.name: v.unit for v in e.model.states})
     if true_ind:
         sources = {"true": true_ind, **est_ind}
         for src, values in sources.items():
-            stats = indicator_metrics(rec.t, values, windows)
+            per = indicator_metrics(rec.t, values, windows)
             for w in windows:
-                per_window[w.name]["indicators"][src] = stats[w.name]
+                stats[w.name][src] = per[w.name]
         units.update({k: INDICATOR_UNITS.get(k, "") for k in true_ind})
-    for w in windows:
-        per_window[w.name]["samples"] = int(window_mask(rec.t, w).sum())
+    per_window = {
+        w.name: WindowSummary(
+            [w.t0, w.t1], w.description, errors[w.name], stats[w.name], int(window_mask(rec.t, w).sum())
+        )
+        for w in windows
+    }
     return units, per_window
+
+
+def _indicators(
+    sc: Scenario, rec: Recording, estimates: Mapping[str, Estimate]
+) -> tuple[dict[str, FloatArray], dict[str, dict[str, FloatArray]]]:
+    """The indicators from the true signals and from the estimates of every filter that estimates the
+    indicators' state vector (the inputs are the recorded ones)."""
+    true_ind: dict[str, FloatArray] = {}
+    est_ind: dict[str, dict[str, FloatArray]] = {}
+    if sc.indicators is None:
+        return true_ind, est_ind
+    im = sc.indicators.model
+    u_true = {n: np.asarray(rec[n], dtype=float) for n in im.input_names}
+    true_ind = indicators(sc.indicators.kind, im, {s: rec[s] for s in im.state_names}, u_true)
+    for e in sc.ekfs:
+        if set(e.model.state_names) != set(im.state_names):
+            continue  # the filter estimates another state vector: no indicators from it
+        est = estimates[e.label]
+        x_hat = {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}
+        est_ind[e.label] = indicators(sc.indicators.kind, im, x_hat, u_true)
+    return true_ind, est_ind
+
+
+def _monitor_flags(
+    sc: Scenario, rec: Recording, estimates: Mapping[str, Estimate]
+) -> tuple[dict[str, dict[str, Any]], Recording]:
+    """The online monitor (:mod:`driveobs.monitor`): the flag "observability not guaranteed" with its
+    hysteresis, from the true signals (its ``obs_*`` channels go into the returned recording) and from each
+    estimate of the indicators' state vector."""
+    flags: dict[str, dict[str, Any]] = {}
+    if sc.indicators is None:
+        return flags, rec
+    im = sc.indicators.model
+    watched = monitor_recording(rec, im, determinant=False)
+    flags["true"] = watched.summary
+    for e in sc.ekfs:
+        if set(e.model.state_names) == set(im.state_names):
+            flags[e.label] = monitor_recording(rec, im, estimate=estimates[e.label], determinant=False).summary
+    return flags, watched.apply(rec)
 
 
 def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
@@ -332,71 +465,40 @@ def run_scenario(sc: Scenario, *, progress: bool = True) -> Run:
     ScenarioError
         If the simulation or a filter fails (the message names the scenario file and the filter).
     """
-    timings: dict[str, Any] = {}
     t_start = time.perf_counter()
-    t0 = time.perf_counter()
     rec = sc.simulate()
-    timings["simulate"] = time.perf_counter() - t0
+    t_simulate = time.perf_counter() - t_start
     rec = _with_true_states(sc, rec)
-    timings["ekf"] = {}
-    estimates = _run_filters(sc, rec, timings["ekf"], progress)
-
+    t_ekf: dict[str, float] = {}
+    estimates = _run_filters(sc, rec, t_ekf, progress)
     t0 = time.perf_counter()
-    true_ind: dict[str, FloatArray] = {}
-    est_ind: dict[str, dict[str, FloatArray]] = {}
-    if sc.indicators is not None:
-        im = sc.indicators.model
-        u_true = {n: np.asarray(rec[n], dtype=float) for n in im.input_names}
-        true_ind = indicators(sc.indicators.kind, im, {s: rec[s] for s in im.state_names}, u_true)
-        for e in sc.ekfs:
-            if set(e.model.state_names) != set(im.state_names):
-                continue  # the filter estimates another state vector: no indicators from it
-            est = estimates[e.label]
-            x_hat = {s: est.x_hat[:, j] for j, s in enumerate(est.state_names)}
-            est_ind[e.label] = indicators(sc.indicators.kind, im, x_hat, u_true)
-    timings["indicators"] = time.perf_counter() - t0
-
-    # the online monitor (driveobs.monitor): the flag "observability not guaranteed" with its hysteresis,
-    # from the true signals (its obs_* channels go into the recording) and from each estimate
+    true_ind, est_ind = _indicators(sc, rec, estimates)
+    t_indicators = time.perf_counter() - t0
     t0 = time.perf_counter()
-    flags: dict[str, Any] = {}
-    if sc.indicators is not None:
-        im = sc.indicators.model
-        watched = monitor_recording(rec, im, determinant=False)
-        flags["true"] = watched.summary
-        for e in sc.ekfs:
-            if set(e.model.state_names) == set(im.state_names):
-                flags[e.label] = monitor_recording(rec, im, estimate=estimates[e.label], determinant=False).summary
-        rec = watched.apply(rec)
-    timings["monitor"] = time.perf_counter() - t0
-
+    flags, rec = _monitor_flags(sc, rec, estimates)
+    t_monitor = time.perf_counter() - t0
     units, per_window = _window_metrics(sc, rec, estimates, true_ind, est_ind)
-    summary: dict[str, Any] = {
-        "scenario": sc.name,
-        "title": sc.title,
-        "paper": sc.paper,
-        "source": str(sc.source),
-        "driveobs_version": __version__,
-        "description": sc.description,
-        "samples": len(rec),
-        **scenario_summary(sc),
-        "indicators": None
-        if sc.indicators is None
-        else {
-            "kind": sc.indicators.kind,
-            "model": sc.indicators.model.name,
-            "from": ["true", *est_ind],
-        },
-        "units": units,
-        "windows": per_window,
-        "observability_flag": flags,
-        # each filter's self-check: its normalised innovation squared per window against the chi-square bounds
-        "consistency": {
+    setup = scenario_summary(sc)
+    ind = sc.indicators
+    summary = RunSummary(
+        scenario=sc.name,
+        title=sc.title,
+        paper=sc.paper,
+        source=str(sc.source),
+        driveobs_version=__version__,
+        description=sc.description,
+        samples=len(rec),
+        plant=setup.plant,
+        ekf=setup.ekf,
+        indicators=None if ind is None else IndicatorsSummary(ind.kind, ind.model.name, ["true", *est_ind]),
+        units=units,
+        windows=per_window,
+        observability_flag=flags,
+        consistency={
             label: nis_windows(est.t, est.nis, len(est.output_names)).to_json() for label, est in estimates.items()
         },
-    }
-    timings["run_total"] = time.perf_counter() - t_start
-    summary["timings_s"] = timings
+        timings_s=Timings(t_simulate, t_ekf, t_indicators, t_monitor, time.perf_counter() - t_start),
+    )
     return Run(sc, rec, estimates, true_ind, est_ind, summary)
 
 
@@ -435,7 +537,7 @@ def write_run(run: Run, out: Path, *, started: float | None = None) -> list[Path
         written.append(_save_indicators(out / "indicators.parquet", t_ind, run.true_indicators, meta))
     for e in sc.ekfs:
         est = run.estimates[e.label]
-        meta = {"scenario": sc.name, "ekf": e.label, "model": e.model.name, **run.summary["ekf"][e.label]}
+        meta = {"scenario": sc.name, "ekf": e.label, "model": e.model.name, **json_safe(run.summary.ekf[e.label])}
         target = out / e.label / "estimates.parquet"
         written.append(_estimate_recording(est, e.model, json_safe(meta)).save_parquet(target))
         if e.label in run.estimated_indicators:
@@ -446,11 +548,14 @@ def write_run(run: Run, out: Path, *, started: float | None = None) -> list[Path
     data = run.plot_data()
     for fig in sc.figures:
         written.append(render_figure(fig, data, out / "figures" / f"{fig.file}.png"))
-    run.summary["timings_s"]["figures"] = time.perf_counter() - t0
-    run.summary["figures"] = {f.file: {"title": f.title, "paper": f.paper} for f in sc.figures}
-    if started is not None:
-        run.summary["timings_s"]["total"] = time.perf_counter() - started
-    written.append(write_json(out / "summary.json", run.summary))
+    timings = dataclasses.replace(
+        run.summary.timings_s,
+        figures=time.perf_counter() - t0,
+        total=None if started is None else time.perf_counter() - started,
+    )
+    figures = {f.file: FigureSummary(f.title, f.paper) for f in sc.figures}
+    summary = dataclasses.replace(run.summary, timings_s=timings, figures=figures)
+    written.append(write_json(out / "summary.json", summary))
     return written
 
 
@@ -538,7 +643,9 @@ def reproduce(scenario: str, out: Path, *, progress: bool = True, parameters: Pa
     for sc, target in jobs:
         t0 = time.perf_counter()
         run = run_scenario(sc, progress=progress)
-        run.summary["parameters"] = _parameter_summary(sc, given)
+        run = dataclasses.replace(
+            run, summary=dataclasses.replace(run.summary, parameters=_parameter_summary(sc, given))
+        )
         files = write_run(run, target, started=t0)
         n_fig = sum(1 for f in files if f.suffix == ".png")
         print(

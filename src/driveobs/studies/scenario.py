@@ -7,7 +7,7 @@ their ``Q`` convention), the observability indicators, the named time windows of
 figures. :func:`load_scenario` finds a scenario by name or path and turns it into simulation objects of
 :mod:`driveobs.simulation` and :class:`~driveobs.estimation.EKFConfig` s; :mod:`driveobs.studies.reproduce` runs it.
 
-Layout of a file (every key is checked; an unknown key is refused, with the file and the table named)::
+Layout of a file (every key is checked; an unknown key is refused, naming the file, the table and the line)::
 
     [scenario]            title, paper, description
     [plant]               model | model_file, parameters, t_end, Ts, substeps, seed, x0 = {state = value}
@@ -37,20 +37,21 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import DriveObsError, ScenarioError
 from ..estimation import EKFConfig
 from ..machines import get_machine
 from ..model import Model
 from ..modelfile import load_model
-from ..names import check_label, check_text
+from ..names import check_label
 from ..recording import Recording
 from ..report.figspec import FigureSpec, PanelSpec
 from ..report.metrics import Window
@@ -73,23 +74,32 @@ from ..simulation import (
     simulate,
     v_over_f,
 )
+from ..tomltable import REQUIRED, Table, read_toml
 
 __all__ = [
     "EKFSpec",
+    "EKFSummary",
     "FigureSpec",
     "IndicatorSpec",
     "PanelSpec",
     "PlantSpec",
+    "PlantSummary",
     "Scenario",
     "ScenarioError",
+    "ScenarioSummary",
     "Tuning",
+    "TuningSummary",
     "list_scenarios",
     "load_scenario",
     "scenario_dirs",
+    "scenario_from_table",
 ]
 
 IndicatorKind = Literal["observability_vector", "induction"]
-_REQUIRED = object()
+_INDICATORS: tuple[IndicatorKind, ...] = ("observability_vector", "induction")
+_METHODS: tuple[Literal["euler", "rk4"], ...] = ("euler", "rk4")
+_Q_KINDS: tuple[Literal["discrete", "continuous"], ...] = ("discrete", "continuous")
+_ANTI_WINDUP: tuple[Literal["clamping", "back_calculation"], ...] = ("clamping", "back_calculation")
 
 
 # ---------------------------------------------------------------------------------------------- dataclasses
@@ -118,23 +128,6 @@ class Tuning:
     R: tuple[tuple[float, ...], ...]
     P0: tuple[tuple[float, ...], ...]
     note: str = ""
-
-    def describe(self) -> dict[str, Any]:
-        """JSON form: diagonals when the matrices are diagonal, full matrices otherwise."""
-
-        def compact(m: tuple[tuple[float, ...], ...]) -> list[float] | list[list[float]]:
-            a = np.array(m)
-            if np.count_nonzero(a - np.diag(np.diag(a))) == 0:
-                return [float(v) for v in np.diag(a)]
-            return [list(map(float, row)) for row in m]
-
-        return {
-            "q_kind": self.q_kind,
-            "Q": compact(self.Q),
-            "R": compact(self.R),
-            "P0": compact(self.P0),
-            "note": self.note,
-        }
 
 
 @dataclass(frozen=True)
@@ -267,8 +260,16 @@ class Scenario:
     windows: tuple[Window, ...]
     figures: tuple[FigureSpec, ...]
 
-    def simulate(self) -> Recording:
+    def simulate(self, *, seed: int | None = None, params: ArrayLike | None = None) -> Recording:
         """Run the plant's simulation; the recording's metadata names the scenario.
+
+        Parameters
+        ----------
+        seed
+            The noise seed instead of the file's (a Monte-Carlo run of the scenario).
+        params
+            The plant's parameter values in ``plant.model.parameter_names`` order instead of the model's own
+            (numbers only: the compiled kernel is reused, see :func:`driveobs.simulation.simulate`).
 
         Raises
         ------
@@ -287,7 +288,8 @@ class Scenario:
                 controllers=pl.controllers,
                 injections=pl.injections,
                 noise=pl.noise,
-                seed=pl.seed,
+                seed=pl.seed if seed is None else seed,
+                params=params,
                 metadata={"scenario": self.name, "scenario_file": str(self.source)},
             )
         except DriveObsError as exc:
@@ -365,266 +367,91 @@ def load_scenario(name_or_path: str | os.PathLike[str], *, tuning: str | None = 
         If the scenario is not found or its file is wrong (the message names the file and the field).
     """
     path = find_scenario(name_or_path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot be read ({exc})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-    return _Loader(path).scenario(data, tuning)
+    return scenario_from_table(path, read_toml(path, "scenario file", ScenarioError, top_title="(top level)"), tuning)
+
+
+def scenario_from_table(path: Path, top: Table, tuning: str | None = None) -> Scenario:
+    """The scenario of the file ``path`` from its parsed top-level table ``top`` (e.g. the file's data edited
+    in memory by a sweep: ``Table(data, TomlSource(str(path), text, ScenarioError, top_title="(top level)"),
+    ())``); ``tuning`` as for :func:`load_scenario`.
+
+    Raises
+    ------
+    ScenarioError
+        If the table is not a valid scenario (the message names the file, the table, the key and its line).
+    """
+    return _Loader(path).scenario(top, tuning)
 
 
 # ---------------------------------------------------------------------------------------------- parsing
-def _type_name(value: Any) -> str:
-    return {
-        bool: "a boolean",
-        int: "an integer",
-        float: "a number",
-        str: "a string",
-        list: "an array",
-        dict: "a table",
-    }.get(type(value), type(value).__name__)
-
-
-class _Table:
-    """A TOML table being read: typed access by key, unknown keys refused at :meth:`done`."""
-
-    def __init__(self, data: Any, where: str, loader: _Loader) -> None:
-        self.where = where
-        self.loader = loader
-        if not isinstance(data, dict):
-            raise loader.error(where, None, f"expected a table, got {_type_name(data)}")
-        self.data = dict(data)
-        self.used: set[str] = set()
-
-    def error(self, key: str | None, message: str) -> ScenarioError:
-        return self.loader.error(self.where, key, message)
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def raw(self, key: str, default: Any = _REQUIRED) -> Any:
-        self.used.add(key)
-        if key in self.data:
-            return self.data[key]
-        if default is _REQUIRED:
-            raise self.error(key, "is required")
-        return default
-
-    def number(self, key: str, default: Any = _REQUIRED, *, positive: bool = False, allow_inf: bool = False) -> Any:
-        v = self.raw(key, default)
-        if v is default and default is not _REQUIRED:
-            return v
-        return self.loader.number(self.where, key, v, positive=positive, allow_inf=allow_inf)
-
-    def integer(self, key: str, default: Any = _REQUIRED, *, minimum: int | None = None) -> Any:
-        v = self.raw(key, default)
-        if v is default and default is not _REQUIRED:
-            return v
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.error(key, f"expected an integer, got {_type_name(v)} {v!r}")
-        if minimum is not None and v < minimum:
-            raise self.error(key, f"must be at least {minimum}, got {v}")
-        return v
-
-    def string(self, key: str, default: Any = _REQUIRED, *, choices: Sequence[str] = ()) -> Any:
-        v = self.raw(key, default)
-        if v is default and default is not _REQUIRED:
-            return v
-        if not isinstance(v, str):
-            raise self.error(key, f"expected a string, got {_type_name(v)} {v!r}")
-        if choices and v not in choices:
-            raise self.error(key, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}")
-        return v
-
-    def boolean(self, key: str, default: Any = _REQUIRED) -> Any:
-        v = self.raw(key, default)
-        if not isinstance(v, bool):
-            raise self.error(key, f"expected true or false, got {_type_name(v)} {v!r}")
-        return v
-
-    def strings(self, key: str) -> tuple[str, ...]:
-        v = self.raw(key, [])
-        if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
-            raise self.error(key, f"expected an array of strings, got {v!r}")
-        return tuple(v)
-
-    def numbers(self, key: str, size: int | None = None) -> tuple[float, ...]:
-        v = self.raw(key, [])
-        if not isinstance(v, list):
-            raise self.error(key, f"expected an array of numbers, got {_type_name(v)} {v!r}")
-        out = tuple(self.loader.number(self.where, f"{key}[{i}]", x) for i, x in enumerate(v))
-        if size is not None and out and len(out) != size:
-            raise self.error(key, f"expected {size} numbers, got {len(out)}")
-        return out
-
-    def table(self, key: str, default: Any = _REQUIRED) -> _Table | None:
-        v = self.raw(key, default)
-        if v is None:
-            return None
-        return _Table(v, f"{self.where}.{key}" if self.where else key, self.loader)
-
-    def tables(self, key: str) -> list[_Table]:
-        v = self.raw(key, [])
-        if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
-            raise self.error(key, f"expected an array of tables ([[{key}]]), got {v!r}")
-        base = f"{self.where}.{key}" if self.where else key
-        return [_Table(x, f"{base}[{i}]", self.loader) for i, x in enumerate(v)]
-
-    def done(self) -> None:
-        unknown = [k for k in self.data if k not in self.used]
-        if unknown:
-            raise self.error(unknown[0], "unknown key")
+_DRIVERS = ("imposed_speed", "imposed_state", "input", "voltage_source", "v_over_f")
+_PROFILES = ("constant", "piecewise_linear", "sinusoid", "sum")
 
 
 class _Loader:
-    """Turns the parsed TOML of one file into a :class:`Scenario`; every error names the file and field."""
+    """Turns the top-level table of one file into a :class:`Scenario`; every error names the file, the
+    table, the key and its line (:mod:`driveobs.tomltable`)."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
 
     # -------------------------------------------------------------- helpers
-    def error(self, where: str, key: str | None, message: str) -> ScenarioError:
-        table = f"[{where}]" if where else "(top level)"
-        field = f" {key}" if key else ""
-        return ScenarioError(f"{self.path}: {table}{field}: {message}")
-
-    def number(self, where: str, key: str, v: Any, *, positive: bool = False, allow_inf: bool = False) -> float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.error(where, key, f"expected a number, got {_type_name(v)} {v!r}")
-        x = float(v)
-        if math.isnan(x) or (math.isinf(x) and not allow_inf):
-            raise self.error(where, key, f"must be finite, got {x!r}")
-        if positive and not x > 0:
-            raise self.error(where, key, f"must be positive, got {x!r}")
-        return x
-
-    def label(self, tab: _Table, key: str, value: str) -> str:
-        """``value`` if it may name a file or folder of the output (:func:`driveobs.names.check_label`)."""
-        try:
-            return check_label(value, "label")
-        except DriveObsError as exc:
-            raise tab.error(key, str(exc).removeprefix("label: ")) from None
-
-    def text(self, tab: _Table, key: str, value: str) -> str:
-        """``value`` if it is printable text (:func:`driveobs.names.check_text`; line breaks allowed)."""
-        try:
-            for line in value.split("\n"):
-                check_text(line, "text")
-        except DriveObsError as exc:
-            raise tab.error(key, str(exc).removeprefix("text: ")) from None
-        return value
-
-    def wrap(self, where: str, key: str | None, build: Any) -> Any:
-        """Call ``build()``; a DriveObsError from the library becomes a ScenarioError naming the field."""
-        try:
-            return build()
-        except ScenarioError:
-            raise
-        except DriveObsError as exc:
-            raise self.error(where, key, str(exc)) from None
-
-    def model(self, tab: _Table) -> Model:
+    def model(self, tab: Table) -> Model:
         """``model = "<library name>"`` or ``model_file = "<path>"`` (relative to the scenario), plus
         ``parameters = {name = value}``."""
         if tab.has("model") == tab.has("model_file"):
             raise tab.error("model", "give either model (a library machine) or model_file (a TOML model file)")
         if tab.has("model"):
             name = tab.string("model")
-            model = self.wrap(tab.where, "model", lambda: get_machine(name))
+            model = tab.wrap("model", lambda: get_machine(name))
         else:
             file = Path(tab.string("model_file")).expanduser()
             file = file if file.is_absolute() else self.path.parent / file
-            model = self.wrap(tab.where, "model_file", lambda: load_model(file))
+            model = tab.wrap("model_file", lambda: load_model(file))
         params = tab.table("parameters", None)
         if params is not None:
-            values = {k: params.number(k) for k in list(params.data)}
+            values = {k: params.number(k) for k in params}
             params.done()
-            model = self.wrap(params.where, None, lambda: model.with_parameters(**values))
+            return params.wrap(None, lambda: model.with_parameters(**values))
         return model
 
-    def profile(self, where: str, key: str, v: Any) -> Profile:
+    def profile(self, tab: Table, key: str, v: Any, at: tuple[int, ...] = ()) -> Profile:
+        """A number or a profile table (see the module docstring), read from ``key`` (element ``at``)."""
         if isinstance(v, (int, float)) and not isinstance(v, bool):
-            return Constant(self.number(where, key, v))
+            return Constant(tab.value_number(key, v, at=at))
         if not isinstance(v, dict):
-            raise self.error(where, key, f"expected a number or a profile table, got {_type_name(v)} {v!r}")
-        tab = _Table(v, f"{where}.{key}", self)
-        kind = tab.string("type", choices=("constant", "piecewise_linear", "sinusoid", "sum"))
+            raise tab.error(key, f"expected a number or a profile table, got {tab.source.describe(v)}", at=at)
+        sub = tab.subtable(key, v, at=at)
+        kind = sub.choice("type", _PROFILES)
         prof: Profile
         if kind == "constant":
-            value = tab.number("value")
-            prof = Constant(value)
+            prof = Constant(sub.number("value"))
         elif kind == "piecewise_linear":
-            pts = tab.raw("points")
+            pts = sub.raw("points")
             if not isinstance(pts, list) or not pts:
-                raise tab.error("points", f"expected an array of [t, value] pairs, got {pts!r}")
+                raise sub.error("points", f"expected an array of [t, value] pairs, got {sub.source.describe(pts)}")
             pairs = []
             for i, p in enumerate(pts):
                 if not isinstance(p, list) or len(p) != 2:
-                    raise tab.error(f"points[{i}]", f"expected [t, value], got {p!r}")
-                pairs.append(
-                    (self.number(tab.where, f"points[{i}][0]", p[0]), self.number(tab.where, f"points[{i}][1]", p[1]))
-                )
-            prof = self.wrap(tab.where, "points", lambda: PiecewiseLinear.from_points(pairs))
+                    raise sub.error("points", f"expected [t, value], got {sub.source.describe(p)}", at=(i,))
+                pairs.append((sub.value_number("points", p[0], at=(i, 0)), sub.value_number("points", p[1], at=(i, 1))))
+            prof = sub.wrap("points", lambda: PiecewiseLinear.from_points(pairs))
         elif kind == "sinusoid":
-            amp, freq = tab.number("amplitude"), tab.number("frequency")
-            phase = tab.number("phase", 0.0)
-            wins = self.windows_list(tab, "windows")
-            prof = self.wrap(tab.where, None, lambda: Sinusoid(amp, freq, phase, wins))
+            amp, freq = sub.number("amplitude"), sub.number("frequency")
+            phase = sub.number("phase", 0.0)
+            wins = sub.spans("windows")
+            prof = sub.wrap(None, lambda: Sinusoid(amp, freq, phase, wins))
         else:
-            terms = tab.raw("terms")
+            terms = sub.raw("terms")
             if not isinstance(terms, list) or not terms:
-                raise tab.error("terms", f"expected an array of profiles, got {terms!r}")
-            parts = tuple(self.profile(tab.where, f"terms[{i}]", p) for i, p in enumerate(terms))
-            prof = Sum(parts)
-        tab.done()
+                raise sub.error("terms", f"expected an array of profiles, got {sub.source.describe(terms)}")
+            prof = Sum(tuple(self.profile(sub, "terms", p, (i,)) for i, p in enumerate(terms)))
+        sub.done()
         return prof
 
-    def windows_list(self, tab: _Table, key: str) -> tuple[tuple[float, float], ...]:
-        v = tab.raw(key, [])
-        if not isinstance(v, list):
-            raise tab.error(key, f"expected an array of [t0, t1] pairs, got {v!r}")
-        out = []
-        for i, w in enumerate(v):
-            if not isinstance(w, list) or len(w) != 2:
-                raise tab.error(f"{key}[{i}]", f"expected [t0, t1] in s, got {w!r}")
-            a = self.number(tab.where, f"{key}[{i}][0]", w[0])
-            b = self.number(tab.where, f"{key}[{i}][1]", w[1])
-            if b <= a:
-                raise tab.error(f"{key}[{i}]", f"end {b!r} s is not after start {a!r} s")
-            out.append((a, b))
-        return tuple(out)
-
-    def matrix(self, tab: _Table, key: str, names: Sequence[str], what: str) -> tuple[tuple[float, ...], ...]:
-        """A diagonal (array) or full matrix (array of rows) of size ``len(names)``."""
-        v = tab.raw(key)
-        n = len(names)
-        order = f"({what} order: {', '.join(names)})"
-        if not isinstance(v, list) or not v:
-            raise tab.error(key, f"expected the diagonal ({n} numbers) or the {n} x {n} matrix {order}, got {v!r}")
-        if all(isinstance(r, list) for r in v):
-            if len(v) != n or any(len(r) != n for r in v):
-                raise tab.error(key, f"expected a {n} x {n} matrix {order}")
-            rows = tuple(
-                tuple(self.number(tab.where, f"{key}[{i}][{j}]", x) for j, x in enumerate(r)) for i, r in enumerate(v)
-            )
-        else:
-            if len(v) != n:
-                raise tab.error(key, f"expected {n} diagonal entries {order}, got {len(v)}")
-            diag = [self.number(tab.where, f"{key}[{i}]", x) for i, x in enumerate(v)]
-            rows = tuple(tuple(diag[i] if i == j else 0.0 for j in range(n)) for i in range(n))
-        a = np.array(rows)
-        if not np.allclose(a, a.T, rtol=1e-12, atol=0.0):
-            raise tab.error(key, "the matrix is not symmetric")
-        if np.min(np.linalg.eigvalsh(a)) <= 0:
-            raise tab.error(key, "the matrix is not positive definite")
-        return rows
-
-    def state_values(self, tab: _Table, model: Model, *, complete: bool) -> dict[str, float]:
+    def state_values(self, tab: Table, model: Model, *, complete: bool) -> dict[str, float]:
         out: dict[str, float] = {}
-        for k in list(tab.data):
+        for k in tab:
             if k not in model.state_names:
                 raise tab.error(k, f"not a state of model {model.name!r} (states: {', '.join(model.state_names)})")
             out[k] = tab.number(k)
@@ -635,56 +462,76 @@ class _Loader:
         tab.done()
         return out
 
+    def output_values(self, tab: Table, key: str, model: Model) -> dict[str, float]:
+        sub = tab.table(key, None)
+        if sub is None:
+            return {}
+        out = {}
+        for k in sub:
+            if k not in model.output_names:
+                raise sub.error(k, f"not an output of model {model.name!r} (outputs: {', '.join(model.output_names)})")
+            out[k] = sub.number(k, nonnegative=True)
+        sub.done()
+        return out
+
+    @staticmethod
+    def name_in(tab: Table, key: str, name: str, names: Sequence[str], kind: str, model: Model) -> str:
+        """``name`` if it is one of ``names`` (``kind``: "a state", "an input", ...) of ``model``."""
+        if name not in names:
+            raise tab.error(key, f"{name!r} is not {kind} of model {model.name!r} ({kind}s: {', '.join(names)})")
+        return name
+
+    def names_in(
+        self,
+        tab: Table,
+        key: str,
+        default: tuple[str, str],
+        names: Sequence[str],
+        kind: str,
+        model: Model,
+        what: str = "two names",
+    ) -> tuple[str, str]:
+        """Two names ``[alpha, beta]`` of ``names`` (default ``default``)."""
+        pair = tab.strings(key, ()) or default
+        if len(pair) != 2:
+            raise tab.error(key, f"expected {what} [alpha, beta], got {list(pair)!r}")
+        return (
+            self.name_in(tab, key, pair[0], names, kind, model),
+            self.name_in(tab, key, pair[1], names, kind, model),
+        )
+
     # -------------------------------------------------------------- sections
-    def scenario(self, data: dict[str, Any], tuning: str | None) -> Scenario:
-        top = _Table(data, "", self)
+    def scenario(self, top: Table, tuning: str | None) -> Scenario:
         try:  # the scenario's name is its file's stem: ``reproduce all`` writes DIR/<name>
             check_label(self.path.stem, f"{self.path}: the scenario name (the file name)")
         except DriveObsError as exc:
             raise ScenarioError(str(exc)) from None
         head = top.table("scenario")
-        assert head is not None
-        title = self.text(head, "title", head.string("title"))
-        paper = self.text(head, "paper", head.string("paper", ""))
-        description = self.text(head, "description", head.string("description", ""))
+        title = head.string("title", multiline=True)
+        paper = head.string("paper", "", multiline=True)
+        description = head.string("description", "", multiline=True)
         head.done()
         plant = self.plant(top)
         ekfs: list[EKFSpec] = []
         ekf_tab = top.table("ekf", None)
         if ekf_tab is not None:
-            for label in list(ekf_tab.data):
-                self.label(ekf_tab, label, label)  # the EKF's results folder DIR/<label>
-                sub = ekf_tab.table(label)
-                assert sub is not None
-                ekfs.append(self.ekf(label, sub, tuning))
+            for label in ekf_tab:
+                ekf_tab.checked(label, label, check_label, "label")  # the EKF's results folder DIR/<label>
+                ekfs.append(self.ekf(label, ekf_tab.table(label), tuning))
             ekf_tab.done()
         indicators = None
         ind = top.table("indicators", None)
         if ind is not None:
-            kind = ind.string("kind", choices=("observability_vector", "induction"))
+            kind = ind.choice("kind", _INDICATORS)
             indicators = IndicatorSpec(kind, self.model(ind))
             ind.done()
-        windows = []
-        for w in top.tables("windows"):
-            name = self.text(w, "name", w.string("name"))
-            span = w.numbers("t", 2)
-            if len(span) != 2:
-                raise w.error("t", "expected [t0, t1] in s")
-            desc = self.text(w, "description", w.string("description", ""))
-            windows.append(
-                self.wrap(w.where, "t", lambda name=name, span=span, desc=desc: Window(name, span[0], span[1], desc))
-            )
-            w.done()
-        names = [w.name for w in windows]
-        dup = [n for n in names if names.count(n) > 1]
-        if dup:
-            raise self.error("windows", None, f"window name {dup[0]!r} is used twice")
+        windows = self.windows(top)
         labels = {e.label for e in ekfs}
         figures = [self.figure(f, labels) for f in top.tables("figures")]
         files = [f.file for f in figures]
         dup = [n for n in files if files.count(n) > 1]
         if dup:
-            raise self.error("figures", None, f"figure file {dup[0]!r} is used twice")
+            raise top.child_error("figures", f"figure file {dup[0]!r} is used twice")
         top.done()
         return Scenario(
             self.path.stem,
@@ -695,13 +542,26 @@ class _Loader:
             plant,
             tuple(ekfs),
             indicators,
-            tuple(windows),
+            windows,
             tuple(figures),
         )
 
-    def plant(self, top: _Table) -> PlantSpec:
+    def windows(self, top: Table) -> tuple[Window, ...]:
+        windows = []
+        for w in top.tables("windows"):
+            name = w.string("name", multiline=True)
+            t0, t1 = w.numbers("t", size=2)
+            desc = w.string("description", "", multiline=True)
+            windows.append(w.wrap("t", partial(Window, name, t0, t1, desc)))
+            w.done()
+        names = [w.name for w in windows]
+        dup = [n for n in names if names.count(n) > 1]
+        if dup:
+            raise top.child_error("windows", f"window name {dup[0]!r} is used twice")
+        return tuple(windows)
+
+    def plant(self, top: Table) -> PlantSpec:
         tab = top.table("plant")
-        assert tab is not None
         model = self.model(tab)
         t_end = tab.number("t_end", positive=True)
         Ts = tab.number("Ts", positive=True)
@@ -715,10 +575,8 @@ class _Loader:
         injections = []
         for inj in top.tables("injections"):
             target = inj.string("target")
-            signal = self.profile(inj.where, "signal", inj.raw("signal"))
-            injections.append(
-                self.wrap(inj.where, None, lambda target=target, signal=signal: Injection(target, signal))
-            )
+            signal = self.profile(inj, "signal", inj.raw("signal"))
+            injections.append(inj.wrap(None, partial(Injection, target, signal)))
             inj.done()
         noise = None
         ntab = top.table("noise", None)
@@ -729,176 +587,119 @@ class _Loader:
             ntab.done()
             noise = MeasurementNoise(std, quantum, in_feedback)
             if seed is None:
-                raise self.error("plant", "seed", "measurement noise needs a seed (for a reproducible run)")
+                raise tab.error("seed", "measurement noise needs a seed (for a reproducible run)")
         return PlantSpec(
             model, t_end, Ts, substeps, tuple(x0.items()), drivers, controllers, tuple(injections), noise, seed
         )
 
-    def output_values(self, tab: _Table, key: str, model: Model) -> dict[str, float]:
-        sub = tab.table(key, None)
-        if sub is None:
-            return {}
-        out = {}
-        for k in list(sub.data):
-            if k not in model.output_names:
-                raise sub.error(k, f"not an output of model {model.name!r} (outputs: {', '.join(model.output_names)})")
-            v = sub.number(k)
-            if v < 0:
-                raise sub.error(k, f"must be non-negative, got {v!r}")
-            out[k] = v
-        sub.done()
-        return out
-
-    def _check_name(self, tab: _Table, key: str, name: str, names: Sequence[str], kind: str, model: Model) -> None:
-        if name not in names:
-            raise tab.error(key, f"{name!r} is not {kind} of model {model.name!r} ({kind}s: {', '.join(names)})")
-
-    def driver(self, tab: _Table, model: Model) -> Driver:
-        kind = tab.string("type", choices=("imposed_speed", "imposed_state", "input", "voltage_source", "v_over_f"))
+    def driver(self, tab: Table, model: Model) -> Driver:
+        kind = tab.choice("type", _DRIVERS)
         drv: Driver
         if kind in ("imposed_speed", "imposed_state"):
-            state = tab.string("state", "omega" if kind == "imposed_speed" else _REQUIRED)
-            self._check_name(tab, "state", state, model.state_names, "a state", model)
-            prof = self.profile(tab.where, "profile", tab.raw("profile"))
+            state = tab.string("state", "omega" if kind == "imposed_speed" else REQUIRED)
+            self.name_in(tab, "state", state, model.state_names, "a state", model)
+            prof = self.profile(tab, "profile", tab.raw("profile"))
             drv = ImposedSpeed(prof, state) if kind == "imposed_speed" else ImposedState(state, prof)
         elif kind == "input":
-            name = tab.string("input")
-            self._check_name(tab, "input", name, model.input_names, "an input", model)
-            drv = InputProfile(name, self.profile(tab.where, "profile", tab.raw("profile")))
+            name = self.name_in(tab, "input", tab.string("input"), model.input_names, "an input", model)
+            drv = InputProfile(name, self.profile(tab, "profile", tab.raw("profile")))
         else:
-            inputs = tab.strings("inputs") or ("v_sa", "v_sb")
-            if len(inputs) != 2:
-                raise tab.error("inputs", f"expected the two voltage inputs [alpha, beta], got {list(inputs)!r}")
-            for nm in inputs:
-                self._check_name(tab, "inputs", nm, model.input_names, "an input", model)
+            inputs = model.input_names
+            pair = self.names_in(tab, "inputs", ("v_sa", "v_sb"), inputs, "an input", model, "the two voltage inputs")
             phase = tab.number("phase", 0.0)
-            freq = self.profile(tab.where, "frequency", tab.raw("frequency"))
-            pair = (inputs[0], inputs[1])
+            freq = self.profile(tab, "frequency", tab.raw("frequency"))
             if kind == "voltage_source":
-                amp = self.profile(tab.where, "amplitude", tab.raw("amplitude"))
-                drv = self.wrap(tab.where, None, lambda: VoltageSource(amp, freq, phase, pair))
+                amp = self.profile(tab, "amplitude", tab.raw("amplitude"))
+                drv = tab.wrap(None, lambda: VoltageSource(amp, freq, phase, pair))
             else:
                 v_per_hz = tab.number("v_per_hz")
                 v_boost = tab.number("v_boost", 0.0)
                 v_max = tab.number("v_max", math.inf, allow_inf=True)
-                drv = self.wrap(
-                    tab.where,
+                drv = tab.wrap(
                     None,
                     lambda: v_over_f(freq, v_per_hz=v_per_hz, v_boost=v_boost, v_max=v_max, phase=phase, inputs=pair),
                 )
         tab.done()
         return drv
 
-    def controller(self, tab: _Table, model: Model) -> Controller:
-        kind = tab.string("type", choices=("current_pi", "field_pi"))
-        aw = tab.string("anti_windup", "clamping", choices=("clamping", "back_calculation"))
-        k_aw = tab.number("k_aw", None)
-        v_max = tab.number("v_max", math.inf, allow_inf=True)
-        ctl: Controller
-        if kind == "current_pi":
-            d_ref = self.profile(tab.where, "i_d_ref", tab.raw("i_d_ref"))
-            q_ref = self.profile(tab.where, "i_q_ref", tab.raw("i_q_ref"))
-            gains = {k: tab.number(k) for k in ("kp_d", "ki_d", "kp_q", "ki_q")}
-            decoupling = tab.boolean("decoupling", False)
-            L_d, L_q = tab.number("L_d", None), tab.number("L_q", None)
-            M_f, psi_r = tab.number("M_f", 0.0), tab.number("psi_r", 0.0)
-            v_init = tab.numbers("v_init", 2) or (0.0, 0.0)
-            currents = tab.strings("currents") or ("i_sa", "i_sb")
-            voltages = tab.strings("voltages") or ("v_sa", "v_sb")
-            for key, pair, names, what in (
-                ("currents", currents, model.state_names, "a state"),
-                ("voltages", voltages, model.input_names, "an input"),
-            ):
-                if len(pair) != 2:
-                    raise tab.error(key, f"expected two names [alpha, beta], got {list(pair)!r}")
-                for nm in pair:
-                    self._check_name(tab, key, nm, names, what, model)
-            cur_pair, volt_pair = (currents[0], currents[1]), (voltages[0], voltages[1])
-            angle = tab.string("angle", "theta")
-            self._check_name(tab, "angle", angle, model.state_names, "a state", model)
-            speed = tab.string("speed", "omega")
-            fld = tab.string("field", "i_f")
-            ctl = self.wrap(
-                tab.where,
-                None,
-                lambda: CurrentPI(
-                    d_ref,
-                    q_ref,
-                    gains["kp_d"],
-                    gains["ki_d"],
-                    gains["kp_q"],
-                    gains["ki_q"],
-                    v_max=v_max,
-                    anti_windup=aw,
-                    k_aw=k_aw,
-                    decoupling=decoupling,
-                    L_d=L_d,
-                    L_q=L_q,
-                    M_f=M_f,
-                    psi_r=psi_r,
-                    currents=cur_pair,
-                    voltages=volt_pair,
-                    angle=angle,
-                    speed=speed,
-                    field=fld,
-                    v_init=(v_init[0], v_init[1]),
-                ),
-            )  # type: ignore[arg-type]
-        else:
-            ref = self.profile(tab.where, "i_ref", tab.raw("i_ref"))
-            kp, ki = tab.number("kp"), tab.number("ki")
-            v_min = tab.number("v_min", None, allow_inf=True)
-            current = tab.string("current", "i_f")
-            voltage = tab.string("voltage", "v_f")
-            self._check_name(tab, "current", current, model.state_names, "a state", model)
-            self._check_name(tab, "voltage", voltage, model.input_names, "an input", model)
-            v_init_f = tab.number("v_init", 0.0)
-            ctl = self.wrap(
-                tab.where,
-                None,
-                lambda: FieldPI(
-                    ref,
-                    kp,
-                    ki,
-                    v_max=v_max,
-                    v_min=v_min,
-                    anti_windup=aw,
-                    k_aw=k_aw,
-                    current=current,
-                    voltage=voltage,
-                    v_init=v_init_f,
-                ),
-            )  # type: ignore[arg-type]
+    def controller(self, tab: Table, model: Model) -> Controller:
+        kind = tab.choice("type", ("current_pi", "field_pi"))
+        ctl = self.current_pi(tab, model) if kind == "current_pi" else self.field_pi(tab, model)
         tab.done()
         return ctl
 
-    def ekf(self, label: str, tab: _Table, override: str | None) -> EKFSpec:
+    def _anti_windup(self, tab: Table) -> dict[str, Any]:
+        """The keys every PI controller has: ``anti_windup``, ``k_aw``, ``v_max``."""
+        return {
+            "anti_windup": tab.choice("anti_windup", _ANTI_WINDUP, "clamping"),
+            "k_aw": tab.number("k_aw", None),
+            "v_max": tab.number("v_max", math.inf, allow_inf=True),
+        }
+
+    def current_pi(self, tab: Table, model: Model) -> Controller:
+        common = self._anti_windup(tab)
+        d_ref = self.profile(tab, "i_d_ref", tab.raw("i_d_ref"))
+        q_ref = self.profile(tab, "i_q_ref", tab.raw("i_q_ref"))
+        gains = {k: tab.number(k) for k in ("kp_d", "ki_d", "kp_q", "ki_q")}
+        options: dict[str, Any] = {
+            "decoupling": tab.boolean("decoupling", False),
+            "L_d": tab.number("L_d", None),
+            "L_q": tab.number("L_q", None),
+            "M_f": tab.number("M_f", 0.0),
+            "psi_r": tab.number("psi_r", 0.0),
+        }
+        v_init = tab.numbers("v_init", (0.0, 0.0), size=2)
+        currents = self.names_in(tab, "currents", ("i_sa", "i_sb"), model.state_names, "a state", model)
+        voltages = self.names_in(tab, "voltages", ("v_sa", "v_sb"), model.input_names, "an input", model)
+        angle = self.name_in(tab, "angle", tab.string("angle", "theta"), model.state_names, "a state", model)
+        speed = tab.string("speed", "omega")
+        fld = tab.string("field", "i_f")
+        return tab.wrap(
+            None,
+            lambda: CurrentPI(
+                d_ref,
+                q_ref,
+                gains["kp_d"],
+                gains["ki_d"],
+                gains["kp_q"],
+                gains["ki_q"],
+                **common,
+                **options,
+                currents=currents,
+                voltages=voltages,
+                angle=angle,
+                speed=speed,
+                field=fld,
+                v_init=(v_init[0], v_init[1]),
+            ),
+        )
+
+    def field_pi(self, tab: Table, model: Model) -> Controller:
+        common = self._anti_windup(tab)
+        ref = self.profile(tab, "i_ref", tab.raw("i_ref"))
+        kp, ki = tab.number("kp"), tab.number("ki")
+        v_min = tab.number("v_min", None, allow_inf=True)
+        current = self.name_in(tab, "current", tab.string("current", "i_f"), model.state_names, "a state", model)
+        voltage = self.name_in(tab, "voltage", tab.string("voltage", "v_f"), model.input_names, "an input", model)
+        v_init = tab.number("v_init", 0.0)
+        return tab.wrap(
+            None,
+            lambda: FieldPI(ref, kp, ki, **common, v_min=v_min, current=current, voltage=voltage, v_init=v_init),
+        )
+
+    def ekf(self, label: str, tab: Table, override: str | None) -> EKFSpec:
         model = self.model(tab)
-        method = tab.string("method", "euler", choices=("euler", "rk4"))
-        x0_tab = tab.table("x0")
-        assert x0_tab is not None
-        x0 = self.state_values(x0_tab, model, complete=True)
+        method = tab.choice("method", _METHODS, "euler")
+        x0 = self.state_values(tab.table("x0"), model, complete=True)
         chosen = tab.string("tuning")
         meas: list[tuple[str, str]] = []
         mtab = tab.table("measurements", None)
         if mtab is not None:
-            for k in list(mtab.data):
-                self._check_name(mtab, k, k, model.output_names, "an output", model)
-                meas.append((k, mtab.string(k)))
+            for k in mtab:
+                meas.append((self.name_in(mtab, k, k, model.output_names, "an output", model), mtab.string(k)))
             mtab.done()
         tun_tab = tab.table("tunings")
-        assert tun_tab is not None
-        tunings = []
-        for name in list(tun_tab.data):
-            t = tun_tab.table(name)
-            assert t is not None
-            q_kind = t.string("q_kind", choices=("discrete", "continuous"))
-            Q = self.matrix(t, "Q", model.state_names, "state")
-            R = self.matrix(t, "R", model.output_names, "output")
-            P0 = self.matrix(t, "P0", model.state_names, "state")
-            note = t.string("note", "")
-            t.done()
-            tunings.append(Tuning(name, q_kind, Q, R, P0, note))
+        tunings = [self.tuning(name, tun_tab.table(name), model) for name in tun_tab]
         tun_tab.done()
         if not tunings:
             raise tun_tab.error(None, "at least one tuning is needed")
@@ -908,76 +709,150 @@ class _Loader:
             where = "tuning" if override is None else "tuning (asked for by the caller)"
             raise tab.error(where, f"no tuning {use!r}; the tunings are: {', '.join(names)}")
         tab.done()
-        return EKFSpec(label, model, tuple(x0[s] for s in model.state_names), method, use, tuple(tunings), tuple(meas))
+        return EKFSpec(
+            label,
+            model,
+            tuple(x0[s] for s in model.state_names),
+            method,
+            use,
+            tuple(tunings),
+            tuple(meas),
+        )
 
-    def figure(self, tab: _Table, labels: set[str]) -> FigureSpec:
-        file = self.label(tab, "file", tab.string("file"))
+    @staticmethod
+    def tuning(name: str, t: Table, model: Model) -> Tuning:
+        def matrix(key: str, names: Sequence[str], what: str) -> tuple[tuple[float, ...], ...]:
+            order = f"({what} order: {', '.join(names)})"
+            return t.matrix(key, len(names), order=order, positive_definite=True)
+
+        q_kind = t.choice("q_kind", _Q_KINDS)
+        Q = matrix("Q", model.state_names, "state")
+        R = matrix("R", model.output_names, "output")
+        P0 = matrix("P0", model.state_names, "state")
+        note = t.string("note", "", multiline=True)
+        t.done()
+        return Tuning(name, q_kind, Q, R, P0, note)
+
+    def figure(self, tab: Table, labels: set[str]) -> FigureSpec:
+        file = tab.checked("file", tab.string("file"), check_label, "label")
         title = tab.string("title")
         paper = tab.string("paper", "")
-        t = tab.numbers("t", 2)
-        shade = self.windows_list(tab, "shade")
+        t = tab.numbers("t", (), size=2)
+        shade = tab.spans("shade")
         shade_label = tab.string("shade_label", "")
-        panels = []
-        for p in tab.tables("panels"):
-            ekfs = p.strings("ekfs")
-            for e in ekfs:
-                if e not in labels:
-                    raise p.error("ekfs", f"no EKF {e!r} in the scenario (have: {', '.join(sorted(labels))})")
-            ylim = p.numbers("ylim", 2)
-            panel = PanelSpec(
-                recording=p.strings("recording"),
-                states=p.strings("states"),
-                errors=p.strings("errors"),
-                indicators=p.strings("indicators"),
-                ekfs=ekfs,
-                ylabel=p.string("ylabel", ""),
-                title=p.string("title", ""),
-                ylim=ylim,
-                t=p.numbers("t", 2),
-                wrap=p.boolean("wrap", False),
-                line=p.boolean("line", False),
-            )
-            if not (panel.recording or panel.states or panel.errors or panel.indicators or panel.line):
-                raise p.error(None, "a panel needs signals (recording, states, errors or indicators) or line = true")
-            p.done()
-            panels.append(panel)
+        panels = [self.panel(p, labels) for p in tab.tables("panels")]
         if not panels:
             raise tab.error("panels", "a figure needs at least one panel ([[figures.panels]])")
         tab.done()
         return FigureSpec(file, title, paper, t, shade, shade_label, tuple(panels))
 
+    @staticmethod
+    def panel(p: Table, labels: set[str]) -> PanelSpec:
+        ekfs = p.strings("ekfs", ())
+        for e in ekfs:
+            if e not in labels:
+                raise p.error("ekfs", f"no EKF {e!r} in the scenario (have: {', '.join(sorted(labels))})")
+        panel = PanelSpec(
+            recording=p.strings("recording", ()),
+            states=p.strings("states", ()),
+            errors=p.strings("errors", ()),
+            indicators=p.strings("indicators", ()),
+            ekfs=ekfs,
+            ylabel=p.string("ylabel", ""),
+            title=p.string("title", ""),
+            ylim=p.numbers("ylim", (), size=2),
+            t=p.numbers("t", (), size=2),
+            wrap=p.boolean("wrap", False),
+            line=p.boolean("line", False),
+        )
+        if not (panel.recording or panel.states or panel.errors or panel.indicators or panel.line):
+            raise p.error(None, "a panel needs signals (recording, states, errors or indicators) or line = true")
+        p.done()
+        return panel
 
-def scenario_summary(sc: Scenario) -> dict[str, Any]:
-    """The scenario's set-up for ``summary.json``: plant, filters (every tuning and the one used)."""
+
+# ---------------------------------------------------------------------------------------------- summary
+@dataclass(frozen=True)
+class TuningSummary:
+    """A tuning in ``summary.json``: diagonals when the matrices are diagonal, full matrices otherwise."""
+
+    q_kind: str
+    Q: list[float] | list[list[float]]
+    R: list[float] | list[list[float]]
+    P0: list[float] | list[list[float]]
+    note: str
+
+    @classmethod
+    def of(cls, tu: Tuning) -> TuningSummary:
+        def compact(m: tuple[tuple[float, ...], ...]) -> list[float] | list[list[float]]:
+            a = np.array(m)
+            if np.count_nonzero(a - np.diag(np.diag(a))) == 0:
+                return [float(v) for v in np.diag(a)]
+            return [list(map(float, row)) for row in m]
+
+        return cls(tu.q_kind, compact(tu.Q), compact(tu.R), compact(tu.P0), tu.note)
+
+
+@dataclass(frozen=True)
+class PlantSummary:
+    """The simulated plant in ``summary.json`` (times in s)."""
+
+    model: str
+    t_end_s: float
+    Ts_s: float
+    substeps: int
+    x0: dict[str, float]
+    seed: int | None
+    noise: dict[str, Any] | None
+
+
+@dataclass(frozen=True)
+class EKFSummary:
+    """One filter in ``summary.json``: its model, discretisation, initial estimate and tunings."""
+
+    model: str
+    states: list[str]
+    outputs: list[str]
+    method: str
+    Ts_s: float
+    x0: dict[str, float]
+    tuning: str
+    q_kind: str
+    Q_convention: str
+    tunings: dict[str, TuningSummary]
+
+
+@dataclass(frozen=True)
+class ScenarioSummary:
+    """The scenario's set-up for ``summary.json``: the plant and every filter (each tuning and the one used)."""
+
+    plant: PlantSummary
+    ekf: dict[str, EKFSummary]
+
+
+def scenario_summary(sc: Scenario) -> ScenarioSummary:
+    """The scenario's set-up for ``summary.json`` (:func:`driveobs.jsonfile.json_safe` writes it)."""
     pl = sc.plant
-    out: dict[str, Any] = {
-        "plant": {
-            "model": pl.model.name,
-            "t_end_s": pl.t_end,
-            "Ts_s": pl.Ts,
-            "substeps": pl.substeps,
-            "x0": dict(pl.x0),
-            "seed": pl.seed,
-            "noise": pl.noise.describe() if pl.noise else None,
-        },
-        "ekf": {},
-    }
+    plant = PlantSummary(
+        pl.model.name, pl.t_end, pl.Ts, pl.substeps, dict(pl.x0), pl.seed, pl.noise.describe() if pl.noise else None
+    )
+    ekf = {}
     for e in sc.ekfs:
         used = e.used
-        out["ekf"][e.label] = {
-            "model": e.model.name,
-            "states": list(e.model.state_names),
-            "outputs": list(e.model.output_names),
-            "method": e.method,
-            "Ts_s": pl.Ts,
-            "x0": dict(zip(e.model.state_names, e.x0, strict=True)),
-            "tuning": e.tuning,
-            "q_kind": used.q_kind,
-            "Q_convention": (
+        ekf[e.label] = EKFSummary(
+            model=e.model.name,
+            states=list(e.model.state_names),
+            outputs=list(e.model.output_names),
+            method=e.method,
+            Ts_s=pl.Ts,
+            x0=dict(zip(e.model.state_names, e.x0, strict=True)),
+            tuning=e.tuning,
+            q_kind=used.q_kind,
+            Q_convention=(
                 "Q per sample (discrete, as in the paper's figure ekf)"
                 if used.q_kind == "discrete"
                 else "Q is a spectral density, Q_d = Q Ts"
             ),
-            "tunings": {tu.name: tu.describe() for tu in e.tunings},
-        }
-    return out
+            tunings={tu.name: TuningSummary.of(tu) for tu in e.tunings},
+        )
+    return ScenarioSummary(plant, ekf)

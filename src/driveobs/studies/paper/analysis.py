@@ -36,8 +36,26 @@ from ...model import Model
 from ...observability.conditions import observability_vector
 from ...observability.rank import generic_rank
 from ...report.latex import latex
+from ...version import __version__
 from . import derive, reference
 from .compare import Comparison, compare
+
+__all__ = [
+    "DC_RESULTS",
+    "IM_RESULTS",
+    "RESULTS",
+    "SM_RESULTS",
+    "Counts",
+    "PaperReport",
+    "PaperResult",
+    "RankRow",
+    "Result",
+    "all_results",
+    "evaluate",
+    "generic_ranks",
+    "paper_report",
+    "write_report",
+]
 
 Form: TypeAlias = sp.Expr | sp.Matrix
 Kind = Literal["derived", "definition"]
@@ -579,6 +597,9 @@ class Counts:
 # ------------------------------------------------------------------------------- beyond the paper
 @dataclass(frozen=True)
 class RankRow:
+    """The full-order generic rank of one library model, with inputs time-varying and constant (-1: not
+    computed)."""
+
     machine: str
     n: int
     rank: int
@@ -653,31 +674,60 @@ def _json_result(r: Result) -> dict[str, object]:
         "derived": sp.sstr(r.derived),
         "paper": sp.sstr(r.paper),
         "latex": latex(r.derived),
+        "paper_latex": latex(r.paper),
         "note": r.note,
         "seconds": round(r.seconds, 4),
         "compare_seconds": round(r.compare_seconds, 4),
     }
 
 
-def write_report(out: Path) -> dict[str, object]:
-    """Derive everything, write ``analysis.md`` and ``analysis.json`` into ``out`` (each atomically)."""
+@dataclass(frozen=True)
+class PaperReport:
+    """What ``driveobs paper`` derived: every result compared, the counts, the library's generic ranks."""
+
+    results: tuple[Result, ...]
+    ranks: tuple[RankRow, ...]
+    total_seconds: float
+
+    @property
+    def counts(self) -> Counts:
+        return Counts.of(list(self.results))
+
+    @property
+    def summary(self) -> str:
+        return self.counts.summary()
+
+    def to_json(self) -> dict[str, object]:
+        """The content of ``analysis.json``."""
+        return {
+            "counts": asdict(self.counts),
+            "summary": self.summary,
+            "results": [_json_result(r) for r in self.results],
+            "generic_ranks": [asdict(rr) for rr in self.ranks],
+            "total_seconds": round(self.total_seconds, 3),
+            "driveobs_version": __version__,
+        }
+
+    def to_markdown(self) -> str:
+        """The content of ``analysis.md``."""
+        return _markdown(list(self.results), list(self.ranks), self.counts, self.total_seconds)
+
+
+def paper_report() -> PaperReport:
+    """Derive and compare every result of :data:`RESULTS`, and the library's generic ranks."""
     t0 = time.perf_counter()
     results = all_results()
     ranks = generic_ranks()
-    total = time.perf_counter() - t0
-    counts = Counts.of(results)
+    return PaperReport(tuple(results), tuple(ranks), time.perf_counter() - t0)
+
+
+def write_report(out: Path) -> PaperReport:
+    """Derive everything, write ``analysis.md`` and ``analysis.json`` into ``out`` (each atomically)."""
+    report = paper_report()
     out.mkdir(parents=True, exist_ok=True)
-    data: dict[str, object] = {
-        "counts": asdict(counts),
-        "summary": counts.summary(),
-        "results": [_json_result(r) for r in results],
-        "generic_ranks": [asdict(rr) for rr in ranks],
-        "total_seconds": round(total, 3),
-    }
-    md = _markdown(results, ranks, counts, total)
-    write_text(out / "analysis.json", json.dumps(data, indent=2))
-    write_text(out / "analysis.md", md)
-    return data
+    write_text(out / "analysis.json", json.dumps(report.to_json(), indent=2))
+    write_text(out / "analysis.md", report.to_markdown())
+    return report
 
 
 _INTRO = [

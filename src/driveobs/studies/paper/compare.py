@@ -10,6 +10,8 @@ import sympy as sp
 from ...model import Model
 from ...observability.determinant import angle_circles, to_poly_trig
 
+__all__ = ["Comparison", "compare", "is_zero_numeric", "is_zero_symbolic"]
+
 
 def _prepared(expr: sp.Expr, model: Model | None) -> tuple[sp.Expr, list]:
     e = model.expand(expr) if model is not None else expr
