@@ -24,7 +24,9 @@ straight-line scalar code from the model's own expressions (:func:`ekf_module`, 
 structural zeros and ones of ``df/dx`` and ``dh/dx`` drop out of the matrix products, and every quantity
 that depends only on the parameters, ``Ts``, ``Q`` and ``R`` is computed once before the time loop. A
 fixed loop over the kernels' in-place functions (``"loop"``) serves large models and cross-checks the
-generated step. Positive definiteness of ``P`` is checked at every step (the pivots of its LDL^T
+generated step. The unrolled step is a printing of :func:`driveobs.estimation.plan.ekf_plan`, the
+language-neutral plan that :mod:`driveobs.codegen.ekf` prints as C99 for a controller. Positive
+definiteness of ``P`` is checked at every step (the pivots of its LDL^T
 factorisation); of ``S``, by its Cholesky factorisation.
 
 The filter runs open loop over recorded arrays (the observer never feeds a controller).
@@ -36,14 +38,13 @@ import hashlib
 import math
 import re
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-import sympy as sp
 
 from ..errors import EstimationError
 from ..frames import wrap_angle
@@ -58,6 +59,7 @@ from ..kernels import (
     source_policy,
 )
 from ..model import Model
+from .plan import STATUS_CODES, Assign, Op, ekf_plan
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -93,6 +95,29 @@ def chol_ok(A, L, n):
                 s -= L[i, l] * L[j, l]
             L[i, j] = s / d
     return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def abt_into(A, B, out):
+    \"\"\"out = A B^T for A (r, l), B (c, l), out (r, c).\"\"\"
+    for i in range(A.shape[0]):
+        for j in range(B.shape[0]):
+            s = 0.0
+            for l in range(A.shape[1]):
+                s += A[i, l] * B[j, l]
+            out[i, j] = s
+
+
+@numba.njit(cache=True, error_model="numpy")
+def sym_abt_plus_into(A, B, C, out):
+    \"\"\"out = C + A B^T for a product known to be symmetric: the upper triangle, mirrored.\"\"\"
+    for i in range(A.shape[0]):
+        for j in range(i, B.shape[0]):
+            s = C[i, j]
+            for l in range(A.shape[1]):
+                s += A[i, l] * B[j, l]
+            out[i, j] = s
+            out[j, i] = s
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -139,37 +164,15 @@ def ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, rk4, every, x_out, Pd_out, ni
                 stepjac_rk4_into(x, u[k - 1], p, dt, xp, F, wv, wm)
             else:
                 stepjac_euler_into(x, u[k - 1], p, dt, xp, F, wv)
-            for i in range(N):
-                for j in range(N):
-                    s = 0.0
-                    for l in range(N):
-                        s += F[i, l] * P[l, j]
-                    T[i, j] = s
-            for i in range(N):
-                for j in range(i, N):
-                    s = Qd[i, j]
-                    for l in range(N):
-                        s += T[i, l] * F[j, l]
-                    Pp[i, j] = s
-                    Pp[j, i] = s
+            abt_into(F, P, T)  # T = F P (P is exactly symmetric)
+            sym_abt_plus_into(T, F, Qd, Pp)  # Pp = T F^T + Qd
         for i in range(N):
             if not math.isfinite(xp[i]):
                 return STATE_NOT_FINITE, k
         # correction
         hj_into(xp, p, hx, H)
-        for i in range(N):
-            for r in range(NY):
-                s = 0.0
-                for l in range(N):
-                    s += Pp[i, l] * H[r, l]
-                PHt[i, r] = s
-        for r in range(NY):
-            for c in range(r, NY):
-                s = R[r, c]
-                for l in range(N):
-                    s += H[r, l] * PHt[l, c]
-                S[r, c] = s
-                S[c, r] = s
+        abt_into(Pp, H, PHt)  # PHt = Pp H^T
+        sym_abt_plus_into(H, PHt.T, R, S)  # S = H PHt + R
         if not chol_ok(S, Ls, NY):
             return S_NOT_PD, k
         # K = PHt S^-1, row by row: Ls z = PHt[i], Ls^T K[i] = z
@@ -247,28 +250,14 @@ def ekf_filter_rk4(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out, nis_out):
     return ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, True, every, x_out, Pd_out, nis_out)
 """
 
-_BATCH = """
+_BATCH_ONE = """
 
-@numba.njit(cache=True, error_model="numpy")
-def ekf_batch_serial_{m}(u, y, x0s, P0s, Qds, Rs, ps, dt, every, x_out, Pd_out, nis_out, status, where):
-    \"\"\"Filters b = 0..B-1 one after the other; arguments with a leading dimension 1 are shared.\"\"\"
-    for b in range(x0s.shape[0]):
+@numba.njit(cache=True, error_model="numpy"{options})
+def ekf_batch_{kind}_{{m}}(u, y, x0s, P0s, Qds, Rs, ps, dt, every, x_out, Pd_out, nis_out, status, where):
+    \"\"\"{doc}\"\"\"
+    for b in {loop}(x0s.shape[0]):
         i = np.int64(b)
-        st, kk = ekf_filter_{m}(
-            u[min(i, u.shape[0] - 1)], y[min(i, y.shape[0] - 1)], x0s[i], P0s[min(i, P0s.shape[0] - 1)],
-            Qds[min(i, Qds.shape[0] - 1)], Rs[min(i, Rs.shape[0] - 1)], ps[min(i, ps.shape[0] - 1)],
-            dt, every, x_out[i], Pd_out[i], nis_out[i],
-        )
-        status[i] = st
-        where[i] = kk
-
-
-@numba.njit(cache=True, error_model="numpy", parallel=True)
-def ekf_batch_parallel_{m}(u, y, x0s, P0s, Qds, Rs, ps, dt, every, x_out, Pd_out, nis_out, status, where):
-    \"\"\"As ekf_batch_serial_{m}, the filters spread over threads (numba.prange).\"\"\"
-    for b in numba.prange(x0s.shape[0]):
-        i = np.int64(b)
-        st, kk = ekf_filter_{m}(
+        st, kk = ekf_filter_{{m}}(
             u[min(i, u.shape[0] - 1)], y[min(i, y.shape[0] - 1)], x0s[i], P0s[min(i, P0s.shape[0] - 1)],
             Qds[min(i, Qds.shape[0] - 1)], Rs[min(i, Rs.shape[0] - 1)], ps[min(i, ps.shape[0] - 1)],
             dt, every, x_out[i], Pd_out[i], nis_out[i],
@@ -276,90 +265,23 @@ def ekf_batch_parallel_{m}(u, y, x0s, P0s, Qds, Rs, ps, dt, every, x_out, Pd_out
         status[i] = st
         where[i] = kk
 """
+#: the batch loops over ``ekf_filter_{m}``: one after the other, and spread over threads
+_BATCH = _BATCH_ONE.format(
+    options="",
+    kind="serial",
+    doc="Filters b = 0..B-1 one after the other; arguments with a leading dimension 1 are shared.",
+    loop="range",
+) + _BATCH_ONE.format(
+    options=", parallel=True",
+    kind="parallel",
+    doc="As ekf_batch_serial_{m}, the filters spread over threads (numba.prange).",
+    loop="numba.prange",
+)
 
-_STATUS_CODES = "OK = 0\nSTATE_NOT_FINITE = 1\nP_NOT_PD = 2\nS_NOT_PD = 3\n"
+_STATUS_CODES = "".join(f"{name} = {code}\n" for name, code in STATUS_CODES.items())
 
 #: above this many states the filter loop is not unrolled (code size grows as n^3)
 UNROLL_MAX_STATES = 12
-
-
-class _Emitter:
-    """Straight-line code from sympy algebra on named scalar locals.
-
-    Every non-atomic value gets a local; values that depend only on constants (parameters, ``dt``, ``Q``,
-    ``R`` and earlier constants) go to the code before the time loop. Structural zeros and ones of the
-    model's Jacobians vanish in the sympy products, so the generated step does only the needed flops.
-    """
-
-    def __init__(self, printer: Any, const: set[sp.Symbol]) -> None:
-        self.pr = printer
-        self.pre: list[str] = []
-        self.out: list[str] = []
-        self.const = set(const)
-        self.count = 0
-
-    def fresh(self, prefix: str) -> sp.Symbol:
-        self.count += 1
-        return sp.Symbol(f"_{prefix}_{self.count}")
-
-    def define(self, sym: sp.Symbol, expr: sp.Expr) -> None:
-        line = f"{sym.name} = {self.pr.doprint(expr)}"
-        if expr.free_symbols <= self.const:
-            self.pre.append(line)
-            self.const.add(sym)
-        else:
-            self.out.append(line)
-
-    def value(self, expr: Any, prefix: str) -> sp.Expr:
-        e = sp.sympify(expr)
-        if e.is_Atom:
-            return e
-        sym = self.fresh(prefix)
-        self.define(sym, e)
-        return sym
-
-    def matrix(self, mat: sp.Matrix, prefix: str, symmetric: bool = False) -> sp.Matrix:
-        res = sp.zeros(mat.rows, mat.cols)
-        for i in range(mat.rows):
-            for j in range(mat.cols):
-                if symmetric and j < i:
-                    res[i, j] = res[j, i]
-                else:
-                    res[i, j] = self.value(mat[i, j], prefix)
-        return res
-
-    def code(self, text: str) -> None:
-        self.out.append(text)
-
-
-def _cse_evaluator(
-    em: _Emitter, exprs: list[sp.Expr], states: list[sp.Symbol]
-) -> Callable[[Sequence[sp.Expr], str], list[sp.Expr]]:
-    """``evaluate(point, tag)``: emit ``exprs`` at ``states = point``; constant subexpressions emitted once."""
-    repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("_t"), order="none")
-    const_sub: dict[sp.Symbol, sp.Expr] = {}
-    dependent: list[tuple[sp.Symbol, sp.Expr]] = []
-    for sym, rhs in repl:
-        rhs = rhs.xreplace(const_sub)
-        if rhs.free_symbols <= em.const:
-            const_sub[sym] = em.value(rhs, "c")
-        else:
-            dependent.append((sym, rhs))
-
-    def evaluate(point: Sequence[sp.Expr], tag: str) -> list[sp.Expr]:
-        sub: dict[sp.Symbol, sp.Expr] = dict(const_sub)
-        sub.update(zip(states, point, strict=True))
-        for sym, rhs in dependent:
-            new = sp.Symbol(f"{sym.name}{tag}")
-            value = rhs.xreplace(sub)
-            if value.is_Atom:
-                sub[sym] = value
-            else:
-                em.define(new, value)
-                sub[sym] = new
-        return [em.value(e.xreplace(sub), "v") for e in reduced]
-
-    return evaluate
 
 
 def _unrolled_doc(method: str) -> str:
@@ -367,119 +289,30 @@ def _unrolled_doc(method: str) -> str:
     return f"EKF (figure ekf of the paper), {method} prediction, unrolled; see driveobs/estimation/ekf.py."
 
 
+def _python_ops(pr: Any, ops: Sequence[Op]) -> list[str]:
+    """Python lines of a plan's operations (a failed check returns its status and the step ``_k``)."""
+    lines: list[str] = []
+    for op in ops:
+        if isinstance(op, Assign):
+            lines.append(f"{pr.doprint(op.target)} = {pr.doprint(op.expr)}")
+            continue
+        if op.kind == "positive":
+            (d,) = (pr.doprint(v) for v in op.values)
+            # one branch per check ("&", not "and": each short-circuit is one more block for numba to compile)
+            lines.append(f"if not (({d} > 0.0) & ({d} < math.inf)):")
+        else:
+            lines.append(f"if not ({' & '.join(f'math.isfinite({pr.doprint(v)})' for v in op.values)}):")
+        lines.append(f"    return {op.status}, _k")
+    return lines
+
+
 def _unrolled_filter(model: Model, method: str) -> str:
-    """Source of ``ekf_filter_<method>``: the whole EKF step as straight-line scalar code for ``model``."""
-    m = model.expand_derived()
+    """Source of ``ekf_filter_<method>``: the whole EKF step (:func:`~driveobs.estimation.plan.ekf_plan`) as
+    straight-line scalar numba code for ``model``."""
+    plan = ekf_plan(model, method)
+    m = plan.model
     pr, names = code_printer(m)
-    n, ny = m.n, len(m.outputs)
-    xs = [m.sym(v) for v in m.state_names]
-    ps = [m.sym(v) for v in m.parameter_names]
-    dt = sp.Symbol("_dt")
-    Q = sp.Matrix(n, n, lambda i, j: sp.Symbol(f"_Q{min(i, j)}_{max(i, j)}"))
-    R = sp.Matrix(ny, ny, lambda i, j: sp.Symbol(f"_R{min(i, j)}_{max(i, j)}"))
-    P = sp.Matrix(n, n, lambda i, j: sp.Symbol(f"_P{min(i, j)}_{max(i, j)}"))
-    Pp = sp.Matrix(n, n, lambda i, j: sp.Symbol(f"_Pp{min(i, j)}_{max(i, j)}"))
-    xp = [sp.Symbol(f"_xp{i}") for i in range(n)]
-    yv = [sp.Symbol(f"_y{r}") for r in range(ny)]
-    upper = [(i, j) for i in range(n) for j in range(i, n)]
-    const = {*ps, dt, *Q.free_symbols, *R.free_symbols}
-    em = _Emitter(pr, const)
-    ident = sp.eye(n)
-
-    # ------------------------------------------------------------------ prediction (F and x_k|k-1)
-    J = m.f.jacobian(m.x)
-    fA = _cse_evaluator(em, list(m.f) + list(J), xs)
-
-    def f_and_A(point: Sequence[sp.Expr], tag: str) -> tuple[sp.Matrix, sp.Matrix]:
-        vals = fA(point, tag)
-        return sp.Matrix(vals[:n]), sp.Matrix(n, n, vals[n:])
-
-    pred: list[str] = []
-    em.out = pred
-    x = sp.Matrix(xs)
-    if method == "euler":
-        fv, A = f_and_A(xs, "")
-        xnext = x + dt * fv
-        F = em.matrix(ident + dt * A, "F")
-    else:
-        half = em.value(dt / 2, "c")
-        sixth = em.value(dt / 6, "c")
-        k1, K1 = f_and_A(xs, "")
-        ks, Ks = [k1], [K1]
-        for stage, c in enumerate((half, half, dt), start=2):
-            point = [em.value(v, "xs") for v in x + c * ks[-1]]
-            kv, A = f_and_A(point, f"s{stage}")
-            G = em.matrix(ident + c * Ks[-1], "G")
-            ks.append(kv)
-            Ks.append(em.matrix(A * G, "K"))
-        xnext = x + sixth * (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3])
-        F = em.matrix(ident + sixth * (Ks[0] + 2 * Ks[1] + 2 * Ks[2] + Ks[3]), "F")
-    xnext = em.matrix(xnext, "x")
-    T = em.matrix(F * P, "T")
-    Ppred = em.matrix(T * F.T + Q, "Pp", symmetric=True)
-    for i in range(n):
-        em.code(f"{xp[i].name} = {pr.doprint(xnext[i])}")
-    for i, j in upper:
-        em.code(f"{Pp[i, j].name} = {pr.doprint(Ppred[i, j])}")
-
-    # ------------------------------------------------------------------ correction
-    corr: list[str] = []
-    em.out = corr
-    hH = _cse_evaluator(em, list(m.h) + list(m.h.jacobian(m.x)), xs)
-    vals = hH(xp, "h")
-    hv, H = sp.Matrix(vals[:ny]), sp.Matrix(ny, n, vals[ny:])
-    PHt = em.matrix(Pp * H.T, "PH")
-    S = em.matrix(H * PHt + R, "S", symmetric=True)
-    # Cholesky S = L L^T with reciprocal pivots; a pivot <= 0 means S is not positive definite
-    L = sp.zeros(ny, ny)
-    iL = [sp.Integer(0)] * ny
-    for j in range(ny):
-        d = em.value(S[j, j] - sum((L[j, c] ** 2 for c in range(j)), sp.Integer(0)), "d")
-        # one branch per check ("&", not "and": each short-circuit is one more block for numba to compile)
-        em.code(f"if not (({pr.doprint(d)} > 0.0) & ({pr.doprint(d)} < math.inf)):")
-        em.code("    return S_NOT_PD, _k")
-        iL[j] = em.value(1 / sp.sqrt(d), "iL")
-        for i in range(j + 1, ny):
-            L[i, j] = em.value((S[i, j] - sum((L[i, c] * L[j, c] for c in range(j)), sp.Integer(0))) * iL[j], "L")
-    K = sp.zeros(n, ny)
-    for i in range(n):
-        z = [sp.Integer(0)] * ny
-        for r in range(ny):
-            z[r] = em.value((PHt[i, r] - sum((L[r, c] * z[c] for c in range(r)), sp.Integer(0))) * iL[r], "z")
-        for r in range(ny - 1, -1, -1):
-            K[i, r] = em.value((z[r] - sum((L[c, r] * K[i, c] for c in range(r + 1, ny)), sp.Integer(0))) * iL[r], "K")
-    e = em.matrix(sp.Matrix(yv) - hv, "e")
-    # normalised innovation squared e^T S^-1 e = |L^-1 e|^2 (forward substitution with the same factor)
-    wn = [sp.Integer(0)] * ny
-    for r in range(ny):
-        wn[r] = em.value((e[r] - sum((L[r, c] * wn[c] for c in range(r)), sp.Integer(0))) * iL[r], "wn")
-    em.code(f"_nis = {pr.doprint(sum((w * w for w in wn), sp.Integer(0)))}")
-    xnew = em.matrix(sp.Matrix(xp) + K * e, "x")
-    C = em.matrix(Pp - K * PHt.T, "C")
-    D = em.matrix(C * H.T, "D")
-    W = em.matrix(K * R - D, "W")
-    Pnew = em.matrix(C + W * K.T, "P", symmetric=True)
-    fin = " & ".join(f"math.isfinite({pr.doprint(v)})" for v in xnew)
-    em.code(f"if not ({fin}):")
-    em.code("    return STATE_NOT_FINITE, _k")
-    # positive definiteness of P: LDL^T pivots must be positive
-    Wl = sp.zeros(n, n)
-    Ll = sp.zeros(n, n)
-    for j in range(n):
-        d = em.value(Pnew[j, j] - sum((Wl[j, c] * Ll[j, c] for c in range(j)), sp.Integer(0)), "d")
-        em.code(f"if not (({pr.doprint(d)} > 0.0) & ({pr.doprint(d)} < math.inf)):")
-        em.code("    return P_NOT_PD, _k")
-        if j < n - 1:
-            inv = em.value(1 / d, "id")
-            for i in range(j + 1, n):
-                Wl[i, j] = em.value(Pnew[i, j] - sum((Wl[i, c] * Ll[j, c] for c in range(j)), sp.Integer(0)), "w")
-                Ll[i, j] = em.value(Wl[i, j] * inv, "l")
-    for i, v in enumerate(xnew):
-        em.code(f"{names[m.state_names[i]]} = {pr.doprint(v)}")
-    for i, j in upper:
-        em.code(f"{P[i, j].name} = {pr.doprint(Pnew[i, j])}")
-
-    # ------------------------------------------------------------------ assembly
+    n, ny, upper = plan.n, plan.ny, plan.upper
     lines = [
         "",
         "",
@@ -491,7 +324,7 @@ def _unrolled_filter(model: Model, method: str) -> str:
     lines += [f"    {names[v]} = _a_p[{i}]" for i, v in enumerate(m.parameter_names)]
     lines += [f"    _Q{i}_{j} = _a_Q[{i}, {j}]" for i, j in upper]
     lines += [f"    _R{i}_{j} = _a_R[{i}, {j}]" for i in range(ny) for j in range(i, ny)]
-    lines += [f"    {line}" for line in em.pre]
+    lines += [f"    {line}" for line in _python_ops(pr, plan.pre)]
     lines += [f"    {names[v]} = _a_x0[{i}]" for i, v in enumerate(m.state_names)]
     lines += [f"    _P{i}_{j} = _a_P0[{i}, {j}]" for i, j in upper]
     lines += [
@@ -503,11 +336,10 @@ def _unrolled_filter(model: Model, method: str) -> str:
     lines += [f"            _Pp{i}_{j} = _P{i}_{j}" for i, j in upper]
     lines += ["        else:"]
     lines += [f"            {names[v]} = _a_u[_k - 1, {i}]" for i, v in enumerate(m.input_names)]
-    lines += [f"            {line}" for line in pred]
-    fin = " & ".join(f"math.isfinite(_xp{i})" for i in range(n))
-    lines += [f"        if not ({fin}):", "            return STATE_NOT_FINITE, _k"]
+    lines += [f"            {line}" for line in _python_ops(pr, plan.predict)]
+    lines += [f"        {line}" for line in _python_ops(pr, [plan.predicted_finite])]
     lines += [f"        _y{r} = _a_y[_k, {r}]" for r in range(ny)]
-    lines += [f"        {line}" for line in corr]
+    lines += [f"        {line}" for line in _python_ops(pr, plan.correct)]
     lines += ["        if _k % _a_every == 0:", "            _row = _k // _a_every"]
     lines += [f"            _a_xout[_row, {i}] = {names[v]}" for i, v in enumerate(m.state_names)]
     lines += [f"            _a_pdout[_row, {i}] = _P{i}_{i}" for i in range(n)]
@@ -1021,6 +853,31 @@ def _spd_named(where: str, name: str, a: np.ndarray, size: int) -> np.ndarray:
         raise EstimationError(f"{where}: {exc}") from None
 
 
+def _batch_arguments(
+    where: str, k: Kernels, config: EKFConfig, x0: Any, P0: Any, Q: Any, R: Any, params: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The per-filter ``x0, P0, Q_d, R, params`` of :func:`run_ekf_batch`, each with a leading filter dimension."""
+    x0s = _stack(where, "x0", x0, config.x0, k.n, spd=False)
+    P0s = _stack(where, "P0", P0, config.P0, k.n, spd=True)
+    Qs = _stack(where, "Q", Q, config.Q, k.n, spd=True)
+    if config.q_kind == "continuous":
+        Qs = Qs * config.Ts
+    Rs = _stack(where, "R", R, config.R, k.ny, spd=True)
+    ps = _params(where, k, params, batch=True)
+    ps = ps[None] if ps.ndim == 1 else ps
+    return x0s, P0s, Qs, Rs, ps
+
+
+def _filter_count(where: str, arrays: dict[str, np.ndarray]) -> int:
+    """The number of filters ``B``: the leading dimension of every per-filter array that is not 1 (shared)."""
+    sizes = {name: a.shape[0] for name, a in arrays.items()}
+    counts = {b for b in sizes.values() if b != 1}
+    if len(counts) > 1:
+        detail = ", ".join(f"{name}: {b}" for name, b in sizes.items() if b != 1)
+        raise EstimationError(f"{where}: the per-filter arguments disagree on the number of filters ({detail})")
+    return counts.pop() if counts else 1
+
+
 def run_ekf_batch(
     model_or_kernels: Model | Kernels,
     t: Any,
@@ -1084,23 +941,8 @@ def run_ekf_batch(
     if on_divergence not in ("raise", "mark"):
         raise EstimationError(f"{where}: on_divergence must be 'raise' or 'mark', got {on_divergence!r}")
     tt, uu, yy = _signals(where, k, t, u, y, config.Ts, batch=True)
-    x0s = _stack(where, "x0", x0, config.x0, k.n, spd=False)
-    P0s = _stack(where, "P0", P0, config.P0, k.n, spd=True)
-    Qs = _stack(where, "Q", Q, config.Q, k.n, spd=True)
-    if config.q_kind == "continuous":
-        Qs = Qs * config.Ts
-    Rs = _stack(where, "R", R, config.R, k.ny, spd=True)
-    ps = _params(where, k, params, batch=True)
-    ps = ps[None] if ps.ndim == 1 else ps
-    sizes = {
-        name: a.shape[0]
-        for name, a in (("u", uu), ("y", yy), ("x0", x0s), ("P0", P0s), ("Q", Qs), ("R", Rs), ("params", ps))
-    }
-    counts = {b for b in sizes.values() if b != 1}
-    if len(counts) > 1:
-        detail = ", ".join(f"{name}: {b}" for name, b in sizes.items() if b != 1)
-        raise EstimationError(f"{where}: the per-filter arguments disagree on the number of filters ({detail})")
-    n_filters = counts.pop() if counts else 1
+    x0s, P0s, Qs, Rs, ps = _batch_arguments(where, k, config, x0, P0, Q, R, params)
+    n_filters = _filter_count(where, {"u": uu, "y": yy, "x0": x0s, "P0": P0s, "Q": Qs, "R": Rs, "params": ps})
     if x0s.shape[0] != n_filters:
         x0s = np.ascontiguousarray(np.broadcast_to(x0s, (n_filters, k.n)))
     n_t = tt.shape[0]
