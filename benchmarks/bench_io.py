@@ -18,7 +18,9 @@ EKF's own speed, see ``bench_ekf.py``). A first run on the shipped example fills
 compilation is timed. The machine has two cores shared with other work: the CPU time of the command and of
 each stage is reported next to the wall time, so that a loaded run can be told from a slow one.
 
-Run: ``python benchmarks/bench_io.py`` (prints JSON).
+Run: ``python benchmarks/bench_io.py`` (prints JSON); ``DRIVEOBS_BENCH_IO_FORMATS=parquet`` runs the Parquet
+case only. On a machine shared with other work compare the stages' CPU times: the wall times of a loaded run
+say little.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ from driveobs.studies.estimate import EstimateConfig
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "examples" / "configs" / "im-6.2.toml"
 SAMPLES = int(os.environ.get("DRIVEOBS_BENCH_IO_SAMPLES", "10000000"))
+#: the formats run (``DRIVEOBS_BENCH_IO_FORMATS=parquet`` runs the Parquet case only)
+FORMATS = tuple(f for f in os.environ.get("DRIVEOBS_BENCH_IO_FORMATS", "parquet,csv").split(",") if f)
 TS = 5e-5
 
 
@@ -131,14 +135,18 @@ def run() -> dict[str, Any]:
         bench = im_bench((n - 1) * TS, repeat=True)
         out["generate_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        files = bench.write(d, ("parquet", "csv"))
+        unknown = [f for f in FORMATS if f not in ("parquet", "csv")]
+        if unknown:
+            raise SystemExit(f"DRIVEOBS_BENCH_IO_FORMATS: unknown format {unknown[0]!r} (parquet, csv)")
+        files = bench.write(d, FORMATS)
         out["write_inputs_s"] = time.perf_counter() - t0
         del bench
         mapping = next(f for f in files if f.suffix == ".toml")
         window = (IM_LOG_START, IM_LOG_START + (n - 1) * TS)
         ekf_speed = _ekf_in_memory()
         out["ekf_in_memory_steps_per_s"] = ekf_speed
-        for fmt, path in (("parquet", d / "im_bench.parquet"), ("csv", d / "im_bench.csv")):
+        for fmt in FORMATS:
+            path = d / f"im_bench.{fmt}"
             res = _command(path, mapping, d / f"out_{fmt}", window)
             s = res["summary"]
             sizes = _output_bytes(d / f"out_{fmt}", n)

@@ -24,6 +24,10 @@ BENCHES = [
     "bench_compile",
     "bench_engine",
     "bench_variants",
+    "bench_codegen",
+    "bench_codegen_monitor",
+    "bench_sweep",
+    "bench_report",
 ]
 
 

@@ -17,22 +17,16 @@ import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
 from .atomic import OutputError, write_text
 from .errors import AnalysisError, DriveObsError
 from .model import Model
 from .modelfile import load_model, model_to_toml
-from .params import (
-    LIBRARY_SOURCE,
-    MODEL_FILE_SOURCE,
-    ParameterValues,
-    add_parameter_arguments,
-    apply_parameters,
-    parameter_record,
-    read_parameter_options,
-)
+from .params import add_parameter_arguments, apply_parameters, base_source, given_parameters, parameter_record
 from .points import parse_at as _parse_at
+
+__all__ = ["build_parser", "main"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,6 +36,10 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # type: ignore[override]
         text = " ".join(message.split())
         self.exit(2, f"driveobs: error: {self.prog}: {text} (see '{self.prog} --help')\n")
+
+
+#: what ``add_subparsers`` returns (argparse names no public type for it)
+_Subparsers = argparse._SubParsersAction
 
 
 def _base_model(args: argparse.Namespace) -> Model:
@@ -56,44 +54,35 @@ def _base_model(args: argparse.Namespace) -> Model:
     return get_machine(args.model)
 
 
-def _given(args: argparse.Namespace) -> ParameterValues:
-    return read_parameter_options(getattr(args, "param", ()), getattr(args, "params", ()))
+def _machine_json(name: str, m: Model) -> dict[str, object]:
+    """One library machine for ``driveobs machines --format json``."""
+    return {
+        "name": name,
+        "description": m.description,
+        "reference": m.reference,
+        "states": [{"name": v.name, "unit": v.unit, "description": v.description} for v in m.states],
+        "inputs": [{"name": v.name, "unit": v.unit} for v in m.inputs],
+        "outputs": list(m.output_names),
+        "parameters": [
+            {"name": p.name, "value": p.value, "unit": p.unit, "description": p.description} for p in m.parameters
+        ],
+    }
 
 
-def _base_source(args: argparse.Namespace) -> str:
-    return MODEL_FILE_SOURCE if args.model_file else LIBRARY_SOURCE
-
-
-def cmd_machines(args: argparse.Namespace) -> int:
+def _cmd_machines(args: argparse.Namespace) -> int:
     from .machines import MACHINES, get_machine
 
-    data: list[dict[str, Any]] = []
-    for name in MACHINES:
-        m = get_machine(name)
-        data.append(
-            {
-                "name": name,
-                "description": m.description,
-                "reference": m.reference,
-                "states": [{"name": v.name, "unit": v.unit, "description": v.description} for v in m.states],
-                "inputs": [{"name": v.name, "unit": v.unit} for v in m.inputs],
-                "outputs": list(m.output_names),
-                "parameters": [
-                    {"name": p.name, "value": p.value, "unit": p.unit, "description": p.description}
-                    for p in m.parameters
-                ],
-            }
-        )
+    models = {name: get_machine(name) for name in MACHINES}
     if args.format == "json":
-        print(json.dumps(data, indent=2))
+        print(json.dumps([_machine_json(name, m) for name, m in models.items()], indent=2))
         return 0
-    for d in data:
-        print(f"{d['name']}: {d['description']} [{d['reference']}]")
-        print("  x = [" + ", ".join(f"{s['name']} ({s['unit']})" for s in d["states"]) + "]")
-        print("  u = [" + ", ".join(f"{s['name']} ({s['unit']})" for s in d["inputs"]) + "]")
-        print("  y = [" + ", ".join(d["outputs"]) + "]")
-        for p in d["parameters"]:
-            print(f"    {p['name']:8s} = {p['value']:<12g} {p['unit']:10s} {p['description']}")
+    for name, m in models.items():
+        print(f"{name}: {m.description} [{m.reference}]")
+        print("  x = [" + ", ".join(f"{v.name} ({v.unit})" for v in m.states) + "]")
+        print("  u = [" + ", ".join(f"{v.name} ({v.unit})" for v in m.inputs) + "]")
+        print("  y = [" + ", ".join(m.output_names) + "]")
+        for p in m.parameters:
+            print(f"    {p.name:8s} = {p.value:<12g} {p.unit:10s} {p.description}")
     return 0
 
 
@@ -111,10 +100,10 @@ def _names_list(items: Sequence[str] | None, option: str) -> tuple[str, ...]:
     return tuple(out)
 
 
-def cmd_analyze(args: argparse.Namespace) -> int:
+def _cmd_analyze(args: argparse.Namespace) -> int:
     from .studies.analyze import analyze
 
-    given = _given(args)
+    given = given_parameters(args)
     model = apply_parameters(_base_model(args), given)
     at = _parse_at(args.at) if args.at else None
     rows = " ".join(args.rows) if args.rows else None
@@ -144,7 +133,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         ) from None
     if args.format == "json":
         data = result.to_json()
-        data["parameters"] = parameter_record(model, given, base=_base_source(args), base_file=args.model_file)
+        data["parameters"] = parameter_record(
+            model, given, base=base_source(args.model_file), base_file=args.model_file
+        )
         print(json.dumps(data, indent=2))
     elif args.format == "latex":
         print(result.to_latex())
@@ -155,10 +146,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_export(args: argparse.Namespace) -> int:
+def _cmd_export(args: argparse.Namespace) -> int:
     from .nominal import derived_nominals, parse_nominals, with_nominals
 
-    given = _given(args)
+    given = given_parameters(args)
     model = apply_parameters(_base_model(args), given)
     chosen = parse_nominals(args.nominal, model)
     notes: list[str] = []
@@ -184,32 +175,24 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_paper(args: argparse.Namespace) -> int:
+def _cmd_paper(args: argparse.Namespace) -> int:
     from .outdir import check_output_folder
     from .studies.paper.analysis import write_report
 
     out = check_output_folder(args.out, files=("analysis.md", "analysis.json"))
-    data = write_report(out)
-    counts = data["counts"]
-    assert isinstance(counts, dict)
-    print(f"{data['summary']} ({data['total_seconds']} s) -> {out / 'analysis.md'}, {out / 'analysis.json'}")
-    return 1 if counts["mismatches"] else 0
+    report = write_report(out)
+    print(f"{report.summary} ({round(report.total_seconds, 3)} s) -> {out / 'analysis.md'}, {out / 'analysis.json'}")
+    return 1 if report.counts.mismatches else 0
 
 
-def cmd_reproduce(args: argparse.Namespace) -> int:
+def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .studies.reproduce import reproduce
 
-    return reproduce(args.scenario, Path(args.out), progress=not args.quiet, parameters=_given(args))
+    return reproduce(args.scenario, Path(args.out), progress=not args.quiet, parameters=given_parameters(args))
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="driveobs", description="Observability of sensorless electric drives.")
-    sub = p.add_subparsers(dest="command", required=True)
-
-    m = sub.add_parser("machines", help="list the machine library with parameters and units")
-    m.add_argument("--format", choices=["text", "json"], default="text")
-    m.set_defaults(func=cmd_machines)
-
+def _add_analyze(sub: _Subparsers) -> None:
+    """The ``analyze`` sub-command's options."""
     from .studies.analyze import DEFAULT_BUDGET
 
     a = sub.add_parser("analyze", help="observability analysis of a model")
@@ -253,8 +236,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     a.add_argument("--format", choices=["text", "latex", "json"], default="text")
     add_parameter_arguments(a)
-    a.set_defaults(func=cmd_analyze)
+    a.set_defaults(func=_cmd_analyze)
 
+
+def _add_export(sub: _Subparsers) -> None:
+    """The ``export`` sub-command's options."""
     e = sub.add_parser("export", help="write a library model as a TOML model file")
     e.add_argument("model", nargs="?")
     e.add_argument("--model-file")
@@ -268,25 +254,40 @@ def build_parser() -> argparse.ArgumentParser:
         help="nominal (scaling) value of a state or input, SI (default with --param: from a parameter of "
         "the same unit where there is one)",
     )
-    e.set_defaults(func=cmd_export)
+    e.set_defaults(func=_cmd_export)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="driveobs", description="Observability of sensorless electric drives.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    m = sub.add_parser("machines", help="list the machine library with parameters and units")
+    m.add_argument("--format", choices=["text", "json"], default="text")
+    m.set_defaults(func=_cmd_machines)
+
+    _add_analyze(sub)
+    _add_export(sub)
 
     pa = sub.add_parser("paper", help="derive and check every analytic result of the paper (sections 2-4)")
     pa.add_argument("--out", default="results/paper")
-    pa.set_defaults(func=cmd_paper)
+    pa.set_defaults(func=_cmd_paper)
 
     r = sub.add_parser("reproduce", help="run the paper's simulation studies (section 5)")
     r.add_argument("scenario", help="scenario name or 'all'")
     r.add_argument("--out", default="results")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     add_parameter_arguments(r)  # applied to every model of the scenario that has the parameter
-    r.set_defaults(func=cmd_reproduce)
+    r.set_defaults(func=_cmd_reproduce)
 
     # subcommands implemented in their own modules: each module has add_arguments(parser) and run(args) -> int
     for name, module, text in (
-        ("map", "maps", "observability maps over an operating envelope"),
-        ("estimate", "estimate", "run the EKF(s) and the monitors on a recording (measured or simulated)"),
+        ("map", "studies.maps", "observability maps over an operating envelope"),
+        ("estimate", "studies.estimate", "run the EKF(s) and the monitors on a recording (measured or simulated)"),
+        ("codegen", "codegen.command", "write the C library of a model: the EKF step and the observability monitor"),
+        ("sweep", "studies.sweep.command", "parameter, noise and operating-point sweeps on Dask (Monte-Carlo runs)"),
+        ("report", "report.command", "one self-contained HTML file (opens offline) of an output folder"),
     ):
-        mod = importlib.import_module(f"driveobs.studies.{module}")
+        mod = importlib.import_module(f"driveobs.{module}")
         sp_ = sub.add_parser(name, help=text)
         mod.add_arguments(sp_)
         sp_.set_defaults(func=mod.run)
