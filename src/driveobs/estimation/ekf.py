@@ -77,7 +77,8 @@ _STATUS = {
     3: "the innovation covariance S = H P H^T + R is not positive definite",
 }
 
-_GENERIC = """
+#: the Cholesky test of the generated filters (the EKF here, the UKF of driveobs.observers.kalman)
+CHOLESKY_SOURCE = """
 @numba.njit(cache=True, error_model="numpy")
 def chol_ok(A, L, n):
     \"\"\"Lower Cholesky factor of the n x n leading block of A into L; False if A is not positive definite.\"\"\"
@@ -97,6 +98,11 @@ def chol_ok(A, L, n):
     return True
 
 
+"""
+
+_GENERIC = (
+    CHOLESKY_SOURCE
+    + """
 @numba.njit(cache=True, error_model="numpy")
 def abt_into(A, B, out):
     \"\"\"out = A B^T for A (r, l), B (c, l), out (r, c).\"\"\"
@@ -249,6 +255,7 @@ def ekf_filter_euler(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out, nis_out):
 def ekf_filter_rk4(u, y, x0, P0, Qd, R, p, dt, every, x_out, Pd_out, nis_out):
     return ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, True, every, x_out, Pd_out, nis_out)
 """
+)
 
 _BATCH_ONE = """
 
