@@ -126,9 +126,15 @@ def im_plant_from(header: dict[str, Any], name: str = "im_plant") -> Model:
     m = header["machine_inverse_gamma"]
     plant = get_machine(name)
     return plant.with_parameters(
-        R_s=m["R_s"], R_r=m["R_R"], L_s=m["L_sgm"] + m["L_M"], L_r=m["L_M"], M=m["L_M"], p=float(m["n_p"]),
-        J=m["J"], f_v=0.0,
-    )  # fmt: skip
+        R_s=m["R_s"],
+        R_r=m["R_R"],
+        L_s=m["L_sgm"] + m["L_M"],
+        L_r=m["L_M"],
+        M=m["L_M"],
+        p=float(m["n_p"]),
+        J=m["J"],
+        f_v=0.0,
+    )
 
 
 def pmsm_from(header: dict[str, Any]) -> Model:
@@ -165,9 +171,13 @@ def im_closed_loop(header: dict[str, Any], w_ref: float) -> tuple[Model, Any, An
         flux=c["nom_psi_R"],
     )
     cfg = EKFConfig(
-        Q=np.diag([1e-2, 1e-2, 1e-6, 1e-6, 1.0, 1e-1]), R=np.diag([1e-3, 1e-3]),
-        P0=np.diag([1, 1, 1e-2, 1e-2, 100, 10]), x0=np.zeros(observer_model.n), Ts=Ts, method="rk4",
-    )  # fmt: skip
+        Q=np.diag([1e-2, 1e-2, 1e-6, 1e-6, 1.0, 1e-1]),
+        R=np.diag([1e-3, 1e-3]),
+        P0=np.diag([1, 1, 1e-2, 1e-2, 100, 10]),
+        x0=np.zeros(observer_model.n),
+        Ts=Ts,
+        method="rk4",
+    )
     t_step, value = load_step(header)
     ctrl = SensorlessSpeedControl(
         build_ekf(observer_model, cfg, Ts), step_profile(0.2, w_ref, t_end), tuning.i_d_ref, tuning.config

@@ -86,7 +86,12 @@ def ipmsm_config(method: str = "rk4") -> EKFConfig:
 
 
 def _states(obs: ObserverStep, est: dict[str, np.ndarray], model: Model) -> np.ndarray:
-    return np.column_stack([est[f"{s}_hat"] for s in model.state_names])
+    """The state estimates, ``outputs[2 : 2 + n]`` (``<state>_hat``, or ``<state>_state_hat`` where that
+    repeats ``theta_hat``/``omega_hat``)."""
+    names = obs.outputs[2 : 2 + model.n]
+    assert all(o in (f"{s}_hat", f"{s}_state_hat") for o, s in zip(names, model.state_names, strict=True))
+    assert len(set(obs.outputs)) == len(obs.outputs)
+    return np.column_stack([est[o] for o in names])
 
 
 # ---------------------------------------------------------------------------------------------- the EKF step

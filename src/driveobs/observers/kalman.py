@@ -135,7 +135,11 @@ def _layout(model: Model, who: str) -> _Layout:
 
 
 def _outputs(model: Model) -> tuple[str, ...]:
-    return ("theta_hat", "omega_hat", *(f"{s}_hat" for s in model.state_names), "nis", "status")
+    """``theta_hat``, ``omega_hat``, then ``<state>_hat`` per state (``<state>_state_hat`` where that would
+    repeat one of the first two, e.g. for states called ``theta`` and ``omega``), ``nis`` and ``status``."""
+    head = ("theta_hat", "omega_hat")
+    states = (f"{s}_hat" if f"{s}_hat" not in head else f"{s}_state_hat" for s in model.state_names)
+    return (*head, *states, "nis", "status")
 
 
 def _upper(n: int) -> list[tuple[int, int]]:
@@ -314,6 +318,7 @@ def build_ekf(model: Model, config: EKFConfig, Ts: float) -> ObserverStep:
         mem0=_initial_memory(lay, config),
         outputs=_outputs(k.model),
         citation=EKF_CITATION,
+        inputs=k.model.input_names,
     )
 
 
@@ -708,4 +713,5 @@ def build_ukf(model: Model, config: UKFConfig, Ts: float) -> ObserverStep:
         mem0=_initial_memory(lay, config.kalman),
         outputs=_outputs(k.model),
         citation=UKF_CITATION,
+        inputs=k.model.input_names,
     )

@@ -626,10 +626,16 @@ def reproduce(scenario: str, out: Path, *, progress: bool = True, parameters: Pa
     ScenarioError
         For an unknown scenario or a bad scenario file (the message names the file and the field).
     """
+    from .closedloop.run import reproduce_closed_loop  # closed-loop scenarios (a [closed_loop] table) run there
+    from .closedloop.spec import is_closed_loop
+
     given = parameters or ParameterValues()
     out = Path(out)
+    if scenario != "all" and is_closed_loop(scenario):
+        return reproduce_closed_loop(scenario, out, progress=progress, parameters=parameters)
+    closed = [n for n in list_scenarios() if is_closed_loop(n)] if scenario == "all" else []
     if scenario == "all":
-        names = list_scenarios()
+        names = [n for n in list_scenarios() if n not in closed]
         if not names:
             raise ScenarioError("no scenarios found (see driveobs.studies.scenario.scenario_dirs)")
         jobs = [(load_scenario(n), out / n) for n in names]
@@ -652,4 +658,6 @@ def reproduce(scenario: str, out: Path, *, progress: bool = True, parameters: Pa
             f"{sc.name}: {len(run.recording)} samples, {len(sc.ekfs)} EKF(s), {n_fig} figures -> {target} "
             f"({time.perf_counter() - t0:.1f} s)"
         )
+    for name in closed:
+        reproduce_closed_loop(name, out / name, progress=progress, parameters=parameters)
     return 0
