@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench docs browser clean
+.PHONY: demo demo-closed-loop test lint bench docs browser clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,15 @@ demo: $(STAMP)
 	$(VENV)/bin/driveobs paper --out results/paper
 	$(VENV)/bin/driveobs reproduce all --out results
 	$(VENV)/bin/driveobs report results --out results/report.html
+
+# the sensorless closed loops (issue 12): the three scenarios (also part of `reproduce all` above) and the
+# IM's closed-loop map, where each observer loses control over the (speed, load) plane
+CLOSED_LOOP := im-sensorless-regeneration pmsm-sensorless-standstill wrsm-sensorless-start
+
+demo-closed-loop: $(STAMP)
+	for s in $(CLOSED_LOOP); do $(VENV)/bin/driveobs reproduce $$s --out results/closed-loop/$$s || exit 1; done
+	$(VENV)/bin/driveobs map im --kind closed-loop --out results/closed-loop/im-map
+	$(VENV)/bin/driveobs report results/closed-loop --out results/closed-loop/report.html
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

@@ -28,6 +28,7 @@ BENCHES = [
     "bench_codegen_monitor",
     "bench_sweep",
     "bench_report",
+    "bench_closedloop",
 ]
 
 

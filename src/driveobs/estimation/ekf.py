@@ -77,7 +77,7 @@ _STATUS = {
     3: "the innovation covariance S = H P H^T + R is not positive definite",
 }
 
-#: the Cholesky test of the generated filters (the EKF here, the UKF of driveobs.observers.kalman)
+#: the Cholesky test and the gain solve of the generated filters (the EKF here, the UKF of driveobs.observers.kalman)
 CHOLESKY_SOURCE = """
 @numba.njit(cache=True, error_model="numpy")
 def chol_ok(A, L, n):
@@ -96,6 +96,22 @@ def chol_ok(A, L, n):
                 s -= L[i, l] * L[j, l]
             L[i, j] = s / d
     return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def gain_rows(A, Ls, K, z, n, ny):
+    \"\"\"K = A S^-1 for S = Ls Ls^T (Ls lower Cholesky), row by row: Ls z = A[i], Ls^T K[i] = z.\"\"\"
+    for i in range(n):
+        for r in range(ny):
+            s = A[i, r]
+            for c in range(r):
+                s -= Ls[r, c] * z[c]
+            z[r] = s / Ls[r, r]
+        for r in range(ny - 1, -1, -1):
+            s = z[r]
+            for c in range(r + 1, ny):
+                s -= Ls[c, r] * K[i, c]
+            K[i, r] = s / Ls[r, r]
 
 
 """
@@ -181,18 +197,7 @@ def ekf_filter_generic(u, y, x0, P0, Qd, R, p, dt, rk4, every, x_out, Pd_out, ni
         sym_abt_plus_into(H, PHt.T, R, S)  # S = H PHt + R
         if not chol_ok(S, Ls, NY):
             return S_NOT_PD, k
-        # K = PHt S^-1, row by row: Ls z = PHt[i], Ls^T K[i] = z
-        for i in range(N):
-            for r in range(NY):
-                s = PHt[i, r]
-                for c in range(r):
-                    s -= Ls[r, c] * z[c]
-                z[r] = s / Ls[r, r]
-            for r in range(NY - 1, -1, -1):
-                s = z[r]
-                for c in range(r + 1, NY):
-                    s -= Ls[c, r] * K[i, c]
-                K[i, r] = s / Ls[r, r]
+        gain_rows(PHt, Ls, K, z, N, NY)  # K = PHt S^-1
         nis = 0.0
         for r in range(NY):
             e[r] = y[k, r] - hx[r]

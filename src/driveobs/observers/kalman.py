@@ -528,17 +528,7 @@ def ukf_correct(X, D, x, P, par, y, Wm0, Wc0, Wi, Z, E, S, Ls, Pxz, K, z):
         return S_NOT_PD, 0.0
     for r in range(NY):
         Z[0, r] = y[r] - z[r]  # the innovation (Z[0] is no longer needed)
-    for i in range(N):  # K = Pxz S^-1, row by row: Ls w = Pxz[i], Ls^T K[i] = w
-        for r in range(NY):
-            s = Pxz[i, r]
-            for q in range(r):
-                s -= Ls[r, q] * z[q]
-            z[r] = s / Ls[r, r]
-        for r in range(NY - 1, -1, -1):
-            s = z[r]
-            for q in range(r + 1, NY):
-                s -= Ls[q, r] * K[i, q]
-            K[i, r] = s / Ls[r, r]
+    gain_rows(Pxz, Ls, K, z, N, NY)  # K = Pxz S^-1
     nis = 0.0
     for r in range(NY):  # NIS = |Ls^-1 nu|^2
         s = Z[0, r]
