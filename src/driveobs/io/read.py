@@ -29,6 +29,7 @@ the variables' tags; Parquet: the footer's sizes; CSV: blank lines and rows coun
 from __future__ import annotations
 
 import difflib
+import hashlib
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -158,6 +159,8 @@ class ReadReport:
         at most 20 listed).
     signals
         Channel -> how it was made (columns, unit, scale, conversions).
+    sha256
+        SHA-256 of the file read (the recording's checksum for the provenance).
     """
 
     path: str
@@ -170,10 +173,12 @@ class ReadReport:
     max_step_deviation: float
     repairs: tuple[dict[str, Any], ...] = ()
     signals: dict[str, Any] = field(default_factory=dict)
+    sha256: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
             "path": self.path,
+            "sha256": self.sha256,
             "format": self.format,
             "mapping": self.mapping,
             "rows_in_file": self.rows_in_file,
@@ -184,6 +189,15 @@ class ReadReport:
             "repairs": [dict(r) for r in self.repairs],
             "signals": self.signals,
         }
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file, read in blocks of 1 MiB."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 class ReadOptions(TypedDict, total=False):
@@ -300,7 +314,9 @@ def _read_native(src: TableSource, chunk_rows: int, limits: ReadLimits) -> tuple
         steps = np.diff(t)
         Ts = float(np.median(steps)) if steps.size else math.nan
         dev = float(np.max(np.abs(steps - Ts)) / Ts) if steps.size else 0.0
-    report = ReadReport(str(src.path), src.format, None, n, total, Ts, f"column {time_col!r} (s)", dev)
+    report = ReadReport(
+        str(src.path), src.format, None, n, total, Ts, f"column {time_col!r} (s)", dev, sha256=file_sha256(src.path)
+    )
     return rec, report
 
 
@@ -469,6 +485,7 @@ class _Assembler:
             max_step_deviation=float(dev),
             repairs=tuple(self.repairs),
             signals={target: spec.describe() for spec in m.signals for target in spec.targets},
+            sha256=file_sha256(src.path),
         )
         metadata = {**m.metadata, "Ts": float(Ts), "read": report.to_json()}
         try:

@@ -3,24 +3,15 @@ recording, wall time. A field the run did not record is shown as not recorded, n
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from ...io.read import file_sha256 as sha256
 from .collect import Run, read_json
 from .page import esc, number, table
 
 NOT_RECORDED = "not recorded by the run"
-
-
-def sha256(path: Path) -> str:
-    """SHA-256 of a file, read in blocks."""
-    digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _text(value: object) -> str:

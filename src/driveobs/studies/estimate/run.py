@@ -22,6 +22,7 @@ from ...jsonfile import json_safe, write_json
 from ...model import Model
 from ...outdir import check_output_folder
 from ...recording import Recording, stack
+from ...version import __version__
 from .checks import self_checks
 from .config import EstimateConfig
 from .context import Run
@@ -252,6 +253,7 @@ def _head(
     """The summary's description of the run (inputs, model, parameters, windows, filters)."""
     return {
         "command": "estimate",
+        "driveobs_version": __version__,
         "recording": report.to_json() if report else {"samples": len(rec)},
         "model": ModelSummary(
             model.name,

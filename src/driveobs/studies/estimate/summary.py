@@ -317,6 +317,7 @@ class EstimateSummary:
     """``summary.json`` of ``driveobs estimate`` (see :mod:`driveobs.studies.estimate`)."""
 
     command: str
+    driveobs_version: str
     recording: Mapping[str, Any]
     model: ModelSummary
     parameters: tuple[Mapping[str, Any], ...]
