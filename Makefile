@@ -40,8 +40,11 @@ browser:
 	@test -x $(CHROMIUM) || { $(SUDO) apt-get update -qq && \
 		DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium >/dev/null; }
 
+# the tests run on every core (pytest-xdist), one test file per worker at a time (module fixtures stay whole)
+TEST_WORKERS ?= auto
+
 test: lint browser docs
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py

@@ -13,7 +13,14 @@ currents and their derivatives from the model's ``f``), :func:`synchronous_indic
 :func:`flag_summary`, and keep no copy of them.
 
 Indicators (all reuse the symbolic conditions of :mod:`driveobs.observability.conditions`, lambdified: no
-formula of the paper is typed in here):
+formula of the paper is typed in here). The monitor reads a model through the roles it declares (its
+``[flux]`` table, :mod:`driveobs.flux`: stator currents, angle, speed, rotor currents or rotor fluxes), the
+outputs that measure those currents (found from the outputs' expressions) and the stator voltages (the two
+inputs that drive the stator currents, :func:`stator_voltages`); never by a symbol's name, so a user's model
+with its own names gives the library machine's indicators. The indicator names (``i_sd``, ``omega_s``...)
+are the monitor's own; a rotor circuit's signals are named after its current (``i_f``, ``di_f``).
+Determinants are taken with the state columns in the roles' order, so that their sign does not depend on
+the order in which a model lists its states.
 
 * synchronous machines (WRSM, HESM, IPMSM, SPMSM, SyRM; section 3.4): the rotor-frame currents
   ``i_sd, i_sq`` (Park rotation with the estimated angle) and their derivatives, the observability
@@ -76,9 +83,11 @@ level by a causal RMS, ``q_rms^2 = LPF_tau(q^2)`` (first order, time constant ``
 window_release`` (hysteresis). An indicator that is undefined at a sample (``omega_O`` where ``Psi_O = 0``,
 ``omega_s`` at zero flux) is NaN in the outputs, never 0; where every indicator of the flag is undefined the
 flag is *undefined* too (NaN in the channel ``obs_flag``; a third state, counted in the summary with its
-time spans), and the hysteresis keeps its state across. A model that declares no flux linkages has no
-observability vector: its vector indicators are skipped (the reason is in the summary) and the flag watches
-the windowed measure alone. The spans where the flag is raised are returned, written into the Recording
+time spans), and the hysteresis keeps its state across. A machine model that declares no roles (no
+``[flux]`` table) but a rotor angle has no machine indicators: they are skipped (the reason is in the
+summary) and the flag watches the windowed measure alone; without a windowed measure, or without an angle
+state either, it is refused (:class:`MonitorError` naming the model and the missing ``[flux]`` table).
+The spans where the flag is raised are returned, written into the Recording
 (channel ``obs_flag``: 1 where raised, 0 where lowered, -1 where undefined, since a recording's channels
 hold finite numbers; an indicator undefined somewhere is not made a channel, and the metadata says which and
 where) and into the summary.
@@ -100,6 +109,7 @@ from numpy.typing import NDArray
 from scipy.linalg import expm
 
 from .errors import DriveObsError, MonitorError
+from .flux import InductionRoles, SynchronousFlux, derivative_name
 from .frames import park, park_derivative
 from .kernels import compile_model
 from .model import Model
@@ -127,9 +137,11 @@ __all__ = [
     "flag_summary",
     "induction_indicators",
     "machine_kind",
+    "measuring_output",
     "model_derivatives",
     "model_signals",
     "monitor_recording",
+    "stator_voltages",
     "synchronous_indicators",
     "voltage_frequency",
 ]
@@ -430,21 +442,184 @@ class MonitorConfig:
         return math.exp(-self.Ts / self.tau)
 
 
-# ---------------------------------------------------------------------------------------------- symbolic parts
-def machine_kind(model: Model) -> Kind:
-    """``"synchronous"`` for a model with states ``i_sa, i_sb, omega, theta``; ``"induction"`` for one with
-    ``i_sa, i_sb, psi_ra, psi_rb, omega_e``."""
-    names = set(model.state_names)
-    if {"i_sa", "i_sb", "omega", "theta"} <= names:
-        return "synchronous"
-    if {"i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e"} <= names:
-        return "induction"
-    raise MonitorError(
-        f"monitor: model {model.name!r} is neither a synchronous machine (states i_sa, i_sb, omega, theta) nor an "
-        "induction machine (states i_sa, i_sb, psi_ra, psi_rb, omega_e)"
+# ---------------------------------------------------------------------------------------------- roles
+def _no_roles_reason(model: Model) -> str:
+    return (
+        f"model {model.name!r} declares no machine roles: the monitor needs its [flux] table (kind 'synchronous': "
+        "stator currents, angle, speed and the rotor-frame flux linkages; kind 'induction': stator currents, rotor "
+        "fluxes, speed and torque; see driveobs.flux)"
     )
 
 
+def machine_kind(model: Model) -> Kind:
+    """``"synchronous"`` or ``"induction"``: the kind of the roles the model declares (its ``[flux]`` table,
+    :mod:`driveobs.flux`), never guessed from its symbol names.
+
+    Raises
+    ------
+    MonitorError
+        If the model declares no roles (the message names the model and the missing ``[flux]`` table).
+    """
+    roles = model.flux
+    if isinstance(roles, SynchronousFlux):
+        return "synchronous"
+    if isinstance(roles, InductionRoles):
+        return "induction"
+    raise MonitorError(f"monitor: {_no_roles_reason(model)}")
+
+
+def measuring_output(model: Model, state: str) -> str | None:
+    """The output of ``model`` that measures the state ``state`` directly (``h_j = state``), or ``None``."""
+    sym = model.sym(state)
+    return next((o.name for o in model.outputs if o.expr == sym), None)
+
+
+def stator_voltages(model: Model) -> tuple[str, str]:
+    """The inputs that drive the stator currents ``(alpha, beta)``, found from the equations: the two inputs
+    ``u_j`` with ``d f[i_s] / d u_j != 0`` for the stator-current states ``i_s`` the model declares
+    (:mod:`driveobs.flux`), ordered so that their coefficient matrix is a scalar times a rotation (an
+    alpha-beta pair, e.g. ``diag(1/(sigma L_s))`` for the induction machine).
+
+    Raises
+    ------
+    MonitorError
+        If the model declares no roles, or not exactly two inputs drive its stator currents, or they do not
+        form an alpha-beta pair.
+    """
+    roles = model.flux
+    if not isinstance(roles, (SynchronousFlux, InductionRoles)):
+        raise MonitorError(f"monitor: {_no_roles_reason(model)}")
+    f = dict(zip(model.state_names, model.f))
+    fa, fb = (model.expand(f[n]) for n in roles.stator)
+    B = {u: (sp.diff(fa, u), sp.diff(fb, u)) for u in model.u}
+    drive = [u for u, col in B.items() if any(c != 0 for c in col)]
+    if len(drive) != 2:
+        raise MonitorError(
+            f"monitor: model {model.name!r}: the stator currents {roles.stator[0]!r}, {roles.stator[1]!r} are "
+            f"driven by {len(drive)} inputs ({', '.join(map(str, drive)) or 'none'}); the monitor needs two stator "
+            "voltages (d f[i_s]/du != 0)"
+        )
+    for a, b in (drive, drive[::-1]):
+        (b00, b10), (b01, b11) = B[a], B[b]
+        if b00 != 0 and sp.simplify(b00 - b11) == 0 and sp.simplify(b01 + b10) == 0:
+            return (str(a), str(b))
+    raise MonitorError(
+        f"monitor: model {model.name!r}: the inputs {drive[0]} and {drive[1]} drive the stator currents "
+        f"{roles.stator[0]!r}, {roles.stator[1]!r} anisotropically: they are no alpha-beta voltage pair"
+    )
+
+
+#: the synchronous monitor's own signal and indicator names (a rotor circuit's signals are named after it)
+_SM_SIGNALS = (
+    "i_sd",
+    "i_sq",
+    "di_sd",
+    "di_sq",
+    "omega",
+    "psi_Od",
+    "psi_Oq",
+    "theta_O",
+    "omega_O",
+    "omega_minus_omega_O",
+    "delta",
+    "indicator",
+    "flag",
+    "sigma_min",
+    "sigma_window",
+)
+
+
+@dataclass(frozen=True)
+class _Roles:
+    """The states, outputs and inputs the monitor reads, from the model's declared roles (its ``[flux]`` table)
+    and its equations: ``stator`` (alpha, beta), ``speed``; synchronous: ``angle`` and the rotor-circuit currents
+    ``rotor``; induction: ``rotor_flux`` and the stator ``voltages``; ``outputs``: state -> the output measuring
+    it (``None`` if none does)."""
+
+    kind: Kind
+    stator: tuple[str, str]
+    speed: str
+    angle: str = ""
+    rotor: tuple[str, ...] = ()
+    rotor_flux: tuple[str, str] = ("", "")
+    voltages: tuple[str, str] = ("", "")
+    outputs: tuple[tuple[str, str | None], ...] = ()
+
+    def output(self, state: str) -> str | None:
+        return dict(self.outputs)[state]
+
+
+@structure_cached()
+def _roles(model: Model) -> _Roles:
+    """The monitor's view of the model's roles (:class:`_Roles`), or a :class:`MonitorError` saying why not."""
+    kind = machine_kind(model)
+    roles = model.flux
+    if isinstance(roles, SynchronousFlux):
+        named = {*roles.rotor_currents, *(derivative_name(n) for n in roles.rotor_currents)}
+        clash = sorted(named & set(_SM_SIGNALS))
+        if clash:
+            raise MonitorError(
+                f"monitor: model {model.name!r}: the rotor current {clash[0]!r} has the name of one of the "
+                "monitor's own signals; rename it"
+            )
+        states = (*roles.stator, *roles.rotor_currents)
+        return _Roles(
+            kind,
+            roles.stator,
+            roles.speed,
+            angle=roles.angle,
+            rotor=roles.rotor_currents,
+            outputs=tuple((s, measuring_output(model, s)) for s in states),
+        )
+    assert isinstance(roles, InductionRoles)
+    return _Roles(
+        kind,
+        roles.stator,
+        roles.speed,
+        rotor_flux=roles.rotor_flux,
+        voltages=stator_voltages(model),
+        outputs=tuple((s, measuring_output(model, s)) for s in roles.stator),
+    )
+
+
+def _current(ro: _Roles, state: str, x: Mapping[str, Any], y: Mapping[str, Any] | None) -> Any:
+    """The current ``state``: its measurement (the output that measures it) when ``y`` has it, else ``x``'s."""
+    o = ro.output(state)
+    return y[o] if y is not None and o is not None and o in y else x[state]
+
+
+def _units(names: Sequence[str], ro: _Roles | None) -> dict[str, str]:
+    """The SI unit of every indicator (a rotor circuit's current and its derivative are named after it)."""
+    extra: dict[str, str] = {}
+    for n in ro.rotor if ro is not None else ():
+        extra.update({n: "A", derivative_name(n): "A/s"})
+    return {k: extra.get(k, INDICATOR_UNITS.get(k, "")) for k in names}
+
+
+def _monitored_roles(model: Model) -> _Roles | None:
+    """The roles of a model the monitor watches; ``None`` for a machine model without a ``[flux]`` table but
+    with a declared rotor angle (``angle = true``): only its windowed measure can be evaluated, the machine
+    indicators are skipped (:func:`_no_roles_skipped`). A model with neither is refused."""
+    if model.flux is not None:
+        return _roles(model)
+    if not any(v.angle for v in model.states):
+        raise MonitorError(
+            f"monitor: model {model.name!r} is neither a synchronous nor an induction machine: it declares no "
+            "[flux] table (the machine roles, see driveobs.flux) and no angle state"
+        )
+    return None
+
+
+def _no_roles_skipped(model: Model) -> dict[str, str]:
+    reason = _no_roles_reason(model)
+    return {
+        "psi_O, theta_O, omega_O, omega_minus_omega_O": reason,
+        "delta": reason,
+        "omega_s, omega_s_v, darctan, condition, omega_r, T_m, delta_y2": reason,
+    }
+
+
+# ---------------------------------------------------------------------------------------------- symbolic parts
 @cache
 def _angle_speed_expression() -> tuple[tuple[sp.Symbol, ...], sp.Expr]:
     """``d/dt atan2(b, a)`` in the symbols ``(a, b, da, db)``, derived by sympy (also for generated C)."""
@@ -461,11 +636,19 @@ def _angle_speed() -> Callable[..., Any]:
 
 @dataclass(frozen=True, eq=False)
 class _Synchronous:
+    """The symbolic parts of a synchronous machine's indicators: ``rotor`` (the rotor-circuit currents, named
+    as the model names them), the observability vector's evaluation and the determinant (``delta_args``: the
+    signal names of its arguments, ``omega`` for the speed; ``delta_expr`` its expression) over the output rows
+    ``rows``."""
+
     wound: bool
     vector: Callable[[Mapping[str, Any]], dict[str, Any]] | None
     delta: Callable[..., Any] | None
     delta_args: tuple[str, ...]
     skipped: dict[str, str]
+    rotor: tuple[str, ...] = ()
+    rows: str = ""
+    delta_expr: sp.Expr | None = None
 
 
 def _synchronous(model: Model, determinant: bool) -> _Synchronous:
@@ -475,38 +658,56 @@ def _synchronous(model: Model, determinant: bool) -> _Synchronous:
     return sm if sm.vector is None else dataclasses.replace(sm, vector=observability_vector(model).numeric())
 
 
+def _delta_rows(model: Model, ro: _Roles) -> tuple[str, str | None]:
+    """The rows of the rotor-frame determinant (the outputs measuring the stator and rotor currents, then the
+    stator currents' first derivatives), or the reason why there are none."""
+    states = (*ro.stator, *ro.rotor)
+    missing = [s for s in states if ro.output(s) is None]
+    if missing:
+        return "", f"the rotor-frame determinant needs the current {missing[0]!r} measured as an output"
+    outs = [str(ro.output(s)) for s in states]
+    return " ".join([f"{o}:0" for o in outs] + [f"{o}:1" for o in outs[:2]]), None
+
+
 @structure_cached()
 def _synchronous_parts(model: Model, determinant: bool) -> _Synchronous:
     from .errors import AnalysisError
     from .observability.determinant import rotor_frame_determinant
-    from .observability.matrix import observability_matrix
 
-    wound = "i_f" in model.state_names
+    ro = _roles(model)
     try:
         vec = observability_vector(model)
-    except AnalysisError as exc:  # no declared flux linkages: the windowed numeric measure stands in
+    except AnalysisError as exc:  # no usable flux linkages: the windowed numeric measure stands in
         reason = f"the observability vector is not available: {exc}"
         return _Synchronous(
-            wound, None, None, (), {"psi_O, theta_O, omega_O, omega_minus_omega_O": reason, "delta": reason}
+            bool(ro.rotor),
+            None,
+            None,
+            (),
+            {"psi_O, theta_O, omega_O, omega_minus_omega_O": reason, "delta": reason},
+            ro.rotor,
         )
     delta = None
+    det: sp.Expr | None = None
     args: tuple[str, ...] = ()
     skipped: dict[str, str] = {}
-    rows = "i_sa:0 i_sb:0 i_f:0 i_sa:1 i_sb:1" if wound else "i_sa:0 i_sb:0 i_sa:1 i_sb:1"
+    rows, why = _delta_rows(model, ro)
     if not determinant:
         skipped["delta"] = "not asked for (determinant=False)"
+    elif why is not None:
+        skipped["delta"] = why
     elif len(rows.split()) != model.n:
         skipped["delta"] = (
             f"the rotor-frame determinant needs a square partial matrix ({rows}), the model has "
             f"{model.n} states; sigma_min and sigma_window stand in"
         )
     else:
-        det = rotor_frame_determinant(observability_matrix(model, rows))
-        syms = [*vec.currents, *vec.current_derivatives, model.sym("omega")]
+        det = rotor_frame_determinant(_in_role_order(model, ro, rows))
+        frame = [*vec.currents, *vec.current_derivatives]
         params = [p.symbol for p in model.parameters]
-        delta = sp.lambdify(syms + params, det, modules="numpy", cse=True)
-        args = tuple(str(s) for s in syms)
-    return _Synchronous(vec.wound, vec.numeric(), delta, args, skipped)
+        delta = sp.lambdify([*frame, model.sym(ro.speed), *params], det, modules="numpy", cse=True)
+        args = (*(str(s) for s in frame), "omega")
+    return _Synchronous(vec.wound, vec.numeric(), delta, args, skipped, ro.rotor, rows, det)
 
 
 @dataclass(frozen=True, eq=False)
@@ -525,13 +726,41 @@ IM_QUANTITIES = ("omega_s", "darctan", "condition", "omega_r", "T_m", "delta_y2"
 
 @structure_cached()
 def _induction(model: Model, determinant: bool = True) -> _Induction:
+    machine_kind(model)  # a model without roles: the reason names the model and the missing [flux] table
     cond = induction_conditions(model)
     args = [*model.x, *model.u, *(p.symbol for p in model.parameters)]
     exprs = {"omega_s": cond.omega_s, "darctan": cond.darctan, "omega_r": cond.omega_r, "T_m": cond.T_m}
     if determinant:
-        exprs["delta_y2"] = cond.delta_y2
+        exprs["delta_y2"] = _delta_y2(model)
     fns = {k: sp.lambdify(args, model.expand(e), modules="numpy", cse=True) for k, e in exprs.items()}
     return _Induction(fns, tuple(str(a) for a in args))
+
+
+def _delta_y2(model: Model) -> sp.Expr:
+    """``Delta_y2`` (eq. ``delta_im``): the determinant of the rows of the outputs that measure the stator
+    currents (found from the outputs' expressions) and their first two derivatives."""
+    from .observability.determinant import determinant
+
+    ro = _roles(model)
+    outs = [ro.output(s) for s in ro.stator]
+    if None in outs:
+        missing = ro.stator[outs.index(None)]
+        raise MonitorError(f"monitor: model {model.name!r}: Delta_y2 needs the stator current {missing!r} as an output")
+    return sp.factor(determinant(_in_role_order(model, ro, " ".join(f"{o}:{j}" for j in range(3) for o in outs))))
+
+
+def _in_role_order(model: Model, ro: _Roles, rows: str) -> Any:
+    """The observability matrix of ``rows`` with its columns in the roles' order (stator currents, rotor
+    fluxes or rotor currents, speed, angle, then the other states as listed): a determinant over them does not
+    depend on the order in which the model lists its states (neither its sign nor the cost of the symbolic
+    elimination, which depends on the pivot order: it is that of the library machine)."""
+    from .observability.matrix import observability_matrix
+
+    obs = observability_matrix(model, rows)
+    named = [n for n in (*ro.stator, *ro.rotor_flux, *ro.rotor, ro.speed, ro.angle) if n]
+    order = [*named, *(n for n in model.state_names if n not in named)]
+    perm = [model.state_names.index(n) for n in order]
+    return obs if perm == sorted(perm) else dataclasses.replace(obs, matrix=obs.matrix[:, perm])
 
 
 @dataclass(frozen=True, eq=False)
@@ -546,8 +775,9 @@ class _DarctanGain:
 def _darctan_gain(model: Model) -> _DarctanGain:
     """``d/domega_e arctan(tau_r omega_e)`` (so that ``darctan = gain * domega_e/dt``), for the filter path."""
     cond = induction_conditions(model)
-    w = model.sym("omega_e")
-    f_omega = dict(zip(model.state_names, model.f))["omega_e"]
+    speed = _roles(model).speed
+    w = model.sym(speed)
+    f_omega = dict(zip(model.state_names, model.f))[speed]
     gain = sp.cancel(cond.darctan / f_omega)
     if gain.free_symbols & (set(model.x) - {w}) or gain.free_symbols & set(model.u):
         raise MonitorError(f"monitor: cannot separate d/dt arctan(tau_r omega_e) of model {model.name!r}")
@@ -579,20 +809,31 @@ def model_signals(
     model: Model, x: Mapping[str, Any], u: Mapping[str, Any], y: Mapping[str, Any] | None = None
 ) -> dict[str, FloatArray]:
     """The rotor-frame signals of a synchronous machine with their derivatives from the model's own
-    prediction ``f(x, u)`` (``derivatives = "model"``): ``i_sd, i_sq, di_sd, di_sq, omega[, i_f, di_f]``.
+    prediction ``f(x, u)`` (``derivatives = "model"``): ``i_sd, i_sq, di_sd, di_sq, omega`` and, for each
+    rotor circuit the model declares (e.g. ``i_f``), its current and derivative (``i_f, di_f``).
 
-    The currents are Park-rotated with ``x["theta"]`` (:func:`~driveobs.frames.park`), their derivatives with
-    the rotation term (:func:`~driveobs.frames.park_derivative`). ``y`` (optional) holds measured currents
-    (``i_sa``, ``i_sb``, ``i_f``) used instead of the states'."""
-    src = {**x, **(y or {})}
+    The states are those of the model's declared roles (:mod:`driveobs.flux`: stator currents, angle, speed,
+    rotor currents). The currents are Park-rotated with the angle (:func:`~driveobs.frames.park`), their
+    derivatives with the rotation term (:func:`~driveobs.frames.park_derivative`). ``y`` (optional) holds
+    measured outputs by output name; an output that measures a current is used instead of the state.
+
+    Raises
+    ------
+    MonitorError
+        If the model declares no synchronous-machine roles.
+    """
+    ro = _roles(model)
+    if ro.kind != "synchronous":
+        raise MonitorError(f"monitor: model {model.name!r} declares induction-machine roles: no rotor-frame signals")
     F = model_derivatives(model, x, u)
     col = {n: j for j, n in enumerate(model.state_names)}
-    theta, omega = np.asarray(x["theta"], dtype=float), np.asarray(x["omega"], dtype=float)
-    i_d, i_q = park(src["i_sa"], src["i_sb"], theta)
-    di_d, di_q = park_derivative(F[:, col["i_sa"]], F[:, col["i_sb"]], i_d, i_q, theta, omega)
+    theta, omega = np.asarray(x[ro.angle], dtype=float), np.asarray(x[ro.speed], dtype=float)
+    a, b = ro.stator
+    i_d, i_q = park(_current(ro, a, x, y), _current(ro, b, x, y), theta)
+    di_d, di_q = park_derivative(F[:, col[a]], F[:, col[b]], i_d, i_q, theta, omega)
     sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": di_d, "di_sq": di_q, "omega": omega}
-    if "i_f" in col:
-        sig.update(i_f=np.asarray(src["i_f"], dtype=float), di_f=F[:, col["i_f"]])
+    for n in ro.rotor:
+        sig.update({n: np.asarray(_current(ro, n, x, y), dtype=float), derivative_name(n): F[:, col[n]]})
     return sig
 
 
@@ -970,8 +1211,10 @@ class ObservabilityMonitor:
     Parameters
     ----------
     model
-        The observer's model: a synchronous machine (states ``i_sa, i_sb[, i_f], omega, theta``) or the
-        induction machine (states ``i_sa, i_sb, psi_ra, psi_rb, omega_e, T_r``).
+        The observer's model: a synchronous or an induction machine that declares its roles (its ``[flux]``
+        table, :mod:`driveobs.flux`: the states are found through them and the stator voltages through the
+        equations, never by their names). A model without a ``[flux]`` table has no machine indicators: the
+        flag watches its windowed measure alone (refused, :class:`MonitorError`, when there is none).
     config
         Settings (sample time, derivative source, flag levels, injection, windowed measure).
     determinant
@@ -987,11 +1230,15 @@ class ObservabilityMonitor:
     def __init__(self, model: Model, config: MonitorConfig, *, determinant: bool = True) -> None:
         self.model = model
         self.config = config
-        self.kind: Kind = machine_kind(model)
         self.filter = config.filter
         self._determinant = determinant
         self._skipped: dict[str, str] = {}
-        if self.kind == "synchronous":
+        self._ro = _monitored_roles(model)
+        #: the kind of the model's declared roles; ``None``: no roles, the windowed measure alone
+        self.kind: Kind | None = None if self._ro is None else self._ro.kind
+        if self._ro is None:
+            self._skipped.update(_no_roles_skipped(model))
+        elif self.kind == "synchronous":
             self._sm = _synchronous(model, determinant)
             self._skipped.update(self._sm.skipped)
         else:
@@ -1001,6 +1248,8 @@ class ObservabilityMonitor:
         w = _windowed(model) if config.windowed else "windowed = false in the configuration"
         self._win: _Windowed | None = w if isinstance(w, _Windowed) else None
         if isinstance(w, str):
+            if self._ro is None:
+                raise MonitorError(f"monitor: {_no_roles_reason(model)}; and no windowed measure: {w}")
             self._skipped["sigma_min, sigma_window"] = w
         if config.derivatives == "model":
             self._kernels = compile_model(model)
@@ -1013,14 +1262,16 @@ class ObservabilityMonitor:
         observability vector) ``sigma_window`` alone."""
         if self.kind == "induction":
             return "condition"
-        return "omega_minus_omega_O" if self._sm.vector is not None else "sigma_window"
+        return "omega_minus_omega_O" if self.kind == "synchronous" and self._sm.vector is not None else "sigma_window"
 
     def reset(self) -> None:
         """Forget every sample (filters, RMS, window and flag)."""
         if self.kind == "synchronous":
-            names = ["i_sd", "i_sq"] + (["i_f"] if self._sm.wound else []) + ["omega"]
+            names = ["i_sd", "i_sq", *self._sm.rotor, "omega"]
+        elif self.kind == "induction":
+            names = ["psi_ra", "psi_rb", "omega_e", "v_sa", "v_sb"]  # the filter's channels (labels)
         else:
-            names = ["psi_ra", "psi_rb", "omega_e", "v_sa", "v_sb"]
+            names = []
         self._filt = _OnlineFilter(self.filter, names)
         self._ufilt = _OnlineFilter(self.filter, list(self.model.input_names))
         self._state = np.array([math.nan, -1.0])
@@ -1059,7 +1310,7 @@ class ObservabilityMonitor:
             Every input of the model (voltages), by name.
         y
             Measured outputs by output name (default: taken from ``x``); the synchronous machines' rotor
-            frame currents use the measured currents.
+            frame currents use the measured currents (the outputs that measure the current states).
 
         Returns
         -------
@@ -1072,11 +1323,13 @@ class ObservabilityMonitor:
             us = {s: float(u[s]) for s in self.model.input_names}
         except KeyError as exc:
             raise MonitorError(f"monitor: the sample has no value for {exc.args[0]!r}") from None
-        ys = {o: float(y[o]) if y is not None and o in y else xs.get(o, math.nan) for o in self.model.output_names}
+        ys = {o: float(y[o]) for o in self.model.output_names if y is not None and o in y}
+        q = math.nan
+        out: dict[str, float] = {}
         if self.kind == "synchronous":
             out = self._update_sm(xs, us, ys)
             q = out.get("omega_minus_omega_O", math.nan)
-        else:
+        elif self.kind == "induction":
             out = self._update_im(xs, us)
             q = out.get("condition", math.nan)
         s = math.nan
@@ -1127,27 +1380,28 @@ class ObservabilityMonitor:
         return s
 
     def _update_sm(self, xs: dict[str, float], us: dict[str, float], ys: dict[str, float]) -> dict[str, float]:
-        wound = self._sm.wound
-        theta, omega = xs["theta"], xs["omega"]
-        pd_, pq_ = park(ys["i_sa"], ys["i_sb"], theta)
+        ro, rotor = self._ro, self._sm.rotor
+        assert ro is not None
+        theta, omega = xs[ro.angle], xs[ro.speed]
+        a, b = ro.stator
+        pd_, pq_ = park(_current(ro, a, xs, ys), _current(ro, b, xs, ys), theta)
         i_d, i_q = float(pd_), float(pq_)
-        i_f = ys["i_f"] if wound else 0.0
+        i_r = [float(_current(ro, n, xs, ys)) for n in rotor]
         if self.config.derivatives == "filter":
-            vals = [i_d, i_q] + ([i_f] if wound else []) + [omega]
-            v, d = self._filt.update(vals)
+            v, d = self._filt.update([i_d, i_q, *i_r, omega])
             sig = {"i_sd": v[0], "i_sq": v[1], "di_sd": d[0], "di_sq": d[1], "omega": v[-1]}
-            if wound:
-                sig.update(i_f=v[2], di_f=d[2])
+            for j, n in enumerate(rotor):
+                sig.update({n: v[2 + j], derivative_name(n): d[2 + j]})
         else:
             k = self._kernels
             X = np.array([xs[n] for n in self.model.state_names])
             U = np.array([us[n] for n in self.model.input_names])
             F = k.f(X, U, k.params)
             col = {n: j for j, n in enumerate(self.model.state_names)}
-            ad_, aq_ = park_derivative(F[col["i_sa"]], F[col["i_sb"]], i_d, i_q, theta, omega)
+            ad_, aq_ = park_derivative(F[col[a]], F[col[b]], i_d, i_q, theta, omega)
             sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": float(ad_), "di_sq": float(aq_), "omega": omega}
-            if wound:
-                sig.update(i_f=i_f, di_f=float(F[col["i_f"]]))
+            for j, n in enumerate(rotor):
+                sig.update({n: i_r[j], derivative_name(n): float(F[col[n]])})
         out = {k: float(v) for k, v in sig.items() if k != "omega"}
         if self._sm.vector is not None:
             # numpy scalars: a vanishing Psi_O gives NaN for omega_O (undefined), as in the batch path
@@ -1156,10 +1410,12 @@ class ObservabilityMonitor:
         return out
 
     def _update_im(self, xs: dict[str, float], us: dict[str, float]) -> dict[str, float]:
+        ro = self._ro
+        assert ro is not None
         res = _im_evaluate(self._im, self.model, {**xs, **us}, self._determinant, None)
         out = {k: float(v) for k, v in res.items()}
-        vals = [xs["psi_ra"], xs["psi_rb"], xs["omega_e"], us["v_sa"], us["v_sb"]]
-        v_, d_ = self._filt.update(vals)
+        (pa, pb), (va, vb) = ro.rotor_flux, ro.voltages
+        v_, d_ = self._filt.update([xs[pa], xs[pb], xs[ro.speed], us[va], us[vb]])
         v, d = np.array(v_), np.array(d_)  # numpy scalars: a zero flux gives nan, as in the batch path
         speed = _angle_speed()
         with np.errstate(all="ignore"):
@@ -1352,10 +1608,11 @@ def _signals(
         outs = recording.metadata.get("outputs")
         if isinstance(names, list) and isinstance(outs, list) and len(names) == len(outs):
             meas = {o: c for o, c in zip(outs, names) if o in model.output_names and c in recording}
+    # the outputs that are recorded (their measurement); the others are taken from the states where needed
     y = {
-        o: np.asarray(recording.channel(meas.get(o, o)), dtype=float) if meas.get(o, o) in recording else x[o]
+        o: np.asarray(recording.channel(meas.get(o, o)), dtype=float)
         for o in model.output_names
-        if o in x or meas.get(o, o) in recording
+        if meas.get(o, o) in recording
     }
     return x, u, y
 
@@ -1421,47 +1678,25 @@ def monitor_recording(
     cfg = config if config is not None else MonitorConfig(Ts=Ts)
     if abs(cfg.Ts - Ts) > 1e-9 * Ts:
         raise MonitorError(f"monitor: config.Ts = {cfg.Ts!r} s but the recording is sampled every {Ts!r} s")
-    kind = machine_kind(model)
+    ro = _monitored_roles(model)
     filt = cfg.filter
     x, u, y = _signals(recording, model, estimate, measured)
-    params = model.parameter_values
     ind: dict[str, FloatArray] = {}
     skipped: dict[str, str] = {}
-    nan = np.full(t.shape, math.nan)
+    q, name = np.full(t.shape, math.nan), "sigma_window"
     with np.errstate(all="ignore"):
-        if kind == "synchronous":
-            sm = _synchronous(model, determinant)
-            skipped.update(sm.skipped)
-            if cfg.derivatives == "filter":
-                i_d, i_q = park(y["i_sa"], y["i_sb"], x["theta"])
-                cols = [i_d, i_q] + ([y["i_f"]] if sm.wound else []) + [x["omega"]]
-                v, d = filt.run(np.stack(cols, axis=1))
-                sig = {"i_sd": v[:, 0], "i_sq": v[:, 1], "di_sd": d[:, 0], "di_sq": d[:, 1], "omega": v[:, -1]}
-                if sm.wound:
-                    sig.update(i_f=v[:, 2], di_f=d[:, 2])
-            else:
-                sig = model_signals(model, x, u, y)
-            ind.update({k: np.asarray(v_, dtype=float) for k, v_ in sig.items() if k != "omega"})
-            if sm.vector is not None:
-                ind.update(_sm_evaluate(sm, model, sig))
-                q = ind["omega_minus_omega_O"]
-                name = "omega_minus_omega_O"
-            else:
-                q, name = nan, "sigma_window"
+        if ro is None:
+            skipped.update(_no_roles_skipped(model))
+        elif ro.kind == "synchronous":
+            q, name = _recording_sm(model, ro, cfg, x, u, y, determinant, ind, skipped)
         else:
-            ind.update(induction_indicators(model, {**x, **u}, determinant=determinant))
-            ind["omega_s_v"] = voltage_frequency(u["v_sa"], u["v_sb"], filt)
-            if cfg.derivatives == "filter":
-                v, d = filt.run(np.stack([x["psi_ra"], x["psi_rb"], x["omega_e"]], axis=1))
-                ind["omega_s"] = np.asarray(_angle_speed()(v[:, 0], v[:, 1], d[:, 0], d[:, 1]), dtype=float)
-                g = _darctan_gain(model)
-                ind["darctan"] = np.asarray(g.fn(v[:, 2], *[params[p] for p in g.params]) * d[:, 2], dtype=float)
-                ind["condition"] = ind["darctan"] + ind["omega_s"]
-            q = ind["condition"]
-            name = "condition"
+            _recording_im(model, ro, cfg, x, u, determinant, ind)
+            q, name = ind["condition"], "condition"
     w = _windowed(model) if cfg.windowed else "windowed = false in the configuration"
     win = w if isinstance(w, _Windowed) else None
     if isinstance(w, str):
+        if ro is None:
+            raise MonitorError(f"monitor: {_no_roles_reason(model)}; and no windowed measure: {w}")
         skipped["sigma_min, sigma_window"] = w
     s = None
     if win is not None:
@@ -1476,5 +1711,57 @@ def monitor_recording(
     spans = flag_spans(t, flag)
     summary = flag_summary(cfg, name, t, flag, skipped, win)
     summary["source"] = "estimate" if estimate is not None else "recording states"
-    units = {k: INDICATOR_UNITS.get(k, "") for k in ind}
-    return MonitorResult(t.copy(), ind, units, spans, summary, cfg.prefix)
+    return MonitorResult(t.copy(), ind, _units(list(ind), ro), spans, summary, cfg.prefix)
+
+
+def _recording_sm(
+    model: Model,
+    ro: _Roles,
+    cfg: MonitorConfig,
+    x: Mapping[str, FloatArray],
+    u: Mapping[str, FloatArray],
+    y: Mapping[str, FloatArray],
+    determinant: bool,
+    ind: dict[str, FloatArray],
+    skipped: dict[str, str],
+) -> tuple[FloatArray, str]:
+    """The synchronous machine's indicators over a recording (into ``ind``); returns the watched ``q``."""
+    sm = _synchronous(model, determinant)
+    skipped.update(sm.skipped)
+    if cfg.derivatives == "filter":
+        a, b = ro.stator
+        i_d, i_q = park(_current(ro, a, x, y), _current(ro, b, x, y), x[ro.angle])
+        cols = [i_d, i_q, *(_current(ro, n, x, y) for n in sm.rotor), x[ro.speed]]
+        v, d = cfg.filter.run(np.stack(cols, axis=1))
+        sig = {"i_sd": v[:, 0], "i_sq": v[:, 1], "di_sd": d[:, 0], "di_sq": d[:, 1], "omega": v[:, -1]}
+        for j, n in enumerate(sm.rotor):
+            sig.update({n: v[:, 2 + j], derivative_name(n): d[:, 2 + j]})
+    else:
+        sig = model_signals(model, x, u, y)
+    ind.update({k: np.asarray(v_, dtype=float) for k, v_ in sig.items() if k != "omega"})
+    if sm.vector is None:
+        return np.full(np.shape(sig["omega"]), math.nan), "sigma_window"
+    ind.update(_sm_evaluate(sm, model, sig))
+    return ind["omega_minus_omega_O"], "omega_minus_omega_O"
+
+
+def _recording_im(
+    model: Model,
+    ro: _Roles,
+    cfg: MonitorConfig,
+    x: Mapping[str, FloatArray],
+    u: Mapping[str, FloatArray],
+    determinant: bool,
+    ind: dict[str, FloatArray],
+) -> None:
+    """The induction machine's indicators over a recording (into ``ind``)."""
+    filt = cfg.filter
+    ind.update(induction_indicators(model, {**x, **u}, determinant=determinant))
+    ind["omega_s_v"] = voltage_frequency(u[ro.voltages[0]], u[ro.voltages[1]], filt)
+    if cfg.derivatives == "filter":
+        (pa, pb), params = ro.rotor_flux, model.parameter_values
+        v, d = filt.run(np.stack([x[pa], x[pb], x[ro.speed]], axis=1))
+        ind["omega_s"] = np.asarray(_angle_speed()(v[:, 0], v[:, 1], d[:, 0], d[:, 1]), dtype=float)
+        g = _darctan_gain(model)
+        ind["darctan"] = np.asarray(g.fn(v[:, 2], *[params[p] for p in g.params]) * d[:, 2], dtype=float)
+        ind["condition"] = ind["darctan"] + ind["omega_s"]

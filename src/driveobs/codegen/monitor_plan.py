@@ -17,10 +17,10 @@ from typing import Literal
 
 import sympy as sp
 
-from ..errors import AnalysisError, GeneratedCodeError
+from ..errors import AnalysisError, GeneratedCodeError, MonitorError
 from ..flux import derivative_name
 from ..model import Model
-from ..monitor import machine_kind
+from ..monitor import _monitored_roles, _Roles
 from ..observability.conditions import J2, induction_conditions, observability_vector
 from .component import OpCount, count_ops
 from .cprint import CPrinter, Precision
@@ -141,12 +141,6 @@ def _closed(model: Model, expr: sp.Expr, sub: dict[sp.Symbol, sp.Symbol], what: 
     return e.xreplace(sub)
 
 
-def _output_index(model: Model, name: str, why: str) -> int:
-    if name not in model.output_names:
-        raise GeneratedCodeError(f"codegen: model {model.name!r}: the monitor needs the output {name!r} ({why})")
-    return model.output_names.index(name)
-
-
 def _angle_speed(a: sp.Expr, b: sp.Expr, da: sp.Expr, db: sp.Expr) -> sp.Expr:
     """``d/dt atan2(b, a)``: the expression the Python monitor lambdifies (:mod:`driveobs.monitor`)."""
     from ..monitor import _angle_speed_expression
@@ -160,23 +154,22 @@ def _filt(j: int) -> tuple[sp.Symbol, sp.Symbol]:
 
 
 def _sm_plan(model: Model, derivatives: Derivatives, determinant: bool) -> _Plan:
-    from ..monitor import _synchronous_parts
+    from ..monitor import _roles, _synchronous_parts
 
+    ro = _roles(model)  # the states through the model's declared roles, never by their names
+    sm = _synchronous_parts(model, determinant)
     try:
         vec = observability_vector(model)
-    except AnalysisError:  # no declared flux linkages: the Python monitor watches sigma_window alone
+    except AnalysisError:  # no usable flux linkages: the Python monitor watches sigma_window alone
         vec = None
     sub = _symbols(model)
-    theta, omega = model.sym("theta"), model.sym("omega")
-    if vec is not None:
-        rotor = tuple(str(s) for s in vec.currents[2:])
-    else:  # as the Python monitor: the rotor-frame signals of a wound rotor without a vector
-        rotor = ("i_f",) if "i_f" in model.state_names else ()
-    ya, yb = (_c(f"y[{_output_index(model, n, 'measured stator current')}]") for n in ("i_sa", "i_sb"))
+    theta, omega = model.sym(ro.angle), model.sym(ro.speed)
+    rotor = sm.rotor
+    ya, yb = (_c(f"y[{_measured_index(model, ro, n, 'measured stator current')}]") for n in ro.stator)
     # the paper's Park rotation: [x_d, x_q] = R(theta)^T [x_a, x_b], R = cos I + sin J_2 (driveobs.frames)
     R = sp.cos(theta) * sp.eye(2) + sp.sin(theta) * J2
     i_dq = (R.T * sp.Matrix([ya, yb])).xreplace(sub)
-    rot_y = [_c(f"y[{_output_index(model, n, 'measured rotor current')}]") for n in rotor]
+    rot_y = [_c(f"y[{_measured_index(model, ro, n, 'measured rotor current')}]") for n in rotor]
     names = ("i_sd", "i_sq", *rotor)
     sig: dict[str, sp.Expr] = {}  # rotor-frame signal name -> its value
     if derivatives == "filter":
@@ -188,7 +181,7 @@ def _sm_plan(model: Model, derivatives: Derivatives, determinant: bool) -> _Plan
     else:
         filtered, inputs = (), ()
         f = {n: _closed(model, e, sub, f"d{n}/dt") for n, e in zip(model.state_names, model.f)}
-        d_ab = R.T * sp.Matrix([f["i_sa"], f["i_sb"]])
+        d_ab = R.T * sp.Matrix([f[ro.stator[0]], f[ro.stator[1]]])
         w_sig = sub[omega]
         i_d, i_q = i_dq[0], i_dq[1]
         sig.update(i_sd=i_d, i_sq=i_q, di_sd=d_ab[0].xreplace(sub) + w_sig * i_q)
@@ -204,36 +197,38 @@ def _sm_plan(model: Model, derivatives: Derivatives, determinant: bool) -> _Plan
     omega_O = _closed(model, vec.omega_O, full, "omega_O")
     ind += [("psi_Od", psi_d), ("psi_Oq", psi_q), ("theta_O", sp.atan2(psi_q, psi_d)), ("omega_O", omega_O)]
     ind.append(("omega_minus_omega_O", w_sig - omega_O))
-    if determinant:
-        sm = _synchronous_parts(model, True)
-        if sm.delta is not None:
-            from ..observability.determinant import rotor_frame_determinant
-            from ..observability.matrix import observability_matrix
-
-            rows = "i_sa:0 i_sb:0 i_f:0 i_sa:1 i_sb:1" if sm.wound else "i_sa:0 i_sb:0 i_sa:1 i_sb:1"
-            det = rotor_frame_determinant(observability_matrix(model, rows))
-            ind.append(("delta", _closed(model, det, {**full, omega: w_sig}, "delta")))
+    if determinant and sm.delta_expr is not None:  # the Python monitor's determinant (roles' column order)
+        ind.append(("delta", _closed(model, sm.delta_expr, {**full, omega: w_sig}, "delta")))
     return _Plan("synchronous", filtered, inputs, tuple(ind), "omega_minus_omega_O", _uses(ind, inputs))
 
 
+def _measured_index(model: Model, ro: _Roles, state: str, why: str) -> int:
+    """The index of the output that measures the current ``state`` (found from the outputs' expressions)."""
+    o = ro.output(state)
+    if o is None:
+        raise GeneratedCodeError(
+            f"codegen: model {model.name!r}: the monitor needs the state {state!r} measured as an output ({why})"
+        )
+    return model.output_names.index(o)
+
+
 def _im_plan(model: Model, derivatives: Derivatives, determinant: bool) -> _Plan:
-    from ..monitor import _darctan_gain
+    from ..monitor import _darctan_gain, _delta_y2, _roles
 
     try:
         cond = induction_conditions(model)
     except AnalysisError as exc:
         raise GeneratedCodeError(f"codegen: model {model.name!r}: {exc}") from None
+    ro = _roles(model)  # the states through the declared roles, the stator voltages through the equations
     sub = _symbols(model)
-    volt = [sub[model.sym(n)] for n in ("v_sa", "v_sb") if n in model.input_names]
-    if len(volt) != 2:
-        raise GeneratedCodeError(f"codegen: model {model.name!r}: the monitor needs the inputs v_sa and v_sb")
+    volt = [sub[model.sym(n)] for n in ro.voltages]
     ind: list[tuple[str, sp.Expr]] = []
     if derivatives == "filter":
-        filtered: tuple[str, ...] = ("psi_ra", "psi_rb", "omega_e", "v_sa", "v_sb")
-        inputs = tuple(sub[model.sym(n)] for n in filtered[:3]) + tuple(volt)
+        filtered: tuple[str, ...] = ("psi_ra", "psi_rb", "omega_e", "v_sa", "v_sb")  # the filter's channels (labels)
+        inputs = tuple(sub[model.sym(n)] for n in (*ro.rotor_flux, ro.speed)) + tuple(volt)
         (pa, dpa), (pb, dpb), (w, dw), (va, dva), (vb, dvb) = (_filt(j) for j in range(5))
         # d/domega_e arctan(tau_r omega_e), as the Python monitor separates it: darctan = gain domega_e/dt
-        g = _closed(model, _darctan_gain(model).expr, {**sub, model.sym("omega_e"): w}, "d/domega_e arctan")
+        g = _closed(model, _darctan_gain(model).expr, {**sub, model.sym(ro.speed): w}, "d/domega_e arctan")
         omega_s = _angle_speed(pa, pb, dpa, dpb)
         darctan = g * dw
         ind += [("omega_s_v", _angle_speed(va, vb, dva, dvb)), ("omega_s", omega_s), ("darctan", darctan)]
@@ -251,7 +246,7 @@ def _im_plan(model: Model, derivatives: Derivatives, determinant: bool) -> _Plan
     skipped: tuple[tuple[str, str], ...] = ()
     if determinant:
         try:
-            ind.append(("delta_y2", _closed(model, cond.delta_y2, sub, "delta_y2")))
+            ind.append(("delta_y2", _closed(model, _delta_y2(model), sub, "delta_y2")))
         except AnalysisError as exc:  # e.g. five states: no square matrix (the Python monitor refuses it)
             skipped = (("delta_y2", str(exc)),)
     return _Plan("induction", filtered, inputs, tuple(ind), "condition", _uses(ind, inputs), skipped=skipped)
@@ -264,8 +259,14 @@ def _uses(ind: Iterable[tuple[str, sp.Expr]], inputs: Iterable[sp.Expr]) -> froz
 
 
 def _plan(model: Model, derivatives: Derivatives, determinant: bool, windowed: bool) -> _Plan:
-    kind = machine_kind(model)
-    plan = (_sm_plan if kind == "synchronous" else _im_plan)(model, derivatives, determinant)
+    try:
+        ro = _monitored_roles(model)
+    except MonitorError as exc:
+        raise GeneratedCodeError(f"codegen: {exc}") from None
+    if ro is None:  # no [flux] table: as the Python monitor, the windowed measure alone
+        plan = _Plan("generic", (), (), (), None, frozenset())
+    else:
+        plan = (_sm_plan if ro.kind == "synchronous" else _im_plan)(model, derivatives, determinant)
     if windowed:
         plan = _with_window(model, plan)
     elif plan.watched is None:

@@ -181,18 +181,20 @@ def indicators(
     if kind == "observability_vector":
         signals = model_signals(model, x, u)
         out = synchronous_indicators(model, signals, determinant=False)
-        out["omega"] = np.asarray(x["omega"], dtype=float)
+        out["omega"] = np.asarray(signals["omega"], dtype=float)
         return out
     if kind == "induction":
         res = induction_indicators(model, {**x, **u})
-        psi = np.hypot(x["psi_ra"], x["psi_rb"])
+        roles = induction_conditions(model).roles
+        (fa, fb), speed = roles.rotor_flux, roles.speed
+        psi = np.hypot(x[fa], x[fb])
         with np.errstate(divide="ignore", invalid="ignore"):  # NaN where the flux vanishes (t = 0)
             w_line = _line(model).omega_e(res["T_m"], psi, model.parameter_values)
         res.update(
             psi_rd=psi,
-            omega_e=np.asarray(x["omega_e"], dtype=float),
+            omega_e=np.asarray(x[speed], dtype=float),
             omega_e_line=w_line,
-            omega_e_minus_line=np.asarray(x["omega_e"], dtype=float) - w_line,
+            omega_e_minus_line=np.asarray(x[speed], dtype=float) - w_line,
         )
         n = psi.shape[0]
         return {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy() for k, v in res.items()}

@@ -10,7 +10,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ...errors import EstimateError
+from ...flux import SynchronousFlux
 from ...frames import wrap_angle
+from ...monitor import stator_voltages
 from ...report.figures import Line, time_figure
 from .context import Figure, Run
 
@@ -48,25 +51,35 @@ class _SyncLines:
     def __init__(self, run: Run, measured: bool) -> None:
         self.run, self.measured = run, measured
         self.rec, self.t = run.rec, run.rec.t
+        roles = run.filters[0].model.flux
+        if not isinstance(roles, SynchronousFlux):
+            raise EstimateError(f"model {run.filters[0].model.name!r} declares no synchronous-machine roles")
+        #: the model's angle, speed and field-current states (its declared roles)
+        self.angle_state, self.speed_state = roles.angle, roles.speed
+        self.field_state = roles.rotor_currents[0] if roles.rotor_currents else None
 
     def _colour(self, k: int) -> str:
         return COLOURS[k % len(COLOURS)]
 
     def speed(self) -> list[Line]:
         rec, t = self.rec, self.t
-        out = [Line(t, rec["omega"], r"$\omega$ measured", "black", width=1.4)] if "omega" in rec else []
+        out = (
+            [Line(t, rec[self.speed_state], r"$\omega$ measured", "black", width=1.4)]
+            if self.speed_state in rec
+            else []
+        )
         for k, f in enumerate(self.run.filters):
-            w = self.run.estimates[f.spec.label].state("omega")
+            w = self.run.estimates[f.spec.label].state(self.speed_state)
             out.append(Line(t, w, rf"$\hat\omega$ ({f.spec.label})", self._colour(k), "--"))
         return out
 
     def theta(self) -> list[Line]:
         rec, t, est = self.rec, self.t, self.run.estimates
-        if "theta" not in rec:
+        if self.angle_state not in rec:
             return [
                 Line(
                     t,
-                    est[f.spec.label].state("theta"),
+                    est[f.spec.label].state(self.angle_state),
                     rf"$\hat\theta$ ({f.spec.label})",
                     self._colour(k),
                     "--",
@@ -74,11 +87,11 @@ class _SyncLines:
                 )
                 for k, f in enumerate(self.run.filters)
             ]
-        shown = np.mod(rec["theta"], 2 * math.pi)
+        shown = np.mod(rec[self.angle_state], 2 * math.pi)
         out = [Line(t, shown, r"$\theta$ measured", "black", width=1.4, breaks=True)]
         # each estimate is drawn as the same angle taken within pi of the measured one (no wrap noise)
         for k, f in enumerate(self.run.filters):
-            y = shown + wrap_angle(est[f.spec.label].state("theta") - rec["theta"])
+            y = shown + wrap_angle(est[f.spec.label].state(self.angle_state) - rec[self.angle_state])
             label = rf"$\hat\theta$ ({f.spec.label}), within $\pi$ of the measured"
             out.append(Line(t, y, label, self._colour(k), "--", breaks=True))
         return out
@@ -89,7 +102,7 @@ class _SyncLines:
         out = []
         for k, f in enumerate(self.run.filters):
             err = self.run.estimates[f.spec.label].state(state) - self.rec[state]
-            if state == "theta":
+            if state == self.angle_state:
                 err = wrap_angle(err)
             out.append(Line(self.t, err, rf"{symbol} error ({f.spec.label})", self._colour(k)))
         return out
@@ -128,8 +141,8 @@ class _SyncLines:
             Line(t, m["i_sd"], r"$i_{sd}$", "tab:blue"),
             Line(t, m["i_sq"], r"$i_{sq}$", "tab:orange"),
         ]
-        if "i_f" in self.rec:
-            out.append(Line(t, self.rec["i_f"], r"$i_f$", "tab:green"))
+        if self.field_state is not None and self.field_state in self.rec:
+            out.append(Line(t, self.rec[self.field_state], f"${_tex(self.field_state)}$", "tab:green"))
         return out
 
 
@@ -146,8 +159,8 @@ def sm_figures(run: Run, window: Span, zoom: Span | None, spans: Sequence[Span],
     plus the dq currents i_dqf_exp_wrsm)."""
     lines = _SyncLines(run, measured)
     e_th, e_w, q = (
-        lines.error("theta", r"$\theta$"),
-        lines.error("omega", r"$\omega$"),
+        lines.error(lines.angle_state, r"$\theta$"),
+        lines.error(lines.speed_state, r"$\omega$"),
         lines.q(),
     )
     table: list[tuple[str, str, list[Panel], Span]] = [
@@ -249,12 +262,13 @@ def im_figures(
         return f"{', '.join(f'${_tex(n)}$' for n in state_names)} ({unit or '1'})"
 
     fa, fb, speed, loads = names
+    va, vb = stator_voltages(run.filters[0].model)
     voltages = (
         [
-            Line(t, rec["v_sa"], r"$v_{s\alpha}$", "tab:blue"),
-            Line(t, rec["v_sb"], r"$v_{s\beta}$", "tab:orange"),
+            Line(t, rec[va], f"${_tex(va)}$", "tab:blue"),
+            Line(t, rec[vb], f"${_tex(vb)}$", "tab:orange"),
         ]
-        if "v_sa" in rec and "v_sb" in rec
+        if va in rec and vb in rec
         else []
     )
     omega_s = [

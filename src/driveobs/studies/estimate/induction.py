@@ -150,13 +150,14 @@ def _indicators(run: Run, ref: str, base: Model, mcfg: MonitorConfig) -> None:
     """The IM indicators of every filter (the flag and the voltage frequency of the reference only: its spans
     are used) and, when the recording carries every state (simulated data, a bench with sensors), of the
     measured signals with their flag."""
-    from ...monitor import INDICATOR_UNITS, voltage_frequency
+    from ...monitor import INDICATOR_UNITS, stator_voltages, voltage_frequency
 
     rec, t = run.rec, run.rec.t
     measured = all(s in rec for s in base.state_names)
     omega_s_v = None
-    if {"v_sa", "v_sb"} <= set(rec.names):  # the same for the reference and the measured signals: once
-        omega_s_v = voltage_frequency(rec["v_sa"], rec["v_sb"], mcfg.filter)
+    va, vb = stator_voltages(base)  # the inputs that drive the stator currents (from the equations)
+    if {va, vb} <= set(rec.names):  # the same for the reference and the measured signals: once
+        omega_s_v = voltage_frequency(rec[va], rec[vb], mcfg.filter)
     for f in run.filters:
         is_ref = f.spec.label == ref
         ind, flag = im_indicators(
@@ -203,7 +204,9 @@ def im_indicators(
     from ...monitor import flag_levels, flag_summary, induction_indicators
 
     # the conditions depend on the dynamics only: filters that differ by their outputs share one derivation
-    currents = tuple(o for o in model.outputs if o.name in ("i_sa", "i_sb")) or model.outputs[:1]
+    # (the outputs that measure the stator currents the model declares, found from their expressions)
+    stator = {model.sym(n) for n in model.flux.stator} if isinstance(model.flux, InductionRoles) else set()
+    currents = tuple(o for o in model.outputs if o.expr in stator) or model.outputs[:1]
     conditions = dataclasses.replace(model, name="conditions", outputs=currents, description="")
     signals: dict[str, Any] = {s: e.x_hat[:, j] for j, s in enumerate(model.state_names)}
     signals.update({u: rec[u] for u in model.input_names})

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...estimation import Estimate
+from ...flux import SynchronousFlux
 from ...frames import wrap_angle
 from ...recording import Recording, span_slice
 from ...report.metrics import finite_rms
@@ -84,9 +85,11 @@ def synchronous(
         window=window,
     )
     per_filter: dict[str, SyncFilterMetrics] = {}
-    if "theta" in rec and "omega" in rec:
+    roles = base_model.flux
+    if isinstance(roles, SynchronousFlux) and roles.angle in rec and roles.speed in rec:
         for f in run.filters:
-            per_filter[f.spec.label] = _errors(rec, run.estimates[f.spec.label], q, spans, cores, a, window, zoom)
+            est = run.estimates[f.spec.label]
+            per_filter[f.spec.label] = _errors(rec, est, roles, q, spans, cores, a, window, zoom)
     run.figures.extend(sm_figures(run, window, zoom, spans, measured))
     return SyncMetrics(source, tuple(spans), tuple(cores), per_filter)
 
@@ -94,6 +97,7 @@ def synchronous(
 def _errors(
     rec: Recording,
     e: Estimate,
+    roles: SynchronousFlux,
     q: np.ndarray,
     spans: Sequence[Span],
     cores: Sequence[Span],
@@ -103,8 +107,8 @@ def _errors(
 ) -> SyncFilterMetrics:
     """The position and speed errors of one filter against the measured ones."""
     t = rec.t
-    e_th = wrap_angle(e.state("theta") - rec["theta"])
-    e_w = e.state("omega") - rec["omega"]
+    e_th = wrap_angle(e.state(roles.angle) - rec[roles.angle])
+    e_w = e.state(roles.speed) - rec[roles.speed]
     inw = SampleRanges.of_spans(t, [window])
     obs = observable_ranges(t, spans, analysis.settle, window)
     th, w = stats(e_th, inw), stats(e_w, inw)

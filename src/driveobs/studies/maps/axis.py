@@ -23,7 +23,8 @@ class Axis:
     Attributes
     ----------
     name
-        Symbol name (the column of ``map.parquet``), e.g. ``"omega_e"``.
+        The axis' name (the column of ``map.parquet``), e.g. ``"omega_e"``: the map's name after the paper,
+        not a symbol of the model.
     lo, hi
         Range, in ``unit``.
     n

@@ -7,6 +7,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 from ...errors import MapError
+from ...flux import InductionRoles, SynchronousFlux
 from ...model import Model
 from ...modelfile import load_model
 from ...outdir import check_output_folder
@@ -19,7 +20,8 @@ from ...params import (
     parameter_record,
 )
 from ...points import parse_at
-from .grid import Axis, ObservabilityMap, nominal_value
+from .closedloop import closed_loop_map, default_closed_loop_envelope
+from .grid import Axis, ObservabilityMap, field_current, nominal_value
 from .im import default_im_envelope, im_operating_map
 from .injection import default_amplitude, sm_injection_map
 from .sm import default_dq_envelope, sm_dq_map
@@ -28,7 +30,7 @@ __all__ = ["add_arguments", "run"]
 
 
 # ---------------------------------------------------------------------------------------------- CLI
-_KINDS = ("operating", "injection", "dq")
+_KINDS = ("operating", "injection", "dq", "closed-loop")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=_KINDS,
         help="operating: the IM (omega_e, T_m) plane (default for induction machines); "
         "injection: HF injection at standstill/low speed (default for synchronous machines); "
-        "dq: a synchronous machine at speed over (i_sd, i_sq)",
+        "dq: a synchronous machine at speed over (i_sd, i_sq); "
+        "closed-loop: sensorless IM speed control over (omega_ref, T_l), where each observer loses control",
     )
     parser.add_argument(
         "--envelope",
@@ -48,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="NAME=LO:HI[:N]",
         help="axis ranges: omega_e, T_m (operating); I_HF (A), f_HF (Hz) (injection); "
-        "i_sd, i_sq (dq). N is the number of points",
+        "i_sd, i_sq (dq); omega_ref (rad/s), T_l (N m) (closed-loop). N is the number of points",
     )
     parser.add_argument("--points", type=int, help="grid points per axis when an axis gives no N")
     parser.add_argument("--psi-rd", type=float, help="rotor flux of the IM steady states, Wb (default: nominal)")
@@ -60,6 +63,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-numeric", action="store_true", help="skip the numeric full-order measures")
     parser.add_argument("--no-figures", action="store_true", help="write no PNG")
     parser.add_argument("--threads", type=int, help="worker threads of the numeric measures")
+    parser.add_argument(
+        "--scenario",
+        default="im-sensorless-regeneration",
+        help="closed-loop: the closed-loop scenario (name or file) giving the plant, controller, observers and "
+        "lost-control rule (default: im-sensorless-regeneration)",
+    )
+    parser.add_argument("--observers", nargs="+", help="closed-loop: the scenario's observers to run (default: all)")
+    parser.add_argument("--workers", type=int, help="closed-loop: worker processes (default: the cores)")
     parser.add_argument("--out", required=True, help="output directory")
     add_parameter_arguments(parser)
 
@@ -127,18 +138,22 @@ def _kind(args: argparse.Namespace, model: Model) -> str:
         raise MapError(f"--threads: expected a positive number, got {args.threads}")
     if args.psi_rd is not None and not (math.isfinite(args.psi_rd) and args.psi_rd > 0):
         raise MapError(f"--psi-rd: the rotor flux must be a positive number of Wb, got {args.psi_rd}")
-    names = set(model.state_names)
-    is_im = {"psi_ra", "psi_rb", "omega_e"} <= names
-    is_sm = {"omega", "theta"} <= names
+    is_im = isinstance(model.flux, InductionRoles)
+    is_sm = isinstance(model.flux, SynchronousFlux)
     kind = args.kind or ("operating" if is_im else "injection" if is_sm else None)
+    declared = "declares no [flux] table" if model.flux is None else f"declares [flux] kind = {model.flux.kind!r}"
     if kind is None:
         raise MapError(
-            f"model {model.name!r} is neither an induction machine nor a synchronous machine; maps exist for those"
+            f"model {model.name!r} is neither an induction machine nor a synchronous machine; maps exist for those "
+            f"(it {declared}; the maps find a machine's states through the roles of its [flux] table, see "
+            "driveobs.flux)"
         )
     if kind == "operating" and not is_im:
-        raise MapError(f"--kind operating: {model.name!r} is not an induction machine")
+        raise MapError(f'--kind operating: {model.name!r} is not an induction machine (it {declared}, not "induction")')
+    if kind == "closed-loop" and not is_im:
+        raise MapError(f"--kind closed-loop: {model.name!r} is not an induction machine")
     if kind in ("injection", "dq") and not is_sm:
-        raise MapError(f"--kind {kind}: {model.name!r} is not a synchronous machine")
+        raise MapError(f'--kind {kind}: {model.name!r} is not a synchronous machine (it {declared}, not "synchronous")')
     return str(kind)
 
 
@@ -162,10 +177,10 @@ def _dq(args: argparse.Namespace, model: Model, at: Mapping[str, float]) -> Obse
         raise MapError("--axis applies to the injection map")
     if args.speed is not None and len(args.speed) != 1:
         raise MapError("--speed: the dq map takes one speed")
-    wound = "i_f" in model.state_names
+    field = field_current(model)  # the field winding, found through the model's roles
     i_f = at.get("i_f")
     dd, dq = default_dq_envelope(
-        model, i_f if i_f is not None else (nominal_value(model, "i_f", 1.0) if wound else None)
+        model, i_f if i_f is not None else (nominal_value(model, field) if field is not None else None)
     )
     env = _parse_envelope(args.envelope, {"i_sd": "A", "i_sq": "A"}, args.points, {"i_sd": dd, "i_sq": dq})
     return sm_dq_map(
@@ -197,6 +212,18 @@ def _injection(args: argparse.Namespace, model: Model, at: Mapping[str, float]) 
     )
 
 
+def _closed_loop(args: argparse.Namespace, model: Model, at: Mapping[str, float]) -> ObservabilityMap:
+    if args.speed or args.axis or at or args.psi_rd is not None or args.no_numeric or args.threads:
+        raise MapError("--speed, --axis, --at, --psi-rd, --no-numeric and --threads do not apply to --kind closed-loop")
+    if args.workers is not None and args.workers < 1:
+        raise MapError(f"--workers: expected a positive number, got {args.workers}")
+    dw, dT = default_closed_loop_envelope(args.scenario)
+    env = _parse_envelope(
+        args.envelope, {"omega_ref": "rad/s", "T_l": "N m"}, args.points, {"omega_ref": dw, "T_l": dT}
+    )
+    return closed_loop_map(args.scenario, env["omega_ref"], env["T_l"], observers=args.observers, workers=args.workers)
+
+
 def run(args: argparse.Namespace) -> int:
     """``driveobs map``: compute the map and write ``map.parquet``, ``map.json`` and the figures."""
     model, given = _model(args)
@@ -208,13 +235,21 @@ def run(args: argparse.Namespace) -> int:
     )
     kind = _kind(args, model)
     at = _parse_at(args.at)
-    if kind != "operating":
+    if kind == "closed-loop":
+        if given:
+            raise MapError(
+                "--param/--params: the closed-loop map takes the plant's and the observers' parameters from its "
+                "scenario (--scenario); write them there"
+            )
+        mp = _closed_loop(args, model, at)
+    if kind not in ("operating", "closed-loop"):
         if args.psi_rd is not None:
             raise MapError("--psi-rd applies to the induction machine")
-        if "i_f" in at and "i_f" not in model.state_names:
+        if "i_f" in at and field_current(model) is None:  # i_f: the map's name of the field current
             raise MapError(f"--at i_f: {model.name!r} has no field winding")
-    build = {"operating": _operating, "dq": _dq, "injection": _injection}[kind]
-    mp = build(args, model, at)
+    if kind != "closed-loop":
+        build = {"operating": _operating, "dq": _dq, "injection": _injection}[kind]
+        mp = build(args, model, at)
     mp.info["parameters"] = parameter_record(model, given, base=base_source(args.model_file), base_file=args.model_file)
     written = mp.write(args.out, figures=not args.no_figures)
     secs = mp.info.get("seconds", 0.0)

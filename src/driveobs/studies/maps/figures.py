@@ -50,6 +50,8 @@ _LABEL = {
     "i_sq": r"$i_{sq}$",
     "I_HF": r"$I_{HF}$",
     "f_HF": r"$f_{HF}$",
+    "omega_ref": r"$\omega_{ref}$",
+    "T_l": r"$T_l$",
     "indicator": "indicator",
     "sigma_min": r"$\sigma_{min}$",
 }
@@ -92,6 +94,8 @@ def map_figures(mp: _Map, out: Path) -> list[Path]:
         return [_im_figure(mp, out / "map.png")]
     if mp.kind == "sm_dq":
         return [_dq_figure(mp, out / "map.png")]
+    if mp.kind == "im_closed_loop":
+        return [_closed_loop_figure(mp, out / "map.png")]
     return _injection_figures(mp, out)
 
 
@@ -283,3 +287,39 @@ def _injection_figures(mp: _Map, out: Path) -> list[Path]:
         name = "map.png" if wi == 0 else f"map_omega_{w:g}.png"
         paths.append(_save(fig, out / name))
     return paths
+
+
+def _closed_loop_figure(mp: _Map, path: Path) -> Path:
+    """One panel per run (the sensored reference, then each observer): where control was lost (red), held
+    (green) or the simulation diverged (black), over the (load torque, speed reference) plane with the
+    unobservability line at the rated flux."""
+    runs = list(mp.info["runs"])
+    cols = min(3, len(runs))
+    rows = -(-len(runs) // cols)
+    fig = new_figure(4.6 * cols, 4.0 * rows)
+    axs = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    aw, aT = mp.axes
+    W, T = mp.grid("omega_ref"), mp.grid("T_l")
+    slope = float(mp.info["unobservability_line"]["slope"])
+    t_line = aT.values()
+    w_line = slope * t_line
+    inside = (w_line >= aw.lo) & (w_line <= aw.hi)
+    for ax, label in zip(axs, runs, strict=False):
+        lost = mp.grid(f"lost_{label}") > 0.5
+        div = mp.grid(f"diverged_{label}") > 0.5
+        held = ~lost
+        ax.scatter(T[held], W[held], s=14, c="tab:green", marker="o", label="held")
+        ax.scatter(T[lost & ~div], W[lost & ~div], s=18, c="tab:red", marker="x", label="lost control")
+        if div.any():
+            ax.scatter(T[div], W[div], s=18, c="k", marker="s", label="diverged")
+        ax.plot(t_line[inside], w_line[inside], "k--", lw=1.5, label=r"unobservability line ($\omega_s = 0$)")
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.axvline(0.0, color="0.5", lw=0.6)
+        ax.set_title(f"{label}: lost at {int(lost.sum())} of {lost.size}", fontsize=10)
+        ax.set_xlabel(_axis_label(aT))
+        ax.set_ylabel(_axis_label(aw))
+    for ax in axs[len(runs) :]:
+        ax.set_visible(False)
+    axs[0].legend(loc="lower left", fontsize=7, framealpha=0.85)
+    fig.suptitle(f"{mp.model}: sensorless speed control, where each observer loses control", fontsize=12)
+    return _save(fig, path)

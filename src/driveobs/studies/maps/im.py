@@ -1,6 +1,10 @@
 """The induction machine's operating map over the ``(omega_e, T_m)`` plane (section 4.4, figure
 ``obsv_line_im``): rotating steady states solved from the model, the paper's indicator, ``Delta_y2``, the
-numeric measures and the unobservability line."""
+numeric measures and the unobservability line.
+
+The stator currents, rotor flux and speed are found through the model's declared roles (``[flux]`` of kind
+``"induction"``), the stator voltages through its equations; ``omega_e``, ``T_m``, ``psi_rd``, ``omega_s``
+are the map's names, not model symbols."""
 
 from __future__ import annotations
 
@@ -15,9 +19,18 @@ import numpy as np
 import sympy as sp
 
 from ...errors import MapError
-from ...flux import InductionRoles
 from ...model import Model
-from .grid import Axis, FloatArray, ObservabilityMap, numeric_measures, require_kind
+from .grid import (
+    Axis,
+    FloatArray,
+    ObservabilityMap,
+    check_signal_names,
+    induction_roles,
+    nominal_value,
+    numeric_measures,
+    signal_columns,
+    winding_inputs,
+)
 
 __all__ = ["default_im_envelope", "im_operating_map", "im_operating_points", "im_steady_state"]
 
@@ -31,28 +44,40 @@ class _ImSteady:
 
 @cache
 def _im_steady(model: Model) -> _ImSteady:
-    """The rotating steady state of an induction machine model, solved by sympy (see the module docstring)."""
+    """The rotating steady state of an induction machine model, solved by sympy (see the module docstring).
+
+    The states are found through the model's roles (``model.flux``), never by their names: the stator currents
+    ``I_s``, the rotor flux ``Psi_r`` (``psi_rd`` along alpha at ``t = 0``) and the speed; every input and every
+    constant state outside the roles (e.g. the resistant torque) is an unknown.
+    """
     from ...observability.conditions import induction_conditions
 
+    roles = induction_roles(model)
     cond = induction_conditions(model)
     f = dict(zip(model.state_names, model.f))
-    ia, ib, pa, pb, we = model.syms("i_sa i_sb psi_ra psi_rb omega_e")
-    ws, prd, Tm = sp.Symbol("omega_s", real=True), sp.Symbol("psi_rd", positive=True), sp.Symbol("T_m", real=True)
+    (sa, sb), (ra, rb) = roles.stator, roles.rotor_flux
+    ia, ib, pa, pb, we = model.syms(" ".join((sa, sb, ra, rb, roles.speed)))
+    # dummies: the map's quantities, never confused with a model symbol of the same name
+    ws, prd, Tm = sp.Dummy("omega_s", real=True), sp.Dummy("psi_rd", positive=True), sp.Dummy("T_m", real=True)
     sub = {pa: prd, pb: sp.Integer(0)}
     eqs = [
-        f["psi_ra"].xreplace(sub),  # d psi_ra/dt = -omega_s psi_rb = 0
-        f["psi_rb"].xreplace(sub) - ws * prd,  # d psi_rb/dt = omega_s psi_ra
+        f[ra].xreplace(sub),  # d psi_ra/dt = -omega_s psi_rb = 0
+        f[rb].xreplace(sub) - ws * prd,  # d psi_rb/dt = omega_s psi_ra
         cond.T_m.xreplace(sub) - Tm,
-        f["i_sa"].xreplace(sub) + ws * ib,  # dI/dt = omega_s J_2 I
-        f["i_sb"].xreplace(sub) - ws * ia,
-        f["omega_e"].xreplace(sub),
+        f[sa].xreplace(sub) + ws * ib,  # dI/dt = omega_s J_2 I
+        f[sb].xreplace(sub) - ws * ia,
+        f[roles.speed].xreplace(sub),
     ]
     unknowns = [ia, ib, ws, *model.u]
-    for s in model.x:
-        if s not in (ia, ib, pa, pb, we) and f[str(s)] == 0:
-            unknowns.append(s)  # e.g. the resistant torque T_r, constant in the model
-    others = [e for name, e in f.items() if name not in ("i_sa", "i_sb", "psi_ra", "psi_rb", "omega_e") and e != 0]
-    if others or len(unknowns) != len(eqs):
+    outside = [s for s in model.x if str(s) not in roles.role_names]
+    moving = [str(s) for s in outside if f[str(s)] != 0]
+    if moving:
+        raise MapError(
+            f"model {model.name!r}: the state {moving[0]!r} has no role in [flux] and is not constant; the rotating "
+            "steady state takes the roles' states and constant ones (e.g. a resistant torque)"
+        )
+    unknowns += outside  # e.g. the resistant torque T_r, constant in the model
+    if len(unknowns) != len(eqs):
         raise MapError(f"model {model.name!r}: cannot set up its rotating steady state ({len(unknowns)} unknowns)")
     sol = sp.solve(eqs, unknowns, dict=True)
     if len(sol) != 1:
@@ -60,7 +85,8 @@ def _im_steady(model: Model) -> _ImSteady:
     exprs = [model.expand(sol[0][u]) for u in unknowns]
     params = [p.symbol for p in model.parameters]
     fn = sp.lambdify([we, Tm, prd, *params], exprs, modules="numpy", cse=True)
-    return _ImSteady(tuple(str(u) for u in unknowns), fn, tuple(p.name for p in model.parameters))
+    names = tuple("omega_s" if u is ws else str(u) for u in unknowns)
+    return _ImSteady(names, fn, tuple(p.name for p in model.parameters))
 
 
 @cache
@@ -75,10 +101,11 @@ def im_steady_state(model: Model, omega_e: Any, T_m: Any, psi_rd: float | Any) -
     """The rotating steady state of an induction machine at electrical speed ``omega_e`` (rad/s), torque
     ``T_m`` (N m) and rotor flux ``psi_rd`` (Wb).
 
-    Returns every state and input of the model (the flux along alpha at ``t = 0``) and ``omega_s``, the
-    stator angular frequency (rad/s), as arrays of the broadcast shape.
+    Returns every state and input of the model under the model's own names (the states found through its
+    roles, the rotor flux along alpha at ``t = 0``) and ``omega_s``, the stator angular frequency (rad/s), as
+    arrays of the broadcast shape.
     """
-    require_kind(model, "induction")
+    roles = induction_roles(model)
     st = _im_steady(model)
     w, T, p = np.broadcast_arrays(
         np.asarray(omega_e, dtype=float), np.asarray(T_m, dtype=float), np.asarray(psi_rd, dtype=float)
@@ -89,14 +116,41 @@ def im_steady_state(model: Model, omega_e: Any, T_m: Any, psi_rd: float | Any) -
     with np.errstate(all="ignore"):
         res = st.fn(w, T, p, *[vals[n] for n in st.params])
     out = {name: np.broadcast_to(np.asarray(v, dtype=float), w.shape).copy() for name, v in zip(st.unknowns, res)}
-    out["psi_ra"] = p.astype(float).copy()
-    out["psi_rb"] = np.zeros(w.shape)
-    out["omega_e"] = w.astype(float).copy()
+    out[roles.rotor_flux[0]] = p.astype(float).copy()
+    out[roles.rotor_flux[1]] = np.zeros(w.shape)
+    out[roles.speed] = w.astype(float).copy()
     return out
 
 
+#: the operating map's own columns (axes and measures): the map's names, not model symbols
+IM_COLUMNS = (
+    "omega_e",
+    "T_m",
+    "indicator",
+    "omega_s",
+    "darctan",
+    "delta_y2",
+    "sigma_min",
+    "sigma_max",
+    "condition",
+    "rank",
+    "psi_rd",
+    "omega_e_line",
+)
+
+
+def _shown_signals(model: Model) -> list[str]:
+    """The steady-state signals the map shows under the model's names: every state and input but the speed
+    (the axis ``omega_e``); refused when one has the name of a map column."""
+    speed = induction_roles(model).speed
+    names = [n for n in (*model.state_names, *model.input_names) if n != speed]
+    check_signal_names(model, IM_COLUMNS, names)
+    return names
+
+
 def _default_psi(model: Model) -> float:
-    return float(next(v.nominal for v in model.states if v.name == "psi_ra"))
+    """The nominal rotor flux: the nominal value of the alpha rotor-flux state of the roles."""
+    return nominal_value(model, induction_roles(model).rotor_flux[0])
 
 
 def im_operating_points(
@@ -114,40 +168,44 @@ def im_operating_points(
     -------
     columns, units
         ``omega_e``, ``T_m``, the measures ``indicator`` (eq. ``cond_obsv_im``), ``omega_s``, ``darctan``,
-        ``delta_y2``, and with ``numeric`` ``sigma_min``, ``sigma_max``, ``condition``, ``rank`` of the scaled
-        full observability matrix; then the steady state (``psi_rd``, states, inputs) and
-        ``omega_e_line``, the speed of the unobservability line at that torque.
+        ``delta_y2`` (for a model of six states, where its rows are square), and with ``numeric``
+        ``sigma_min``, ``sigma_max``, ``condition``, ``rank`` of the scaled full observability matrix; then the
+        steady state (``psi_rd``, the states but the speed and the inputs under the model's names) and
+        ``omega_e_line``, the speed of the unobservability line at that torque. The map's own columns are the
+        paper's names, not model symbols.
     """
     from ...machines import get_machine
     from ...monitor import induction_indicators
 
     m = model if model is not None else get_machine("im")
-    require_kind(m, "induction")
+    shown = _shown_signals(m)
     psi = _default_psi(m) if psi_rd is None else float(psi_rd)
     w = np.ravel(np.asarray(omega_e, dtype=float))
     T = np.ravel(np.asarray(T_m, dtype=float))
     w, T = np.broadcast_arrays(w, T)
     ss = im_steady_state(m, w, T, psi)
     line = _im_line(m)
-    c = induction_indicators(m, ss, quantities=("darctan", "condition", "delta_y2"))
+    # Delta_y2 (the stator currents and their first two derivatives: six rows) needs six states
+    square = m.n == 6
+    wanted = ("darctan", "condition", *(("delta_y2",) if square else ()))
+    c = induction_indicators(m, ss, determinant=square, quantities=wanted)
     cols: dict[str, FloatArray] = {"omega_e": w.astype(float).copy(), "T_m": T.astype(float).copy()}
     units = {"omega_e": "rad/s", "T_m": "N m"}
     cols["indicator"] = np.asarray(c["condition"], dtype=float)
     cols["omega_s"] = ss["omega_s"]
     cols["darctan"] = np.broadcast_to(np.asarray(c["darctan"], dtype=float), w.shape).copy()
-    cols["delta_y2"] = np.asarray(c["delta_y2"], dtype=float)
-    units.update(indicator="rad/s", omega_s="rad/s", darctan="rad/s", delta_y2="SI")
+    units.update(indicator="rad/s", omega_s="rad/s", darctan="rad/s")
+    if square:  # Delta_y2 of the monitor: over the states in the order of the roles, whatever the model's order
+        cols["delta_y2"] = np.asarray(c["delta_y2"], dtype=float)
+        units["delta_y2"] = "SI"
     if numeric:
         num_cols, num_units = numeric_measures(m, ss, ss["omega_s"], threads)
         cols.update(num_cols)
         units.update(num_units)
     cols["psi_rd"] = np.full(w.shape, psi)
     units["psi_rd"] = "Wb"
-    state_units = {v.name: v.unit for v in (*m.states, *m.inputs)}
-    for name in (*m.state_names, *m.input_names):
-        if name not in cols:
-            cols[name] = ss[name]
-            units[name] = state_units.get(name, "")
+    # the steady state under the model's names; the speed is the axis omega_e
+    signal_columns(m, ss, cols, units, shown)
     cols["omega_e_line"] = line.omega_e(T, psi, m.parameter_values)
     units["omega_e_line"] = "rad/s"
     return cols, units
@@ -159,20 +217,27 @@ def _im_line_slope(model: Model, psi: float) -> float:
 
 
 def default_im_envelope(model: Model, psi_rd: float | None = None, n: int = 201) -> tuple[Axis, Axis]:
-    """All four quadrants: ``T_m`` within +-10 times the nominal resistant torque, ``omega_e`` within +- the
-    larger of the nominal speed and twice the unobservability line's speed at the largest torque."""
+    """All four quadrants: ``T_m`` within +-10 times the nominal load torque, ``omega_e`` within +- the larger
+    of the nominal speed and twice the unobservability line's speed at the largest torque.
+
+    The load torque is what has no electrical role: the states outside the roles and the inputs other than the
+    stator voltages (e.g. a resistant torque). A model without one takes the torque of its roles at the nominal
+    stator current in quadrature with the nominal rotor flux.
+    """
     psi = _default_psi(model) if psi_rd is None else float(psi_rd)
-    roles = model.flux
-    if not isinstance(roles, InductionRoles):
-        raise MapError(
-            f"model {model.name!r}: the operating map needs the machine's roles ([flux] kind = "
-            '"induction": stator, rotor_flux, speed, torque)'
-        )
-    nominal = {v.name: v.nominal for v in model.states}
-    # the load (resistant torque) states are the states with no electrical role; their nominal sets the torque range
-    loads = [nominal[n] for n in model.state_names if n not in roles.role_names]
-    t_max = 10.0 * (max(loads) if loads else 1.0)
-    w_max = max(nominal[roles.speed], 2.0 * abs(_im_line_slope(model, psi)) * t_max)
+    roles = induction_roles(model)
+    voltages = winding_inputs(model).stator
+    loads = [v.nominal for v in model.states if v.name not in roles.role_names]
+    loads += [v.nominal for v in model.inputs if v.name not in voltages]
+    if loads:
+        t_max = 10.0 * max(loads)
+    else:
+        ia, ib, pa, pb = model.syms(" ".join((*roles.stator, *roles.rotor_flux)))
+        at = {ia: 0, ib: nominal_value(model, roles.stator[1]), pa: psi, pb: 0, **model.numeric_substitution()}
+        t_max = 10.0 * abs(float(sp.sympify(model.expand(roles.torque)).xreplace(at)))
+        if not (math.isfinite(t_max) and t_max > 0):
+            raise MapError(f"model {model.name!r}: no torque range (the [flux] torque vanishes at the nominal current)")
+    w_max = max(nominal_value(model, roles.speed), 2.0 * abs(_im_line_slope(model, psi)) * t_max)
     return Axis("omega_e", -w_max, w_max, n, "rad/s"), Axis("T_m", -t_max, t_max, n, "N m")
 
 
@@ -203,7 +268,7 @@ def im_operating_map(
     from ...machines import get_machine
 
     m = model if model is not None else get_machine("im")
-    require_kind(m, "induction")
+    _shown_signals(m)  # the roles, and no model symbol named like a map column
     psi = _default_psi(m) if psi_rd is None else float(psi_rd)
     if not (math.isfinite(psi) and psi > 0):
         raise MapError(f"--psi-rd: the rotor flux must be a positive number of Wb, got {psi_rd!r}")

@@ -1,6 +1,10 @@
 """A synchronous machine at standstill and low speed under high-frequency injection: the empirical Gramian's
 smallest eigenvalue, the least observable direction and the RMS of ``omega - omega_O`` over amplitude and
-frequency, for injection on the d axis, the q axis or the field winding."""
+frequency, for injection on the d axis, the q axis or the field winding.
+
+The winding currents (stator alpha, beta and the field winding) and the angle and speed are found through
+the model's declared roles (``[flux]``), whatever their names; ``d``, ``q``, ``f``, ``I_HF``, ``f_HF`` and
+``omega`` are the map's names."""
 
 from __future__ import annotations
 
@@ -14,23 +18,39 @@ import numpy as np
 import sympy as sp
 
 from ...errors import MapError
+from ...flux import derivative_name
 from ...model import Model
 from ...report.metrics import finite_rms
-from .grid import Axis, FloatArray, ObservabilityMap, nominal_value
+from .grid import Axis, FloatArray, ObservabilityMap, field_current, nominal_value, synchronous_roles
 from .sm import check_synchronous
 
 __all__ = ["sm_injection_map"]
 
 
 # ---------------------------------------------------------------------------------------------- injection
+def _current_states(model: Model) -> list[str]:
+    """The winding currents of the ideal current control, found through the roles: the stator currents
+    ``(alpha, beta)`` and the field winding's current."""
+    roles = synchronous_roles(model)
+    field = field_current(model)
+    return [*roles.stator, *([field] if field is not None else [])]
+
+
 @cache
 def _affine_inputs(model: Model) -> tuple[Callable[..., Any], Callable[..., Any]]:
-    """``a(x)`` and ``B(x)`` of the current rows ``dI/dt = a(x) + B(x) u`` (vectorised)."""
-    rows = [j for j, s in enumerate(model.state_names) if s in ("i_sa", "i_sb", "i_f")]
+    """``a(x)`` and ``B(x)`` of the current rows ``dI/dt = a(x) + B(x) u`` (vectorised), the rows in the order
+    of :func:`_current_states`."""
+    rows = [model.state_names.index(n) for n in _current_states(model)]
     fI = sp.Matrix([model.expand(model.f[j]) for j in rows])
     B = fI.jacobian(model.u)
     if any(e.free_symbols & set(model.u) for e in B):
         raise MapError(f"model {model.name!r}: the current dynamics are not affine in the voltages")
+    if B.rows != B.cols:
+        currents = ", ".join(_current_states(model))
+        raise MapError(
+            f"model {model.name!r}: {B.cols} inputs for {B.rows} winding currents ({currents}); the ideal current "
+            "control of the injection map needs one voltage per winding"
+        )
     a = fI.xreplace({s: 0 for s in model.u})
     args = [*model.x, *[p.symbol for p in model.parameters]]
     return (
@@ -40,7 +60,7 @@ def _affine_inputs(model: Model) -> tuple[Callable[..., Any], Callable[..., Any]
 
 
 def _injection_axes(model: Model, axes: Sequence[str] | None) -> tuple[str, ...]:
-    wound = "i_f" in model.state_names
+    wound = field_current(model) is not None
     allowed = ("d", "q", "f") if wound else ("d", "q")
     chosen = tuple(axes) if axes else allowed
     for a in chosen:
@@ -52,10 +72,12 @@ def _injection_axes(model: Model, axes: Sequence[str] | None) -> tuple[str, ...]
 
 
 def default_amplitude(model: Model) -> float:
-    """A quarter of the nominal field current for a wound rotor, else a tenth of the nominal stator current."""
-    if "i_f" in model.state_names:
-        return 0.25 * nominal_value(model, "i_f", 1.0)
-    return 0.1 * nominal_value(model, "i_sa", 10.0)
+    """A quarter of the nominal field current for a wound rotor, else a tenth of the nominal stator current
+    (the states found through the model's roles)."""
+    field = field_current(model)
+    if field is not None:
+        return 0.25 * nominal_value(model, field)
+    return 0.1 * nominal_value(model, synchronous_roles(model).stator[0])
 
 
 def _injected(
@@ -79,7 +101,8 @@ def _injected(
 
     a_fn, B_fn, pvals = inverse
     d0, q0, f0 = point
-    wound = "i_f" in model.state_names
+    roles = synchronous_roles(model)
+    field = field_current(model)
     col = {s: j for j, s in enumerate(model.state_names)}
     e = {"d": (1.0, 0.0, 0.0), "q": (0.0, 1.0, 0.0), "f": (0.0, 0.0, 1.0)}[axis]
     s_, c_ = np.sin(wh * tk), np.cos(wh * tk)
@@ -90,25 +113,25 @@ def _injected(
     th = w * tk
     ia, ib = inverse_park(i_d, i_q, th)
     dia, dib = inverse_park_derivative(di_d, di_q, i_d, i_q, th, w)
-    X = np.zeros((tk.size, model.n))
-    X[:, col["i_sa"]], X[:, col["i_sb"]] = ia, ib
-    X[:, col["omega"]], X[:, col["theta"]] = w, th
+    X = np.zeros((tk.size, model.n))  # every state has a role (checked by _injection_settings)
+    X[:, col[roles.stator[0]]], X[:, col[roles.stator[1]]] = ia, ib
+    X[:, col[roles.speed]], X[:, col[roles.angle]] = w, th
     target = [dia, dib]
-    if wound:
-        X[:, col["i_f"]] = i_ff
+    if field is not None:
+        X[:, col[field]] = i_ff
         target.append(di_f)
     av = np.array([np.broadcast_to(v, tk.shape) for v in a_fn(*X.T, *pvals)])
     Bm = np.array([[np.broadcast_to(v, tk.shape) for v in row] for row in B_fn(*X.T, *pvals)])
     rhs = (np.array(target) - av).T[:, :, None]
     u = np.linalg.solve(np.moveaxis(Bm, -1, 0), rhs)[:, :, 0]
     x0 = X[0].copy()
-    x0[col["i_sa"]], x0[col["i_sb"]] = d0, q0  # the state at t = 0 (tk[0] is half a sample)
-    if wound:
-        x0[col["i_f"]] = f0
-    x0[col["theta"]] = 0.0
+    x0[col[roles.stator[0]]], x0[col[roles.stator[1]]] = d0, q0  # the state at t = 0 (tk[0] is half a sample)
+    if field is not None:
+        x0[col[field]] = f0
+    x0[col[roles.angle]] = 0.0
     sig = {"i_sd": i_d, "i_sq": i_q, "di_sd": di_d, "di_sq": di_q, "omega": np.full(tk.shape, w)}
-    if wound:
-        sig.update(i_f=i_ff, di_f=di_f)
+    if field is not None:
+        sig.update({field: i_ff, derivative_name(field): di_f})
     q = synchronous_indicators(model, sig, determinant=False)["omega_minus_omega_O"]
     q_rms = finite_rms(q)
     return x0, u, math.nan if q_rms is None else q_rms
@@ -195,16 +218,22 @@ def _injection_settings(
     """The checked settings of :func:`sm_injection_map` with their defaults: axes, amplitude and frequency
     axes, window (s), operating point (``i_sd, i_sq, i_f``, A) and speeds (rad/s)."""
     i_sd, i_sq, i_f = point
-    check_synchronous(model)
+    roles = check_synchronous(model)
     f_dyn = dict(zip(model.state_names, model.f))
-    if f_dyn["omega"] != 0:
+    if f_dyn[roles.speed] != 0:
         raise MapError(
             f"model {model.name!r} has speed dynamics; the injection map uses the constant-speed model "
             f"(e.g. {model.name.removesuffix('_mech')!r}); --kind dq maps this one at speed"
         )
-    wound = "i_f" in model.state_names
+    outside = [n for n in model.state_names if n not in roles.role_names]
+    if outside:
+        raise MapError(
+            f"model {model.name!r}: the state {outside[0]!r} has no role in [flux]; the injection map's ideal "
+            "current control fixes the states of the roles only"
+        )
+    field = field_current(model)
     chosen = _injection_axes(model, axes)
-    i_nom = nominal_value(model, "i_sa", 10.0)
+    i_nom = nominal_value(model, roles.stator[0])
     amp = amplitude or Axis("I_HF", 0.0, default_amplitude(model), 11, "A")
     freq = frequency or Axis("f_HF", 50.0, 2000.0, 12, "Hz", log=True)
     if amp.lo < 0:
@@ -220,7 +249,7 @@ def _injection_settings(
         raise MapError(f"window: expected a positive number of seconds, got {window!r}")
     d0 = 0.2 * i_nom if i_sd is None else float(i_sd)
     q0 = i_nom if i_sq is None else float(i_sq)
-    f0 = (nominal_value(model, "i_f", 1.0) if i_f is None else float(i_f)) if wound else 0.0
+    f0 = (nominal_value(model, field) if i_f is None else float(i_f)) if field is not None else 0.0
     speeds_ = tuple(float(s) for s in speeds)
     if not speeds_ or not all(math.isfinite(s) for s in speeds_):
         raise MapError(f"--speed: expected finite speeds in rad/s, got {speeds!r}")
@@ -247,7 +276,9 @@ def sm_injection_map(
     Parameters
     ----------
     model
-        A synchronous machine with constant speed (``domega/dt = 0``, the paper's analysis model).
+        A synchronous machine with constant speed (``domega/dt = 0``, the paper's analysis model) that declares
+        its flux linkages (``[flux]`` of kind ``"synchronous"``; at most one rotor circuit, the field winding
+        with its voltage input; no state outside the roles).
     amplitude
         Axis ``I_HF`` of the injected current amplitude, A (default 0 to a quarter of the nominal field current
         for a wound rotor, else to a tenth of the nominal stator current; 11 points).
@@ -271,7 +302,7 @@ def sm_injection_map(
     chosen, amp, freq, T_target, (d0, q0, f0), speeds_ = _injection_settings(
         model, amplitude, frequency, axes, speeds, (i_sd, i_sq, i_f), periods, window, samples_per_period
     )
-    wound = "i_f" in model.state_names
+    wound = field_current(model) is not None
     t0 = time.perf_counter()
     a_fn, B_fn = _affine_inputs(model)
     vals = model.parameter_values
