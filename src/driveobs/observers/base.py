@@ -33,6 +33,7 @@ docstring cites its source.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,7 +42,7 @@ from numpy.typing import NDArray
 
 from ..errors import DriveObsError
 
-__all__ = ["ObserverError", "ObserverStep"]
+__all__ = ["ObserverError", "ObserverStep", "sample_time"]
 
 FloatArray = NDArray[np.float64]
 
@@ -117,3 +118,14 @@ class ObserverStep:
                 )
         object.__setattr__(self, "par", par)
         object.__setattr__(self, "mem0", mem0)
+
+
+def sample_time(Ts: object, who: str) -> float:
+    """``Ts`` as a positive finite number of seconds; :class:`ObserverError` naming ``who`` otherwise."""
+    try:
+        ts = float(Ts)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        ts = math.nan
+    if isinstance(Ts, bool) or not (math.isfinite(ts) and ts > 0):
+        raise ObserverError(f"{who}: the sample time Ts must be a positive number of seconds, got {Ts!r}")
+    return ts

@@ -53,7 +53,7 @@ from numba import njit
 
 from ..flux import InductionRoles
 from ..model import Model
-from .base import ObserverError, ObserverStep
+from .base import ObserverError, ObserverStep, sample_time
 
 __all__ = [
     "ADAPTIVE_CITATION",
@@ -547,23 +547,13 @@ def _pair(value: tuple[float, float], field: str, cls: str) -> None:
         _finite(v, field, cls)
 
 
-def _ts(Ts: float, who: str) -> float:
-    try:
-        ts = float(Ts)
-    except (TypeError, ValueError):
-        ts = math.nan
-    if not (math.isfinite(ts) and ts > 0):
-        raise ObserverError(f"{who}: the sample time Ts must be a positive number of seconds, got {Ts!r}")
-    return ts
-
-
 def _config(config: object, cls: type, who: str) -> None:
     if not isinstance(config, cls):
         raise ObserverError(f"{who}: expected a {cls.__name__}, got {type(config).__name__}")
 
 
 def _step_data(model: Model, who: str, Ts: float) -> tuple[InductionCoefficients, float]:
-    ts = _ts(Ts, who)
+    ts = sample_time(Ts, who)
     _roles(model, who)
     return induction_coefficients(model), ts
 

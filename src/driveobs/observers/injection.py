@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from ..flux import ROTOR_FRAME_CURRENTS, SynchronousFlux, rotor_frame_symbol
 from ..model import Model
-from .base import ObserverError, ObserverStep
+from .base import ObserverError, ObserverStep, sample_time
 
 __all__ = ["InjectionConfig", "build_injection", "hf_inductances"]
 
@@ -208,8 +208,7 @@ def build_injection(model: Model, config: InjectionConfig, Ts: float) -> Observe
     """
     if not isinstance(config, InjectionConfig):
         raise ObserverError(f"HF injection: expected an InjectionConfig, got {type(config).__name__}")
-    if not isinstance(Ts, (int, float)) or not (math.isfinite(Ts) and Ts > 0):
-        raise ObserverError(f"HF injection {config.label!r}: Ts must be a positive number of seconds, got {Ts!r}")
+    Ts = sample_time(Ts, f"HF injection {config.label!r}")
     L_dh, L_qh = hf_inductances(model)
     k_s = 1.0 / L_dh - 1.0 / L_qh
     if abs(k_s) < 1e-3 * (1.0 / L_dh + 1.0 / L_qh):

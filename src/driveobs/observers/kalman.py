@@ -54,7 +54,7 @@ from ..kernels import (
     source_policy,
 )
 from ..model import Model
-from .base import ObserverError, ObserverStep
+from .base import ObserverError, ObserverStep, sample_time
 
 __all__ = ["KALMAN_VERSION", "UKFConfig", "build_ekf", "build_ukf", "ukf_weights"]
 
@@ -164,12 +164,7 @@ def _checked(who: str, model: Model, config: EKFConfig, Ts: float) -> tuple[Kern
         raise ObserverError(f"{who}: expected a driveobs Model, got {type(model).__name__}")
     if not isinstance(config, EKFConfig):
         raise ObserverError(f"{who}: expected an EKFConfig, got {type(config).__name__}")
-    try:
-        ts = float(Ts)
-    except (TypeError, ValueError):
-        ts = math.nan
-    if not (math.isfinite(ts) and ts > 0):
-        raise ObserverError(f"{who}: the sample time Ts must be a positive number of seconds, got {Ts!r}")
+    ts = sample_time(Ts, who)
     if abs(config.Ts - ts) > 1e-12 * ts:
         raise ObserverError(f"{who}: the config's Ts = {config.Ts:.6g} s is not the control sample {ts:.6g} s")
     k = compile_model(model)

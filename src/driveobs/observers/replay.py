@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from .base import ObserverError, ObserverStep
+from .base import ObserverError, ObserverStep, sample_time
 
 __all__ = ["replay"]
 
@@ -65,9 +65,8 @@ def replay(observer: ObserverStep, Y: ArrayLike, U: ArrayLike, Ts: float) -> dic
         )
     if not (np.all(np.isfinite(y)) and np.all(np.isfinite(u))):
         raise ObserverError(f"replay of {observer.name!r}: Y and U must be finite")
-    if not (np.isfinite(Ts) and Ts > 0):
-        raise ObserverError(f"replay of {observer.name!r}: Ts must be a positive number of seconds, got {Ts!r}")
+    ts = sample_time(Ts, f"replay of {observer.name!r}")
     out = np.empty((y.shape[0], len(observer.outputs)))
     mem = observer.mem0.copy()
-    _replay(observer.step, mem, observer.par, float(Ts), y, u, out)
+    _replay(observer.step, mem, observer.par, ts, y, u, out)
     return {name: out[:, j].copy() for j, name in enumerate(observer.outputs)}

@@ -55,7 +55,7 @@ from ..errors import DriveObsError
 from ..flux import SynchronousFlux, rotor_frame_symbol
 from ..model import Model
 from ..names import check_identifier
-from .base import ObserverError, ObserverStep
+from .base import ObserverError, ObserverStep, sample_time
 
 __all__ = ["ACTIVE_FLUX_CITATION", "ActiveFluxConfig", "SynchronousCoefficients", "build_active_flux", "coefficients"]
 
@@ -378,12 +378,7 @@ def build_active_flux(model: Model, config: ActiveFluxConfig, Ts: float) -> Obse
     if not isinstance(config, ActiveFluxConfig):
         raise ObserverError(f"active-flux observer: expected an ActiveFluxConfig, got {type(config).__name__}")
     who = f"active-flux observer {config.label!r}"
-    try:
-        ts = float(Ts)
-    except (TypeError, ValueError):
-        ts = math.nan
-    if not (math.isfinite(ts) and ts > 0):
-        raise ObserverError(f"{who}: the sample time Ts must be a positive number of seconds, got {Ts!r}")
+    ts = sample_time(Ts, who)
     if config.pll_bandwidth * ts > PLL_TS_MAX:
         raise ObserverError(
             f"{who}: ActiveFluxConfig.pll_bandwidth = {config.pll_bandwidth:.6g} rad/s is too fast for Ts = "
