@@ -621,10 +621,17 @@ def unobservability_line(cond: InductionConditions) -> UnobservabilityLine:
     return _LINES.get(structure_key(cond.model), lambda: _unobservability_line(cond))
 
 
+def _fresh(model: Model, name: str, constraint: str) -> sp.Symbol:
+    """A symbol called ``name`` (``name_``, ``name__``... when the model has a symbol of that name already)."""
+    while name in model.symbol_map:
+        name += "_"
+    return make_symbol(name, constraint)
+
+
 def _unobservability_line(cond: InductionConditions) -> UnobservabilityLine:
     m = cond.model
     roles = cond.roles
-    T_m, psi_rd = make_symbol("T_m", "real"), make_symbol("psi_rd", "positive")
+    T_m, psi_rd = _fresh(m, "T_m", "real"), _fresh(m, "psi_rd", "positive")
     _, ib = m.syms(" ".join(roles.stator))
     pa, pb = m.syms(" ".join(roles.rotor_flux))
     ib_sol = sp.solve(sp.Eq(cond.T_m, T_m), ib)
