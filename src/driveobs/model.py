@@ -39,6 +39,7 @@ __all__ = [
     "Parameter",
     "Variable",
     "make_symbol",
+    "measuring_output",
     "symbols",
 ]
 
@@ -591,6 +592,12 @@ class Model:
             parameters=tuple(p for p in base.parameters if p.name not in chosen),
             description=self.description,
         )
+
+
+def measuring_output(model: Model, state: str) -> str | None:
+    """The output of ``model`` that measures the state ``state`` directly (``h_j = state``), or ``None``."""
+    sym = model.sym(state)
+    return next((o.name for o in model.outputs if o.expr == sym), None)
 
 
 def _shown(value: object) -> str:

@@ -112,7 +112,7 @@ from .errors import DriveObsError, MonitorError
 from .flux import InductionRoles, SynchronousFlux, derivative_name
 from .frames import park, park_derivative
 from .kernels import compile_model
-from .model import Model
+from .model import Model, measuring_output
 from .observability.conditions import induction_conditions, observability_vector
 from .recording import Recording
 from .structure import structure_cached
@@ -466,12 +466,6 @@ def machine_kind(model: Model) -> Kind:
     if isinstance(roles, InductionRoles):
         return "induction"
     raise MonitorError(f"monitor: {_no_roles_reason(model)}")
-
-
-def measuring_output(model: Model, state: str) -> str | None:
-    """The output of ``model`` that measures the state ``state`` directly (``h_j = state``), or ``None``."""
-    sym = model.sym(state)
-    return next((o.name for o in model.outputs if o.expr == sym), None)
 
 
 def stator_voltages(model: Model) -> tuple[str, str]:

@@ -58,7 +58,7 @@ import sympy as sp
 
 from ..errors import AnalysisError
 from ..flux import ROTOR_FRAME_CURRENTS, InductionRoles, SynchronousFlux, derivative_name, rotor_frame_symbol
-from ..model import Model, make_symbol
+from ..model import Model, make_symbol, measuring_output
 from ..structure import StructureCache, structure_key
 
 Signals = Mapping[str, np.ndarray | float]
@@ -475,11 +475,17 @@ class InductionConditions:
     @_SharedProperty
     def delta_y2(self) -> sp.Expr:
         """Determinant of the stator currents and their first two derivatives (eq. ``delta_im``, here with
-        respect to the model's own states), derived by the engine."""
+        respect to the model's own states in their order), derived by the engine; the rows are the outputs
+        that measure the declared stator currents, whatever they are called."""
         from .determinant import determinant
         from .matrix import observability_matrix
 
-        a, b = self.roles.stator
+        a, b = (measuring_output(self.model, s) for s in self.roles.stator)
+        if a is None or b is None:
+            raise AnalysisError(
+                f"model {self.model.name!r}: Delta_y2 needs outputs that measure the stator currents "
+                f"{', '.join(self.roles.stator)} (h_j = the state)"
+            )
         rows = f"{a}:0 {b}:0 {a}:1 {b}:1 {a}:2 {b}:2"
         return sp.factor(determinant(observability_matrix(self.model, rows)))
 
