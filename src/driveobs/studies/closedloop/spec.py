@@ -67,6 +67,7 @@ __all__ = [
     "LoadSpec",
     "LostControlRule",
     "NoiseSpec",
+    "closed_loop_from_table",
     "is_closed_loop",
     "load_closed_loop",
 ]
@@ -232,6 +233,12 @@ def load_closed_loop(name_or_path: str | os.PathLike[str]) -> ClosedLoopScenario
         check_label(path.stem, f"{path}: the scenario name (the file name)")
     except DriveObsError as exc:
         raise ScenarioError(str(exc)) from None
+    return _read(path, top)
+
+
+def closed_loop_from_table(path: Path, top: Table) -> ClosedLoopScenario:
+    """A closed-loop scenario from its parsed top-level table (``path``: the file it names in errors), e.g. a
+    scenario file edited in memory by a sweep (:mod:`driveobs.studies.sweep`)."""
     return _read(path, top)
 
 

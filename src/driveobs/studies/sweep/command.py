@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the command; 0 on success (errors are :class:`~driveobs.errors.DriveObsError`)."""
-    from .analysis import write_analysis
+    from .analysis import event_name, write_analysis
     from .execute import run_sweep
     from .load import load_sweep
 
@@ -53,5 +53,7 @@ def run(args: argparse.Namespace) -> int:
     )
     if not args.no_analysis:
         summary = write_analysis(spec, out)
-        print(json.dumps({"diverged": summary["diverged"], "runs": summary["runs"]}), file=sys.stderr)
+        key = event_name(spec)  # diverged, or lost_control for a closed loop
+        counts = {k: {"runs": v["runs"], "fraction": v["fraction"]} for k, v in summary[key].items()}
+        print(json.dumps({key: counts, "runs": summary["runs"]}), file=sys.stderr)
     return 0

@@ -5,10 +5,12 @@ the table and the field (:class:`~driveobs.errors.SweepError`)::
 
     [sweep]
     title = "IM EKF under parameter mismatch"
-    study = "scenario"            # the base study: "scenario" (a section-5 scenario) or "estimate" (STUDIES)
+    study = "scenario"            # the base study: "scenario" (a section-5 scenario), "estimate" or
+                                  # "closed_loop" (a closed-loop scenario of issue 12): STUDIES
     scenario = "im-zero-frequency"   # a scenario name or a .toml path (relative to this file)
     tuning = "paper"              # optional: the tuning of every EKF (default: the scenario's)
     ekfs = ["without-speed"]      # optional: the EKFs run (default: every EKF of the scenario)
+    # observers = ["mras"]        # study = "closed_loop": the observers run (default: every observer)
     runs = 10000                  # samples of the random and Latin-hypercube axes (per grid point)
     seed = 2026                   # the design's seed: random draws, Latin hypercube, each run's noise seed
     chunk = 25                    # runs per task (a task loads the compiled kernels once per worker)
@@ -42,7 +44,7 @@ the table and the field (:class:`~driveobs.errors.SweepError`)::
     plane = ["op/steady/T_m", "op/steady/omega_e"]  # the operating plane of the divergence figure
     worst = 20                                      # worst cases listed
 
-Targets (what an axis sets):
+Targets (what an axis sets) of the ``scenario`` and ``estimate`` studies:
 
 - ``plant.<parameter>``: a parameter of the simulated plant, in SI units (``factor = true``: a factor on its
   nominal value);
@@ -54,6 +56,27 @@ Targets (what an axis sets):
   gets its own seed from the design's ``seed`` and its run number);
 - ``scenario.<path>``: any field of the scenario file, e.g. ``scenario.drivers[1].profile`` (a number is a
   constant profile: an operating point), ``scenario.noise.std.i_sa`` (a noise level), ``scenario.plant.t_end``.
+
+``study = "closed_loop"`` (:mod:`driveobs.studies.sweep.closedloop_study`): the base study is a closed-loop
+scenario (:mod:`driveobs.studies.closedloop`), one closed loop per run and observer plus the sensored
+reference; ``[sweep] observers`` selects the observers (``ekfs`` is refused). Its targets:
+
+- ``plant.<parameter>`` as above;
+- ``observer.<parameter>``: a mismatch factor on that parameter of every observer's model that has it
+  (``observer.<label>.<parameter>`` or ``ekf.<label>.<parameter>`` for one observer; ``factor = false``: an
+  absolute value); the factor multiplies the observer model's value as the scenario file sets it;
+- ``load.scale`` (a factor on the scenario's load profile) or ``load.per_line`` (an induction machine: a
+  constant load level in units of the line torque, reached along the scenario's own first load ramp);
+- ``speed_ref.scale``: a factor on the speed reference;
+- ``noise.scale`` (a factor on every standard deviation of ``[noise]``) or ``noise.std.<output>`` (SI), and
+  ``seed`` (the noise seed): only for a scenario with ``[noise]``;
+- ``scenario.<path>``: any field of the closed-loop scenario file.
+
+Its metrics (``[metrics] errors`` picks among ``speed_error``, ``speed_estimation_error``, ``angle_error``;
+``[[metrics.window]]`` replaces the scenario's windows, inside which the loss of control is judged;
+``means``, ``nis``, ``monitor`` and ``divergence`` are refused): per run label ``<label>/lost_control``,
+``<label>/lost_control_at`` and per window ``<label>/<window>/lost_control`` and
+``<label>/<window>/<error>/rms`` and ``.../max``.
 
 The runs are the Cartesian product of the grid and value axes with ``runs`` samples of the random and
 Latin-hypercube axes (:mod:`driveobs.studies.sweep.design`).
@@ -86,15 +109,33 @@ __all__ = [
 ]
 
 Draw = Literal["values", "grid", "uniform", "loguniform", "lhs"]
-TargetKind = Literal["plant", "observer", "q_scale", "r_scale", "seed", "scenario"]
+TargetKind = Literal[
+    "plant",
+    "observer",
+    "q_scale",
+    "r_scale",
+    "seed",
+    "scenario",
+    "load_scale",
+    "load_level",
+    "speed_scale",
+    "noise_scale",
+    "noise_std",
+]
 
-#: the base studies a sweep can run; the closed-loop scenarios of issue 12 are the next entry (see registry.py)
-STUDIES = ("scenario", "estimate")
+#: the base studies a sweep can run (:data:`driveobs.studies.sweep.registry.STUDY_CLASSES`)
+STUDIES = ("scenario", "estimate", "closed_loop")
+#: the targets only a closed-loop study has, and those it refuses
+CLOSED_LOOP_KINDS: tuple[TargetKind, ...] = ("load_scale", "load_level", "speed_scale", "noise_scale", "noise_std")
+NOT_CLOSED_LOOP_KINDS: tuple[TargetKind, ...] = ("q_scale", "r_scale")
+#: the error signals a closed-loop study keeps per window (``[metrics] errors``)
+CLOSED_LOOP_ERRORS = ("speed_error", "speed_estimation_error", "angle_error")
 DRAWS: tuple[Draw, ...] = ("values", "grid", "uniform", "loguniform", "lhs")
 _PATH_PART = re.compile(r"^([A-Za-z_][A-Za-z0-9_\-]*)((?:\[\d+\])*)$")
 TARGET_FORMS = (
     "plant.<parameter>, observer.<parameter>, ekf.<label>.<parameter>, Q_scale, R_scale, ekf.<label>.Q_scale, "
-    "ekf.<label>.R_scale, seed, scenario.<path>"
+    "ekf.<label>.R_scale, seed, scenario.<path>; closed_loop: observer.<label>.<parameter>, load.scale, "
+    "load.per_line, speed_ref.scale, noise.scale, noise.std.<output>"
 )
 
 
@@ -109,11 +150,13 @@ class Target:
         As written in the file (``"observer.R_s"``).
     kind
         ``plant``, ``observer`` (a parameter of the EKFs' models), ``q_scale``, ``r_scale``, ``seed`` or
-        ``scenario`` (a field of the scenario file).
+        ``scenario`` (a field of the scenario file); a closed-loop study's ``load_scale``, ``load_level``,
+        ``speed_scale``, ``noise_scale``, ``noise_std``.
     name
-        The parameter's name (``plant``, ``observer``), else ``""``.
+        The parameter's name (``plant``, ``observer``) or the output's (``noise_std``), else ``""``.
     ekf
-        The EKF's label for ``ekf.<label>.*`` targets, ``None`` for every EKF.
+        The EKF's (or the closed-loop observer's) label for ``ekf.<label>.*`` and ``observer.<label>.*``
+        targets, ``None`` for every EKF or observer.
     path
         For ``scenario`` targets: the keys and list indices into the scenario file.
     factor
@@ -225,6 +268,8 @@ class SweepSpec:
     config, config_text, model, model_file
         The ``estimate`` study: the configuration file and its text, the filters' library machine or model
         file (``None`` otherwise).
+    observers
+        The ``closed_loop`` study: the observers run, empty for all.
     """
 
     source: Path
@@ -246,6 +291,7 @@ class SweepSpec:
     config_text: str = ""
     model: str | None = None
     model_file: Path | None = None
+    observers: tuple[str, ...] = ()
 
     def error(self, where: str, key: str | None, message: str) -> SweepError:
         """An error naming this file, the table ``where`` and the field ``key``."""
@@ -284,6 +330,19 @@ def _target(tab: Table, key: str, text: Any, factor: bool | None) -> Target:
         return Target(text, "q_scale" if text == "Q_scale" else "r_scale")
     if text == "seed":
         return Target(text, "seed")
+    simple: dict[str, TargetKind] = {
+        "load.scale": "load_scale",
+        "load.per_line": "load_level",
+        "speed_ref.scale": "speed_scale",
+        "noise.scale": "noise_scale",
+    }
+    if text in simple:
+        return Target(text, simple[text])
+    if text.startswith("noise.std.") and text.count(".") == 2:
+        return Target(text, "noise_std", name=text.split(".")[2])
+    if head == "observer" and rest.count(".") == 1:
+        label, name = rest.split(".")
+        return Target(text, "observer", name=name, ekf=label, factor=True if factor is None else factor)
     if head in ("plant", "observer") and rest and "." not in rest:
         default = head == "observer"
         return Target(text, head, name=rest, factor=default if factor is None else factor)  # type: ignore[arg-type]
@@ -383,9 +442,19 @@ def _windows(tab: Table) -> tuple[Window, ...]:
     return tuple(out)
 
 
-def _metrics(tab: Table | None) -> MetricsSpec:
+def _metrics(tab: Table | None, study: str) -> MetricsSpec:
     if tab is None:
         return MetricsSpec()
+    if study == "closed_loop":
+        for key in ("means", "nis", "monitor", "divergence"):
+            if tab.has(key):
+                raise tab.error(key, "not a metric of a closed-loop study (it keeps lost_control and the errors)")
+        errors = tab.strings("errors", ())
+        for e in errors:
+            if e not in CLOSED_LOOP_ERRORS:
+                raise tab.error(
+                    "errors", f"{e!r}: a closed-loop study keeps the errors {', '.join(CLOSED_LOOP_ERRORS)}"
+                )
     div = tab.table("divergence", None)
     divergence = None
     if div is not None:
@@ -456,6 +525,23 @@ def _estimate_files(sw: Table, base: Path) -> tuple[dict[str, Any], dict[str, st
     return files, extra
 
 
+def _refused(sw: Table, key: str, default: Any) -> Any:
+    """A key of ``[sweep]`` a closed-loop study does not have (its observers are ``observers``)."""
+    if sw.has(key):
+        raise sw.error(key, "not used by study = 'closed_loop' (its observers are selected with observers)")
+    return default
+
+
+def _check_kinds(src: Path, axes: tuple[Axis, ...], study: str) -> None:
+    """The targets a study does not have are refused, naming the axis."""
+    for i, a in enumerate(axes):
+        for t in a.targets:
+            closed = study == "closed_loop"
+            if (t.kind in CLOSED_LOOP_KINDS and not closed) or (t.kind in NOT_CLOSED_LOOP_KINDS and closed):
+                what = "only a closed-loop study has it" if not closed else "a closed-loop study has no Q or R"
+                raise _error(src, f"axis[{i}]", "target", f"{t.text!r}: {what} (study = {study!r})")
+
+
 def read_sweep(path: str | Path) -> SweepSpec:
     """Read a sweep file and check it on its own (:func:`driveobs.studies.sweep.load.load_sweep` also checks it
     against the scenario's models).
@@ -494,6 +580,7 @@ def read_sweep(path: str | Path) -> SweepSpec:
         raise top.error("axis", f"two axes are called {dup[0]!r} (give each a name)")
     if not axes:
         raise top.error("axis", "a sweep needs at least one [[axis]]")
+    _check_kinds(src, axes, study)
     sampled = any(a.sampled for a in axes)
     runs = sw.integer("runs", 0 if not sampled else REQUIRED, minimum=1 if sampled else 0)
     if runs and not sampled:
@@ -505,14 +592,15 @@ def read_sweep(path: str | Path) -> SweepSpec:
         study=study,
         scenario=scenario,
         scenario_text=scenario_text,
-        tuning=sw.string("tuning", None),
-        ekfs=sw.strings("ekfs", ()),
+        tuning=sw.string("tuning", None) if study != "closed_loop" else _refused(sw, "tuning", None),
+        ekfs=sw.strings("ekfs", ()) if study != "closed_loop" else _refused(sw, "ekfs", ()),
+        observers=sw.strings("observers", ()) if study == "closed_loop" else (),
         fixed=tuple(fixed),
         runs=max(1, runs),
         seed=sw.integer("seed", 0),
         chunk=sw.integer("chunk", 25, minimum=1),
         axes=axes,
-        metrics=_metrics(top.table("metrics", None)),
+        metrics=_metrics(top.table("metrics", None), study),
         analysis=_analysis(top.table("analysis", None)),
         **files,
     )
