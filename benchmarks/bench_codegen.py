@@ -15,6 +15,11 @@ sqrt / rate_sqrt + (trig + calls) / rate_sincos`` with the counts of :attr:`CCom
 ``fraction_of_floor_scalar_build`` is that of a build with ``-fno-tree-vectorize`` (the floor is scalar; GCC's
 ``-O2`` packs some pairs of the straight-line step into SSE2 operations, so the default build can beat it).
 
+``c_double_native`` is the same step built for this host (``-O3 -march=native -ffp-contract=fast``) and
+``c_native_over_numba`` its rate over numba's: numba's LLVM targets the host CPU (AVX2, FMA), and its loop
+computes the configuration-derived terms once per run, where the C step recomputes them every step (the
+config may change between steps); on a controller the target's compiler and flags decide.
+
 Also reported per component: object file bytes and the ``.text`` bytes (``size``), the step's stack use
 (``-fstack-usage``), state and config bytes, the float build's rate, and the float build's error against
 the double one over the whole recording (200 000 steps: the drift of ``P``).
@@ -254,12 +259,15 @@ def _machine(case: Callable[[int], Any], n_c: int, n_numba: int, n_ref: int, rat
             ("c_double", "double", ()),
             ("c_double_scalar", "double", ("-fno-tree-vectorize",)),
             ("c_float", "float", ()),
+            # what this host's compiler does for it (the target's own compiler and flags decide on a controller)
+            ("c_double_native", "double", ("-O3", "-march=native", "-ffp-contract=fast")),
         ):
             d = Path(tmp) / variant
             d.mkdir()
             out[variant] = _c_rate(k, u[:n_c], y[:n_c], cfg, precision, d, flags)
     out["float_vs_double"] = _float_error(out["c_double"].pop("trace"), out["c_float"].pop("trace"))
     out["c_double_scalar"].pop("trace")
+    out["c_double_native"].pop("trace")
     run_ekf(k, t[:100], u[:100], y[:100], cfg)  # warm-up
     numba = n_numba / _best(lambda: run_ekf(k, t[:n_numba], u[:n_numba], y[:n_numba], cfg), repeat=9)
     filterpy_run(k, u[:50], y[:50], cfg)
@@ -274,6 +282,7 @@ def _machine(case: Callable[[int], Any], n_c: int, n_numba: int, n_ref: int, rat
             "fraction_of_floor": c_rate / floor,
             "fraction_of_floor_scalar_build": out["c_double_scalar"]["steps_per_s"] / floor,
             "c_over_numba": c_rate / numba,
+            "c_native_over_numba": out["c_double_native"]["steps_per_s"] / numba,
             "c_over_filterpy": c_rate / ref,
             "c_step_us": 1e6 / c_rate,
             "c_step_share_of_50us_interrupt": (1e6 / c_rate) / 50.0,
