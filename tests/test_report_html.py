@@ -428,3 +428,17 @@ def test_tables_sort_on_a_click(browser_context: Any, report: tuple[Path, str]) 
     assert not any(math.isnan(v) for v in up)
     assert opened.errors == []
     page.close()
+
+
+def test_a_figure_with_many_traces_gets_fewer_points_per_trace_and_keeps_every_extreme() -> None:
+    from driveobs.report.html.decimate import DEFAULT_BUCKETS, decimate
+    from driveobs.report.html.figures import FIGURE_BUCKETS, MIN_BUCKETS, trace_buckets
+
+    assert trace_buckets(10) == DEFAULT_BUCKETS  # an estimate's figure: unchanged
+    assert trace_buckets(240) == FIGURE_BUCKETS // 240  # a closed-loop run's: within the figure's budget
+    assert trace_buckets(10_000) == MIN_BUCKETS
+    t = np.arange(70_001) * 1e-4
+    y = np.sin(2 * np.pi * 3 * t)
+    y[12_345] = 9.0  # a spike
+    _, yd = decimate(t, y, trace_buckets(240))
+    assert yd.size <= 2 * trace_buckets(240) + 2 and yd.max() == 9.0 and yd.min() == y.min()

@@ -114,6 +114,18 @@ def _f32(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x.astype(np.float32), y.astype(np.float32)
 
 
+#: buckets per figure at most: a figure with many traces (a closed-loop run: every channel of every observer's
+#: run) gets fewer buckets per trace, never fewer than MIN_BUCKETS (every extreme still shown at that zoom)
+FIGURE_BUCKETS = 60_000
+MIN_BUCKETS = 250
+
+
+def trace_buckets(traces: int, buckets: int = DEFAULT_BUCKETS) -> int:
+    """Buckets per trace for a figure of ``traces`` traces: ``buckets``, reduced so that the figure holds at
+    most :data:`FIGURE_BUCKETS` buckets, and at least :data:`MIN_BUCKETS`."""
+    return max(MIN_BUCKETS, min(buckets, FIGURE_BUCKETS // max(traces, 1)))
+
+
 def signals_figure(
     recording: Path,
     estimates: Mapping[str, Path],
@@ -124,7 +136,8 @@ def signals_figure(
     buckets: int = DEFAULT_BUCKETS,
 ) -> Any:
     """Every signal of ``recording`` (one subplot each, shared time axis), each filter's estimate of it on the
-    same axes, the study's windows and the monitor's spans as bands; each trace min/max-decimated."""
+    same axes, the study's windows and the monitor's spans as bands; each trace min/max-decimated to
+    ``buckets`` buckets, fewer when the figure has many traces (:func:`trace_buckets`)."""
     go = _go()
     columns = read_columns(recording)
     if "t" not in columns:
@@ -139,6 +152,10 @@ def signals_figure(
     # what only the filters have (e.g. unmeasured states), without the layout's variance P_<state> of a state
     only = [c for cs in est_cols.values() for c in cs if c not in own | {"t"} and not (c[:2] == "P_" and c[2:] in cs)]
     signals += list(dict.fromkeys(only))
+    traces = sum(name in own for name in signals) + sum(
+        name in est_cols[label] and label in est_t for name in signals for label in estimates
+    )
+    buckets = trace_buckets(traces, buckets)
     fig = _subplots(rows=len(signals), cols=1, shared_xaxes=True, vertical_spacing=min(0.02, 0.3 / len(signals)))
     for row, name in enumerate(signals, start=1):
         if name in own:
