@@ -51,6 +51,8 @@ def test_the_command_writes_the_map_and_refuses_what_does_not_apply(tmp_path, ca
     assert "has no observer 'nope'" in capsys.readouterr().err
     assert main([*args, "--param", "R_s=0.003", "--out", str(tmp_path / "z")]) != 0
     assert "from its scenario" in capsys.readouterr().err
+    assert main([*args[:4], "--scenario", "wrsm-standstill-hf", "--out", str(tmp_path / "w")]) != 0
+    assert "not a closed-loop scenario" in capsys.readouterr().err
 
 
 def test_settings_are_checked() -> None:

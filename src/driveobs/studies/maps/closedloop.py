@@ -154,8 +154,10 @@ def _line_slope(sc: Any) -> tuple[float, float]:
 def default_closed_loop_envelope(scenario: str) -> tuple[Axis, Axis]:
     """Speed references from ``-3`` to ``3`` times the scenario's largest one and loads from ``-3`` to ``3`` times
     its line torque there, 20 points each (400 operating points)."""
-    from ..closedloop import load_closed_loop
+    from ..closedloop import is_closed_loop, load_closed_loop
 
+    if not is_closed_loop(scenario):
+        raise MapError(f"--scenario: {scenario!r} is not a closed-loop scenario (its file has no [closed_loop] table)")
     sc = load_closed_loop(scenario)
     slope, _ = _line_slope(sc)
     t = np.arange(round(sc.t_end / sc.Ts) + 1) * sc.Ts
@@ -196,10 +198,14 @@ def closed_loop_map(
     MapError
         If the scenario is not a closed-loop scenario of an induction machine or names no such observer.
     """
-    from ..closedloop import load_closed_loop
+    from ..closedloop import is_closed_loop, load_closed_loop
 
     st = settings or ClosedLoopMapSettings()
     try:
+        if not is_closed_loop(scenario):
+            raise MapError(
+                f"--scenario: {scenario!r} is not a closed-loop scenario (its file has no [closed_loop] table)"
+            )
         sc = load_closed_loop(scenario)
     except DriveObsError as exc:
         raise MapError(f"--scenario: {exc}") from None
