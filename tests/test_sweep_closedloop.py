@@ -17,7 +17,8 @@ import pyarrow as pa
 import pytest
 
 from driveobs.errors import SweepError
-from driveobs.studies.sweep.closedloop_study import ClosedLoopStudy, LoadLevel, ScaledProfile, first_ramp
+from driveobs.simulation.profiles import Scaled
+from driveobs.studies.sweep.closedloop_study import ClosedLoopStudy, LoadLevel, first_ramp
 from driveobs.studies.sweep.design import design
 from driveobs.studies.sweep.execute import read_results, run_sweep
 from driveobs.studies.sweep.load import load_sweep
@@ -166,7 +167,7 @@ values = [0.5]
     assert obs["mras"].model.parameter_values == nominal["mras"].model.parameter_values
     assert sc.plant.parameter_values["R_r"] == pytest.approx(1.1 * base.plant.parameter_values["R_r"], rel=1e-15)
     t = np.linspace(0.0, 3.0, 301)
-    assert isinstance(sc.controller.speed_ref, ScaledProfile)
+    assert isinstance(sc.controller.speed_ref, Scaled)
     np.testing.assert_allclose(sc.controller.speed_ref(t), 2.0 * base.controller.speed_ref(t))
     np.testing.assert_allclose(sc.load.profile(t), 0.5 * base.load.profile(t))
     # the windows past t_end are cut: only "motoring" [1.5, 2] s is inside 3 s

@@ -42,6 +42,7 @@ if TYPE_CHECKING:
     from .profiles import ProfileLike as ProfileLike
     from .profiles import SimulationError as SimulationError
     from .profiles import Sinusoid as Sinusoid
+    from .profiles import Scaled as Scaled
     from .profiles import Sum as Sum
     from .profiles import as_profile as as_profile
 
@@ -74,6 +75,7 @@ _EXPORTS: dict[str, str] = {
     "ProfileLike": ".profiles",
     "SimulationError": ".profiles",
     "Sinusoid": ".profiles",
+    "Scaled": ".profiles",
     "Sum": ".profiles",
     "as_profile": ".profiles",
 }

@@ -29,6 +29,7 @@ __all__ = [
     "PiecewiseLinear",
     "Profile",
     "ProfileLike",
+    "Scaled",
     "SimulationError",
     "Sinusoid",
     "Sum",
@@ -276,3 +277,25 @@ class Sum(Profile):
 
     def describe(self) -> dict[str, Any]:
         return {"type": "sum", "terms": [p.describe() for p in self.terms]}
+
+
+@dataclass(frozen=True)
+class Scaled(Profile):
+    """``factor * profile(t)`` (e.g. a load written in units of a derived torque, or a reference scaled by a
+    sweep's axis)."""
+
+    profile: Profile
+    factor: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "profile", as_profile(self.profile, "Scaled.profile"))
+        object.__setattr__(self, "factor", _finite("Scaled.factor", self.factor))
+
+    def __call__(self, t: ArrayLike) -> FloatArray:
+        return np.asarray(self.factor * self.profile(t), dtype=np.float64)
+
+    def left(self, t: ArrayLike) -> FloatArray:
+        return np.asarray(self.factor * self.profile.left(t), dtype=np.float64)
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": "scaled", "factor": self.factor, "profile": self.profile.describe()}

@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 import sympy as sp
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from ...errors import DriveObsError, ScenarioError
 from ...flux import InductionRoles, SynchronousFlux, rotor_frame_symbol
@@ -69,6 +69,7 @@ from ...recording import Recording
 from ...report.figures import Line, new_figure, save_png, time_figure
 from ...report.metrics import Window, window_mask
 from ...simulation import FieldPI, ImposedState, InputProfile, Piece, Profile, simulate
+from ...simulation.profiles import Scaled
 from ...simulation.sensorless import (
     SensorlessSpeedControl,
     SpeedControlTuning,
@@ -96,23 +97,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 _COLOURS = ("black", "tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
-
-
-@dataclass(frozen=True)
-class _Scaled(Profile):
-    """``factor * profile(t)`` (the load in units of the line torque, made N m)."""
-
-    profile: Profile
-    factor: float
-
-    def __call__(self, t: ArrayLike) -> FloatArray:
-        return np.asarray(self.factor * self.profile(t), dtype=np.float64)
-
-    def left(self, t: ArrayLike) -> FloatArray:
-        return np.asarray(self.factor * self.profile.left(t), dtype=np.float64)
-
-    def describe(self) -> dict[str, Any]:
-        return {"type": "scaled", "factor": self.factor, "profile": self.profile.describe()}
 
 
 # ---------------------------------------------------------------------------------------------- summary
@@ -484,7 +468,7 @@ def _drive(sc: ClosedLoopScenario, tuning: SpeedControlTuning, line: LineSummary
     if spec.unit == "per_line":
         if line is None:
             raise ScenarioError(f"{sc.source}: [load] per_line: the plant {sc.plant.name!r} has no line torque")
-        profile: Profile = _Scaled(spec.profile, line.T_line)
+        profile: Profile = Scaled(spec.profile, line.T_line)
     else:
         profile = spec.profile
     load: Piece = InputProfile(spec.name, profile) if spec.kind == "input" else ImposedState(spec.name, profile)

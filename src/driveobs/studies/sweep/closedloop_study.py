@@ -47,35 +47,19 @@ from ...errors import DriveObsError, ScenarioError
 from ...flux import InductionRoles
 from ...report.metrics import window_mask
 from ...simulation import MeasurementNoise, Profile
+from ...simulation.profiles import Scaled
 from ...tomltable import Table, TomlSource
 from ..closedloop.spec import MARK, SENSORED, ClosedLoopScenario, LoadSpec, NoiseSpec, closed_loop_from_table
 from .spec import CLOSED_LOOP_ERRORS, Axis, SweepSpec, Target
 from .study import RunDetail, _set, _shown
 
-__all__ = ["ClosedLoopStudy", "LoadLevel", "ScaledProfile"]
+__all__ = ["ClosedLoopStudy", "LoadLevel"]
 
 FloatArray = NDArray[np.float64]
 Row = dict[str, Any]
 
 
 # ---------------------------------------------------------------------------------------------- profiles
-@dataclass(frozen=True)
-class ScaledProfile(Profile):
-    """``factor * profile(t)`` (a load or a speed reference scaled by an axis)."""
-
-    profile: Profile
-    factor: float
-
-    def __call__(self, t: ArrayLike) -> FloatArray:
-        return np.asarray(self.factor * self.profile(t), dtype=np.float64)
-
-    def left(self, t: ArrayLike) -> FloatArray:
-        return np.asarray(self.factor * self.profile.left(t), dtype=np.float64)
-
-    def describe(self) -> dict[str, Any]:
-        return {"type": "scaled", "factor": self.factor, "profile": self.profile.describe()}
-
-
 @dataclass(frozen=True)
 class LoadLevel(Profile):
     """Zero until ``t_on``, a linear ramp to ``level`` at ``t_full`` (a step when they are equal), then
@@ -248,13 +232,13 @@ class ClosedLoopStudy:
             value = self._value(t, a, row, sc.plant.parameter_values[t.name])
             return dataclasses.replace(sc, plant=sc.plant.with_parameters(**{t.name: value}))
         if t.kind == "load_scale":
-            return dataclasses.replace(sc, load=dataclasses.replace(sc.load, profile=ScaledProfile(sc.load.profile, v)))
+            return dataclasses.replace(sc, load=dataclasses.replace(sc.load, profile=Scaled(sc.load.profile, v)))
         if t.kind == "load_level":
             t_on, t_full = first_ramp(self.base)
             load = LoadSpec(sc.load.name, sc.load.kind, LoadLevel(t_on, t_full, v), "per_line")
             return dataclasses.replace(sc, load=load)
         if t.kind == "speed_scale":
-            ref = ScaledProfile(sc.controller.speed_ref, v)
+            ref = Scaled(sc.controller.speed_ref, v)
             return dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, speed_ref=ref))
         if t.kind in ("noise_scale", "noise_std"):
             assert sc.noise is not None  # check() refuses a noise axis without [noise]
