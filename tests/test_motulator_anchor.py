@@ -37,6 +37,7 @@ from driveobs.simulation import ImposedState, InputProfile, PiecewiseLinear, sim
 DATA = Path(__file__).parent / "data" / "motulator"
 IM = "im_2kw_sensorless_cvc"
 PMSM = "pmsm_2kw_sensorless_cvc"
+PMSM_INJ = "pmsm_2kw_signal_injection"
 
 
 # ---------------------------------------------------------------------------------------------- data
@@ -189,8 +190,11 @@ def im_closed_loop(header: dict[str, Any], w_ref: float) -> tuple[Model, Any, An
 # ---------------------------------------------------------------------------------------------- tests
 def test_reference_files_are_small_and_documented() -> None:
     files = sorted(DATA.glob("*.csv"))
-    assert len(files) == 4
-    assert sum(f.stat().st_size for f in files) < 300_000
+    assert len(files) == 5
+    assert sum(f.stat().st_size for f in files) < 400_000
+    header, traj = read_csv(DATA / f"{PMSM_INJ}.csv")  # the injection run has no voltage file
+    assert header["motulator_version"] == "0.5.0" and header["simulated_s_per_wall_s"] > 0
+    assert header["control"]["T_s"] == 250e-6 and traj["t"].size == 801
     for name in (IM, PMSM):
         header, traj, volt = example(name)
         assert header["motulator_version"] == "0.5.0"
@@ -342,3 +346,143 @@ def test_im_sensorless_closed_loop_against_motulator() -> None:
         assert np.max(np.abs(i_amp[s] - i_ref[s])) < 1e-2 * np.max(i_ref[s])
     assert np.max(np.abs(w - traj["omega_e"][rows])) < 0.2 * w_ref
     assert abs(tuning.i_d_ref - c["nom_psi_R"] / m["L_M"]) < 1e-9 * tuning.i_d_ref  # psi_R = L_M i_d
+
+
+# ---------------------------------------------------------------------------------------------- signal injection
+def constant_state(plant: Model) -> str:
+    """The plant's constant state (``d x / dt = 0``: the load torque of ``ipmsm_mech``), found from ``f``."""
+    names = [n for n, e in zip(plant.state_names, plant.expand(plant.f), strict=True) if sp.simplify(e) == 0]
+    assert len(names) == 1, f"{plant.name}: constant states {names}"
+    return names[0]
+
+
+def air_gap_torque(plant: Model, i_a: np.ndarray, i_b: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """The machine's torque from stator currents and rotor angle, read off the speed equation: ``T_e = f_omega
+    (T_l = 0, omega = 0) / (-d f_omega / d T_l)``, so that ``T_e = T_l`` at constant speed."""
+    r = roles(plant)
+    assert isinstance(r, SynchronousFlux)
+    load = plant.sym(constant_state(plant))
+    f_w = plant.expand(plant.f)[plant.state_names.index(r.speed)].xreplace(plant.numeric_substitution())
+    scale = float(-sp.diff(f_w, load))
+    e = f_w.xreplace({load: 0, plant.sym(r.speed): 0}) / scale
+    fn = sp.lambdify([plant.sym(n) for n in (*r.stator, r.angle)], e, "numpy")
+    return np.asarray(fn(i_a, i_b, theta), dtype=float) * np.ones_like(i_a)
+
+
+def pmsm_injection_loop(header: dict[str, Any], pll_damping: float = 1.0) -> tuple[Model, Any]:
+    """motulator's signal-injection example with driveobs' sensorless loop: ``(plant, run)``.
+
+    :class:`~driveobs.simulation.sensorless.SensorlessSpeedControl` on
+    :func:`~driveobs.observers.build_injection` (``kind="square"``, motulator's ``U_inj``, PLL bandwidth
+    ``w_o``), ``i_d_ref = 0``, motulator's current limit, ``alpha_c`` and a speed PI with its double pole at
+    ``-alpha_s``; the voltage limit of the current PI ``u_dc / sqrt(3)``. ``pll_damping``: driveobs' PLL is
+    critically damped by default (``k_p = 2 w_p``); motulator's has ``k_p = w_o``, a damping of 0.5."""
+    from driveobs.observers import InjectionConfig, build_injection
+    from driveobs.simulation.sensorless import SensorlessSpeedControl, speed_control_tuning
+
+    c = header["control"]
+    Ts, t_end = c["T_s"], header["t_stop"]
+    plant = pmsm_from(header)
+    tuning = speed_control_tuning(
+        plant,
+        current_bandwidth=c["current_ctrl_alpha_c"],
+        speed_bandwidth=2.0 * c["speed_ctrl_alpha_s"],
+        i_max=c["max_i_s"],
+        v_max=header["converter"]["u_dc"] / np.sqrt(3.0),
+    )
+    cfg = InjectionConfig(
+        amplitude=c["injection_amplitude"], kind="square", pll_bandwidth=c["pll_w_o"], pll_damping=pll_damping
+    )
+    observer = build_injection(plant, cfg, Ts)
+    w, tl = header["speed_ref"], header["load_torque"]
+    w_ref = PiecewiseLinear(tuple(w["times"]), tuple(float(v) for v in w["values"]))
+    ctrl = SensorlessSpeedControl(observer, w_ref, 0.0, tuning.config)
+    load_profile = PiecewiseLinear(tuple(tl["times"]), tuple(float(v) for v in tl["values"]))
+    load = ImposedState(constant_state(plant), load_profile)
+    return plant, lambda: simulate(plant, t_end=t_end, Ts=Ts, controllers=[ctrl], drivers=[load])
+
+
+def injection_comparison(pll_damping: float = 1.0) -> dict[str, Any]:
+    """Both trajectories of the signal-injection run on motulator's rows: speed, fundamental current (mean of
+    two consecutive samples, as exported), its amplitude and the torque it makes, and driveobs' angle error."""
+    header, traj = read_csv(DATA / f"{PMSM_INJ}.csv")
+    plant, run = pmsm_injection_loop(header, pll_damping)
+    rec = run()
+    rows, k = common_rows(header, traj, rec)
+    assert rows.size == traj["t"].size
+    r = roles(plant)
+    assert isinstance(r, SynchronousFlux)
+    ia, ib = (np.asarray(rec[n]) for n in r.stator)
+    fa, fb = (0.5 * (x + np.concatenate([x[:1], x[:-1]]))[k] for x in (ia, ib))
+    theta = np.asarray(rec[r.angle])[k]
+    return {
+        "header": header,
+        "t": traj["t"],
+        "w": np.asarray(rec[r.speed])[k],
+        "w_mot": traj["omega_e"],
+        "i": np.hypot(fa, fb),
+        "i_mot": np.hypot(traj["i_sa"], traj["i_sb"]),
+        "T": air_gap_torque(plant, fa, fb, theta),
+        "T_mot": air_gap_torque(plant, traj["i_sa"], traj["i_sb"], traj["theta_e"]),
+        "T_l": traj["T_l"],
+        "angle_error": np.asarray(rec["angle_error"]),
+        "angle_error_mot": np.angle(np.exp(1j * (traj["theta_e_hat"] - traj["theta_e"]))),
+        "w_ref": float(np.max(traj["omega_e_ref"])),
+    }
+
+
+#: settled windows of the injection run: (start, end, load on)
+INJ_SETTLED = ((0.8, 1.0, True), (1.3, 1.5, True), (2.75, 3.0, True), (3.3, 3.5, True), (3.8, 4.0, False))
+
+
+def test_motulator_injection_reference_is_sound() -> None:
+    """motulator's square-wave injection holds the angle through standstill, reversal and the rated load
+    (largest error 0.056 rad on the exported rows) and its PLL speed follows the true one when settled."""
+    header, traj = read_csv(DATA / f"{PMSM_INJ}.csv")
+    d = np.angle(np.exp(1j * (traj["theta_e_hat"] - traj["theta_e"])))
+    assert np.max(np.abs(d)) < 0.1
+    assert np.max(traj["T_l"]) == max(header["load_torque"]["values"])
+    assert abs(np.max(np.abs(traj["omega_e_ref"])) - max(np.abs(header["speed_ref"]["values"]))) < 1e-4
+    for a, b, _ in INJ_SETTLED:
+        s = (traj["t"] > a) & (traj["t"] <= b)
+        assert np.max(np.abs(traj["omega_e_hat"][s] - traj["omega_e"][s])) < 0.05
+
+
+def test_pmsm_injection_closed_loop_against_motulator() -> None:
+    """motulator's 2.2-kW PMSM signal-injection example (rated load at standstill, +-47 rad/s, reversal) with
+    driveobs' loop on its square-wave injection and a PLL of the same bandwidth. Settled (five windows, with
+    and without load): speed within 0.5 % of the reference (measured 0.34 %), torque from the currents within
+    1 % of motulator's (measured 0.3 %) and of the load; the current amplitude 1.1 % above motulator's, which
+    runs MTPA (``i_d = -0.84 A``) where driveobs' loop holds ``i_d = 0``. Transients differ: driveobs' 1-DOF
+    speed PI overshoots the 47-rad/s step to 59.7 rad/s (motulator's 2-DOF PI: none) and its critically damped
+    PLL lags more, so the rated-load step dips to -51.9 rad/s against -43.9 (largest difference 26.6 rad/s,
+    56 % of the reference). The angle error stays below 0.26 rad (0.043 on the exported rows; motulator 0.056)."""
+    r = injection_comparison()
+    t, w_ref = r["t"], r["w_ref"]
+    for a, b, loaded in INJ_SETTLED:
+        s = (t > a) & (t <= b)
+        assert np.max(np.abs(r["w"][s] - r["w_mot"][s])) < 5e-3 * w_ref, (a, b)
+        if loaded:
+            assert abs(np.mean(r["T"][s]) - np.mean(r["T_mot"][s])) < 0.01 * 14.0, (a, b)
+            assert abs(np.mean(r["T"][s]) - 14.0) < 0.01 * 14.0, (a, b)
+            ratio = np.mean(r["i"][s]) / np.mean(r["i_mot"][s])
+            assert 1.0 < ratio < 1.03, (a, b, ratio)  # MTPA is the least current for the torque
+    assert np.max(np.abs(r["angle_error"])) < 0.3
+    w = r["w"]
+    step = (t > 1.0) & (t <= 1.5)
+    assert np.max(w[step]) > 1.15 * w_ref > 1.001 * np.max(r["w_mot"][step])  # 1-DOF overshoot, 2-DOF none
+    assert np.max(np.abs(w - r["w_mot"])) < 0.7 * w_ref
+
+
+def test_pmsm_injection_with_motulators_pll_gains() -> None:
+    """The load-step dip is the PLL's damping: with motulator's PLL gains (``k_p = w_o``, ``k_i = w_o^2``:
+    ``InjectionConfig.pll_damping = 0.5``) the rated-load dip agrees within 5 %
+    (measured -45.2 against -43.9 rad/s, 3 %) and the largest speed difference falls from 56 % to 43 % of the
+    reference; what is left is the 1-DOF speed PI's overshoot."""
+    r = injection_comparison(pll_damping=0.5)
+    t = r["t"]
+    on = (t > 0.5) & (t <= 0.8)
+    dip, dip_mot = float(np.min(r["w"][on])), float(np.min(r["w_mot"][on]))
+    assert dip_mot < -40.0
+    assert abs(dip - dip_mot) < 0.05 * abs(dip_mot)
+    assert np.max(np.abs(r["w"] - r["w_mot"])) < 0.5 * r["w_ref"]

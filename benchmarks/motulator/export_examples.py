@@ -14,10 +14,14 @@ Writes, into ``tests/data/motulator/`` (see ``benchmarks/motulator/README.md``):
   of the machine models.
 
 The examples are those of motulator 0.5.0's documentation ("2.2-kW induction motor" with sensorless
-current-vector control, and "2.2-kW PMSM" with sensorless current-vector control), with their machine data,
-tuning, speed reference and load torque. The IM example's system model is run with the example's own
-unsaturated inverse-Gamma alternative (the commented "uncomment to try" lines of the example), because
-driveobs' induction machine is magnetically linear; the controller is the example's, unchanged.
+current-vector control, "2.2-kW PMSM" with sensorless current-vector control, and "2.2-kW PMSM" with
+square-wave signal injection, ``examples/drive/signal_inj/``), with their machine data, tuning, speed reference
+and load torque. The signal-injection run is exported every 20th sample (5 ms) with the fundamental current
+(the mean of two consecutive samples) and motulator's current reference, and without a voltage file.
+``export_examples.py NAME ...`` exports only the named examples (default: all). The IM example's system model
+is run with the example's own unsaturated inverse-Gamma alternative (the commented "uncomment to try" lines of
+the example), because driveobs' induction machine is magnetically linear; the controller is the example's,
+unchanged.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from motulator.drive.utils import (
     InductionMachineInvGammaPars,
     InductionMachinePars,
     NominalValues,
+    Sequence,
     SynchronousMachinePars,
 )
 
@@ -206,6 +211,89 @@ def pmsm_example() -> dict[str, Any]:
     return {"name": "pmsm_2kw_sensorless_cvc", "columns": columns, "log": log, "wall": wall, "info": info}
 
 
+def pmsm_injection_example() -> dict[str, Any]:
+    """motulator 0.5.0 example "2.2-kW PMSM" with square-wave signal injection
+    (examples/drive/signal_inj/plot_signal_inj_pmsm_2kw.py): sensorless current-vector control whose rotor angle
+    comes from a PLL on the injected ``+-250 V`` d-axis square wave (``SignalInjectionControl``), low speed
+    (``+-0.1 base.w``) with the rated load; no field weakening. The example unchanged."""
+    nom = NominalValues(U=370, I=4.3, f=75, P=2.2e3, tau=14)
+    base = BaseValues.from_nominal(nom, n_p=3)
+    mdl_par = SynchronousMachinePars(n_p=3, R_s=3.6, L_d=0.036, L_q=0.051, psi_f=0.545)
+    machine = model.SynchronousMachine(mdl_par)
+    mechanics = model.StiffMechanicalSystem(J=0.015)
+    converter = model.VoltageSourceConverter(u_dc=540)
+    mdl = model.Drive(converter, machine, mechanics)
+    par = mdl_par
+    cfg = sm_control.CurrentReferenceCfg(par, nom_w_m=base.w, max_i_s=2 * base.i)
+    ctrl = sm_control.SignalInjectionControl(par, cfg, J=0.015, T_s=250e-6)
+    w_times = np.array([0, 0.25, 0.25, 0.375, 0.5, 0.625, 0.75, 0.75, 1]) * 4
+    w_values = np.array([0, 0, 1, 1, 0, -1, -1, 0, 0]) * base.w * 0.1
+    ctrl.ref.w_m = Sequence(w_times, w_values)
+    l_times = np.array([0, 0.125, 0.125, 0.875, 0.875, 1]) * 4
+    l_values = np.array([0, 0, 1, 1, 0, 0]) * nom.tau
+    mdl.mechanics.tau_L = Sequence(l_times, l_values)
+    sim = model.Simulation(mdl, ctrl)
+    t_stop = 4.0
+    log, wall = run(sim, t_stop)
+
+    md, cd = sim.mdl.machine.data, sim.ctrl.data
+    ts = np.asarray(log.t)
+    i_ss = at_samples(md.t, ts, md.i_ss)
+    # the fundamental current: the mean of two consecutive samples cancels the square wave's ripple (the
+    # filter of motulator's SignalInjection, applied here in the stationary frame)
+    i_fund = 0.5 * (i_ss + np.concatenate([i_ss[:1], i_ss[:-1]]))
+    w_m = mdl_par.n_p * at_samples(md.t, ts, sim.mdl.mechanics.data.w_M)
+    theta = np.angle(at_samples(md.t, ts, md.exp_j_theta_m))
+    i_ref = np.asarray(cd.ref.i_s, dtype=complex)
+    columns = {
+        "t": ts,
+        "omega_e": w_m,
+        "omega_e_ref": np.asarray(cd.ref.w_m, dtype=float),
+        "omega_e_hat": np.asarray(cd.fbk.w_m, dtype=float),
+        "T_l": np.asarray([mdl.mechanics.tau_L(t) for t in ts], dtype=float),
+        "i_sa": i_fund.real,
+        "i_sb": i_fund.imag,
+        "theta_e": theta,
+        "theta_e_hat": np.asarray(cd.fbk.theta_m, dtype=float),
+        "i_sd_ref": i_ref.real,
+        "i_sq_ref": i_ref.imag,
+    }
+    info = {
+        "example": "2.2-kW PMSM, sensorless current-vector control with square-wave signal injection "
+        "(motulator 0.5.0 examples/drive/signal_inj/plot_signal_inj_pmsm_2kw.py)",
+        "machine": {"n_p": 3, "R_s": 3.6, "L_d": 0.036, "L_q": 0.051, "psi_f": 0.545, "J": 0.015},
+        "converter": {"u_dc": 540, "pwm": "zero-order hold of duty ratios", "delay_samples": 1},
+        "control": {
+            "T_s": 250e-6,
+            "sensorless": True,
+            "current_ctrl": "2DOF PI, alpha_c = 2 pi 200, fed the mean of two consecutive current samples",
+            "current_ctrl_alpha_c": 2 * np.pi * 200,
+            "speed_ctrl_alpha_s": 2 * np.pi * 4,
+            "observer": "square-wave injection (Kim, Ha, Sul 2012), U_inj = 250 V on the estimated d axis, "
+            "alternating every sample; PLL w_m = w_o err + int(w_o^2 err), w_o = 2 pi 40",
+            "injection_amplitude": 250.0,
+            "pll_w_o": 2 * np.pi * 40,
+            "max_i_s": 2 * base.i,
+            "nom_w_m": base.w,
+            "current_reference": "MTPA (i_sd_ref, i_sq_ref columns: motulator's, estimated rotor frame)",
+        },
+        "speed_ref": {"times": w_times.tolist(), "values": w_values.tolist(), "interpolation": "linear"},
+        "load_torque": {"times": l_times.tolist(), "values": l_values.tolist(), "interpolation": "linear"},
+        "t_stop": t_stop,
+        "columns_note": "i_sa, i_sb: the mean of the current samples k-1 and k (the injection's ripple removed)",
+    }
+    return {
+        "name": "pmsm_2kw_signal_injection",
+        "columns": columns,
+        "log": log,
+        "wall": wall,
+        "info": info,
+        "decimate": 20,  # 5 ms: 800 rows (the folder stays below 400 kB)
+        "voltage_window": None,  # no open-loop voltage file (the PMSM's open loop is checked on the vector run)
+        "fmt": "%.6g",
+    }
+
+
 def _jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: _jsonable(v) for k, v in obj.items()}
@@ -222,6 +310,8 @@ def write(result: dict[str, Any]) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     cols = result["columns"]
     n = cols["t"].size
+    decimate = int(result.get("decimate", DECIMATE))
+    voltage_window = result.get("voltage_window", VOLTAGE_WINDOW)
     Ts = float(result["info"]["control"]["T_s"])
     t_stop = result["info"]["t_stop"]
     head = dict(result["info"])
@@ -230,7 +320,7 @@ def write(result: dict[str, Any]) -> None:
         python=sys.version.split()[0],
         numpy=np.__version__,
         samples=n,
-        decimate=DECIMATE,
+        decimate=decimate,
         wall_time_s=round(result["wall"], 3),
         simulated_s_per_wall_s=round(t_stop / result["wall"], 4),
         units="SI; speeds and angles electrical (rad/s, rad); currents peak-valued space vectors in the "
@@ -242,11 +332,14 @@ def write(result: dict[str, Any]) -> None:
             *json.dumps(_jsonable(head), indent=1).splitlines(),
         ]
     )
-    rows = np.column_stack([np.asarray(v, dtype=float)[::DECIMATE] for v in cols.values()])
-    _savetxt(OUT / f"{result['name']}.csv", rows, list(cols), comment, "%.7g")
+    rows = np.column_stack([np.asarray(v, dtype=float)[::decimate] for v in cols.values()])
+    _savetxt(OUT / f"{result['name']}.csv", rows, list(cols), comment, str(result.get("fmt", "%.7g")))
+    print(f"{result['name']}: {n} samples, wall {result['wall']:.2f} s, {t_stop / result['wall']:.3f} sim s/wall s")
+    if voltage_window is None:
+        return
 
     u = np.asarray(result["log"].u)
-    k_end = round(VOLTAGE_WINDOW / Ts)
+    k_end = round(voltage_window / Ts)
     volt_comment = "\n".join(
         [
             "motulator applied stator voltage, stationary frame, one row per control period k: the value held "
@@ -261,7 +354,6 @@ def write(result: dict[str, Any]) -> None:
         volt_comment,
         "%.7g",
     )
-    print(f"{result['name']}: {n} samples, wall {result['wall']:.2f} s, {t_stop / result['wall']:.3f} sim s/wall s")
 
 
 def _savetxt(path: Path, rows: np.ndarray, names: list[str], comment: str, fmt: str) -> None:
@@ -272,6 +364,15 @@ def _savetxt(path: Path, rows: np.ndarray, names: list[str], comment: str, fmt: 
         np.savetxt(fh, rows, delimiter=",", fmt=fmt)
 
 
+EXAMPLES = {
+    "im_2kw_sensorless_cvc": im_example,
+    "pmsm_2kw_sensorless_cvc": pmsm_example,
+    "pmsm_2kw_signal_injection": pmsm_injection_example,
+}
+
 if __name__ == "__main__":
-    for build in (im_example, pmsm_example):
-        write(build())
+    # the example names to export (default: all), e.g. ``export_examples.py pmsm_2kw_signal_injection``
+    for name in sys.argv[1:] or list(EXAMPLES):
+        if name not in EXAMPLES:
+            raise SystemExit(f"unknown example {name!r}; known: {', '.join(EXAMPLES)}")
+        write(EXAMPLES[name]())

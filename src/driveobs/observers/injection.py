@@ -25,9 +25,9 @@ Two injections (:class:`InjectionConfig`, ``kind``):
   injection of motulator's ``SignalInjectionControl``).
 
 Both feed the normalised error ``epsilon = sin(2 delta)/2`` (``~ delta`` near zero) to a type-2 PLL,
-``omega_hat = 2 w_p epsilon + w_p^2 int(epsilon)``, ``theta_hat += Ts omega_hat`` (critically damped, ``w_p``
-the PLL's bandwidth). The saliency's period is ``pi``: the estimate converges to ``theta`` or to
-``theta + pi``, whichever the initial estimate is nearer to (no magnet-polarity detection).
+``omega_hat = 2 zeta w_p epsilon + w_p^2 int(epsilon)``, ``theta_hat += Ts omega_hat`` (``w_p`` the PLL's
+bandwidth, ``zeta`` its damping, 1 by default). The saliency's period is ``pi``: the estimate converges to
+``theta`` or to ``theta + pi``, whichever the initial estimate is nearer to (no magnet-polarity detection).
 
 The high-frequency inductances are derived from the model's declared flux linkages
 (:class:`~driveobs.flux.SynchronousFlux`): the Jacobian of ``(psi_sd, psi_sq, psi_<rotor circuits>)`` with
@@ -89,6 +89,9 @@ class InjectionConfig:
         samples per period). Ignored by ``"square"`` (half the sampling frequency).
     pll_bandwidth
         The PLL's bandwidth ``w_p``, rad/s (> 0).
+    pll_damping
+        Damping ``zeta`` of the PLL's characteristic polynomial ``s^2 + 2 zeta w_p s + w_p^2`` (> 0; 1:
+        critically damped; motulator's signal-injection PLL has 0.5).
     demodulation_bandwidth
         Bandwidth of the low-pass filter after the demodulation of ``"pulsating"``, rad/s; ``None``: four
         times the PLL's.
@@ -102,13 +105,14 @@ class InjectionConfig:
     kind: Kind = "pulsating"
     frequency: float = 500.0
     pll_bandwidth: float = 2 * math.pi * 10.0
+    pll_damping: float = 1.0
     demodulation_bandwidth: float | None = None
     theta0: float = 0.0
     omega0: float = 0.0
     label: str = "hf_injection"
 
     def __post_init__(self) -> None:
-        for name in ("amplitude", "frequency", "pll_bandwidth"):
+        for name in ("amplitude", "frequency", "pll_bandwidth", "pll_damping"):
             _positive(f"InjectionConfig.{name}", getattr(self, name))
         if self.demodulation_bandwidth is not None:
             _positive("InjectionConfig.demodulation_bandwidth", self.demodulation_bandwidth)
@@ -230,7 +234,7 @@ def build_injection(model: Model, config: InjectionConfig, Ts: float) -> Observe
     par[P_V], par[P_PHASE] = V, w_h * Ts
     # LPF(i_qh sin) = gain k_s/4 sin(2 delta); epsilon = sin(2 delta)/2
     par[P_DEMOD] = 2.0 / (gain * k_s)
-    par[P_KP], par[P_KI] = 2.0 * wp, wp * wp
+    par[P_KP], par[P_KI] = 2.0 * config.pll_damping * wp, wp * wp
     par[P_ALPHA] = 1.0 - math.exp(-w_lp * Ts)
     par[P_KIND] = 0.0 if config.kind == "pulsating" else 1.0
     par[P_NOTCH : P_NOTCH + 5] = _notch(w_h, Ts, w_h / 2.0) if config.kind == "pulsating" else 0.0

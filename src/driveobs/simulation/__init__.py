@@ -40,9 +40,9 @@ if TYPE_CHECKING:
     from .profiles import PiecewiseLinear as PiecewiseLinear
     from .profiles import Profile as Profile
     from .profiles import ProfileLike as ProfileLike
+    from .profiles import Scaled as Scaled
     from .profiles import SimulationError as SimulationError
     from .profiles import Sinusoid as Sinusoid
-    from .profiles import Scaled as Scaled
     from .profiles import Sum as Sum
     from .profiles import as_profile as as_profile
 
