@@ -233,9 +233,15 @@ def test_inverse_gamma_is_the_t_form_exactly() -> None:
     # the currents that motulator computes from its fluxes are driveobs' states
     assert sp.simplify(sp.expand_complex(i_ss - i_s)) == 0
     subs = {
-        plant.sym("R_s"): R_s, plant.sym("R_r"): R_R, plant.sym("L_s"): L_sgm + L_M, plant.sym("L_r"): L_M,
-        plant.sym("M"): L_M, plant.sym("p"): n_p, plant.sym("J"): J, plant.sym("f_v"): 0,
-    }  # fmt: skip
+        plant.sym("R_s"): R_s,
+        plant.sym("R_r"): R_R,
+        plant.sym("L_s"): L_sgm + L_M,
+        plant.sym("L_r"): L_M,
+        plant.sym("M"): L_M,
+        plant.sym("p"): n_p,
+        plant.sym("J"): J,
+        plant.sym("f_v"): 0,
+    }
     ours = plant.expand(plant.f).xreplace(subs)
     for i, name in enumerate(plant.state_names):
         diff = sp.simplify(sp.expand_complex(ours[i] - motulator[i]))
