@@ -49,12 +49,9 @@ FORMATS = tuple(f for f in os.environ.get("DRIVEOBS_BENCH_IO_FORMATS", "parquet,
 TS = 5e-5
 
 
-def _command(recording: Path, mapping: Path, out: Path, window: tuple[float, float]) -> dict[str, Any]:
-    """Run ``driveobs estimate`` in a fresh process; its wall time, peak memory and summary."""
-    args = [
-        sys.executable,
-        "-m",
-        "driveobs.cli",
+def estimate_args(recording: Path, mapping: Path, out: Path, window: tuple[float, float]) -> list[str]:
+    """The ``driveobs estimate`` command line of the bench-like IM log (the section-6.2 configuration)."""
+    return [
         "estimate",
         str(recording),
         "--mapping",
@@ -69,6 +66,11 @@ def _command(recording: Path, mapping: Path, out: Path, window: tuple[float, flo
         "--out",
         str(out),
     ]
+
+
+def _command(recording: Path, mapping: Path, out: Path, window: tuple[float, float]) -> dict[str, Any]:
+    """Run ``driveobs estimate`` in a fresh process; its wall time, peak memory and summary."""
+    args = [sys.executable, "-m", "driveobs.cli", *estimate_args(recording, mapping, out, window)]
     t0 = time.perf_counter()
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)

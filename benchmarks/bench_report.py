@@ -22,11 +22,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bench_io import estimate_args
 from driveobs.report.html import SIZE_LIMIT_BYTES
 from driveobs.studies.benchlike import IM_LOG_START, im_bench
 
-ROOT = Path(__file__).resolve().parent.parent
-CONFIG = ROOT / "examples" / "configs" / "im-6.2.toml"
 SAMPLES = int(os.environ.get("DRIVEOBS_BENCH_REPORT_SAMPLES", "10000000"))
 TS = 5e-5
 CHROMIUM = Path("/usr/bin/chromium")
@@ -115,21 +114,7 @@ def run() -> dict[str, Any]:
         mapping = next(f for f in files if f.suffix == ".toml")
         window = (IM_LOG_START, IM_LOG_START + (n - 1) * TS)
         run_dir = d / "estimate"
-        out["estimate_s"] = _driveobs(
-            "estimate",
-            str(recording),
-            "--mapping",
-            str(mapping),
-            "--machine",
-            "im_paper",
-            "--config",
-            str(CONFIG),
-            "--window",
-            repr(window[0]),
-            repr(window[1]),
-            "--out",
-            str(run_dir),
-        )
+        out["estimate_s"] = _driveobs(*estimate_args(recording, mapping, run_dir, window))
         return _report(run_dir, d / "report.html", out)
 
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -51,7 +50,7 @@ from ...simulation.profiles import Scaled
 from ...tomltable import Table, TomlSource
 from ..closedloop.spec import MARK, SENSORED, ClosedLoopScenario, LoadSpec, NoiseSpec, closed_loop_from_table
 from .spec import CLOSED_LOOP_ERRORS, Axis, SweepSpec, Target
-from .study import RunDetail, _set, _shown
+from .study import RunDetail, _set, scenario_data
 
 __all__ = ["ClosedLoopStudy", "LoadLevel"]
 
@@ -115,17 +114,9 @@ class ClosedLoopStudy:
 
     def __init__(self, spec: SweepSpec) -> None:
         self.spec = spec
-        try:
-            data = tomllib.loads(spec.scenario_text)
-        except tomllib.TOMLDecodeError as exc:
-            raise spec.error("sweep", "scenario", f"{spec.scenario}: not valid TOML ({exc})") from None
+        data = scenario_data(spec)
         if MARK not in data:
             raise spec.error("sweep", "scenario", f"{spec.scenario}: not a closed-loop scenario (no [{MARK}] table)")
-        for path, value in spec.fixed:
-            try:
-                _set(data, path, value)
-            except KeyError as exc:
-                raise spec.error("sweep.set", repr(_shown(path)), str(exc.args[0])) from None
         self.data = data
         try:
             self.base = self._build(copy.deepcopy(data))

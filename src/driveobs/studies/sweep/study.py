@@ -151,20 +151,27 @@ class _Sim:
     plant_values: dict[str, float]
 
 
+def scenario_data(spec: SweepSpec) -> dict[str, Any]:
+    """The base scenario file of ``spec`` as TOML data, with the sweep's fixed settings (``[sweep.set]``)
+    applied; errors name the sweep file's field."""
+    try:
+        data = tomllib.loads(spec.scenario_text)
+    except tomllib.TOMLDecodeError as exc:
+        raise spec.error("sweep", "scenario", f"{spec.scenario}: not valid TOML ({exc})") from None
+    for path, value in spec.fixed:
+        try:
+            _set(data, path, value)
+        except KeyError as exc:
+            raise spec.error("sweep.set", repr(_shown(path)), str(exc.args[0])) from None
+    return data
+
+
 class ScenarioStudy:
     """Runs of a section-5 scenario (see the module docstring)."""
 
     def __init__(self, spec: SweepSpec) -> None:
         self.spec = spec
-        try:
-            data = tomllib.loads(spec.scenario_text)
-        except tomllib.TOMLDecodeError as exc:
-            raise spec.error("sweep", "scenario", f"{spec.scenario}: not valid TOML ({exc})") from None
-        for path, value in spec.fixed:
-            try:
-                _set(data, path, value)
-            except KeyError as exc:
-                raise spec.error("sweep.set", repr(_shown(path)), str(exc.args[0])) from None
+        data = scenario_data(spec)
         # the scenario needs a seed once a noise axis adds noise; each run's own seed replaces it anyway
         plant = data.get("plant")
         if isinstance(plant, dict):
