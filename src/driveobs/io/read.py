@@ -40,6 +40,7 @@ from typing import Any, TypedDict, Unpack
 import numpy as np
 
 from ..errors import DriveObsError
+from ..frames import wrap_angle
 from ..names import MAX_NAME_LENGTH, check_text
 from ..recording import Recording, RecordingError
 from .base import DEFAULT_LIMITS, FloatArray, ReadLimits, RecordingFileError, TableSource, check_claim
@@ -378,14 +379,10 @@ def _check_columns(src: TableSource, names: Sequence[str], m: RecordingMapping |
             )
 
 
-def _wrap(a: FloatArray) -> FloatArray:
-    return np.asarray(np.mod(a + math.pi, 2 * math.pi) - math.pi, dtype=np.float64)
-
-
 def _midpoints(values: FloatArray, left: np.ndarray, right: np.ndarray, angle: bool) -> FloatArray:
     a, b = values[left], values[right]
     if angle:
-        return np.asarray(a + 0.5 * _wrap(b - a), dtype=np.float64)
+        return np.asarray(a + 0.5 * wrap_angle(b - a), dtype=np.float64)
     return np.asarray(0.5 * (a + b), dtype=np.float64)
 
 

@@ -38,11 +38,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from ..errors import DriveObsError
 
-__all__ = ["ObserverError", "ObserverStep", "sample_time"]
+__all__ = ["ObserverError", "ObserverStep", "sample_time", "wrap_pi"]
 
 FloatArray = NDArray[np.float64]
 
@@ -129,3 +130,9 @@ def sample_time(Ts: object, who: str) -> float:
     if isinstance(Ts, bool) or not (math.isfinite(ts) and ts > 0):
         raise ObserverError(f"{who}: the sample time Ts must be a positive number of seconds, got {Ts!r}")
     return ts
+
+
+@njit(cache=True, error_model="numpy")
+def wrap_pi(a: float) -> float:  # pragma: no cover - compiled
+    """The angle ``a`` wrapped to ``[-pi, pi)`` (compiled: the observers' steps call it)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -53,7 +53,7 @@ from numba import njit
 
 from ..flux import InductionRoles
 from ..model import Model
-from .base import ObserverError, ObserverStep, sample_time
+from .base import ObserverError, ObserverStep, sample_time, wrap_pi
 
 __all__ = [
     "ADAPTIVE_CITATION",
@@ -576,11 +576,6 @@ def _cpar(par, k):  # type: ignore[no-untyped-def]  # pragma: no cover - compile
 
 
 @njit(cache=True, error_model="numpy")
-def _wrap(theta):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    return (theta + math.pi) % (2.0 * math.pi) - math.pi
-
-
-@njit(cache=True, error_model="numpy")
 def _current_model(par, psi, i_m, w, Ts):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
     """Exact step of ``dpsi/dt = a21(w) i + a22(w) psi`` for the current ``i_m`` held over the sample."""
     a21 = _cpar(par, 8) + w * _cpar(par, 10)
@@ -623,7 +618,7 @@ def _set_flux(mem, psi, w):  # type: ignore[no-untyped-def]  # pragma: no cover 
     mem[2] = psi.real
     mem[3] = psi.imag
     if psi != 0.0:
-        mem[0] = _wrap(math.atan2(psi.imag, psi.real))
+        mem[0] = wrap_pi(math.atan2(psi.imag, psi.real))
     mem[1] = w
 
 

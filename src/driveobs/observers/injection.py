@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from ..flux import ROTOR_FRAME_CURRENTS, SynchronousFlux, rotor_frame_symbol
 from ..model import Model
-from .base import ObserverError, ObserverStep, sample_time
+from .base import ObserverError, ObserverStep, sample_time, wrap_pi
 
 __all__ = ["InjectionConfig", "build_injection", "hf_inductances"]
 
@@ -240,7 +240,7 @@ def build_injection(model: Model, config: InjectionConfig, Ts: float) -> Observe
     par[P_NOTCH : P_NOTCH + 5] = _notch(w_h, Ts, w_h / 2.0) if config.kind == "pulsating" else 0.0
     par[P_SQUARE] = 1.0 / (Ts * V * k_s)
     mem = np.zeros(MEM_SIZE)
-    mem[0] = (config.theta0 + math.pi) % (2.0 * math.pi) - math.pi
+    mem[0] = wrap_pi(config.theta0)
     mem[1] = mem[M_PLL] = config.omega0
     return ObserverStep(
         name=config.label,
@@ -303,7 +303,7 @@ def injection_step(mem, par, Ts, y, u_prev):  # type: ignore[no-untyped-def]  # 
     mem[M_PLL] += Ts * par[P_KI] * eps
     w = par[P_KP] * eps + mem[M_PLL]
     th = th + Ts * w
-    th = (th + math.pi) % (2.0 * math.pi) - math.pi
+    th = wrap_pi(th)
     mem[0] = th
     mem[1] = mem[M_PLL]
     mem[M_CUR] = fund_a

@@ -54,7 +54,7 @@ from ..kernels import (
     source_policy,
 )
 from ..model import Model
-from .base import ObserverError, ObserverStep, sample_time
+from .base import ObserverError, ObserverStep, sample_time, wrap_pi
 
 __all__ = ["KALMAN_VERSION", "UKFConfig", "build_ekf", "build_ukf", "ukf_weights"]
 
@@ -153,7 +153,7 @@ def _initial_memory(lay: _Layout, cfg: EKFConfig) -> np.ndarray:
     mem[lay.P : lay.count] = [cfg.P0[i, j] for i, j in _upper(lay.n)]
     a = lay.angle_states
     theta = math.atan2(x0[a[1]], x0[a[0]]) if lay.orientation == "flux" else float(x0[a[0]])
-    mem[0] = (theta + math.pi) % (2.0 * math.pi) - math.pi
+    mem[0] = wrap_pi(theta)
     mem[1] = x0[lay.speed_state]
     return mem
 

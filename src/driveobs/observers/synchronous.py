@@ -55,7 +55,7 @@ from ..errors import DriveObsError
 from ..flux import SynchronousFlux, rotor_frame_symbol
 from ..model import Model
 from ..names import check_identifier
-from .base import ObserverError, ObserverStep, sample_time
+from .base import ObserverError, ObserverStep, sample_time, wrap_pi
 
 __all__ = ["ACTIVE_FLUX_CITATION", "ActiveFluxConfig", "SynchronousCoefficients", "build_active_flux", "coefficients"]
 
@@ -324,7 +324,7 @@ def active_flux_step(mem, par, Ts, y, u_prev):  # type: ignore[no-untyped-def]  
         mem[3] = cm_b
     else:
         theta = mem[0] + Ts * mem[_M_PI]
-        theta = (theta + math.pi) % (2.0 * math.pi) - math.pi
+        theta = wrap_pi(theta)
         cm_a, cm_b = _current_model(theta, i_a, i_b, L_dd, L_q, psi_rotor)
         R_s = par[_P_RS]
         wc = Ts * par[_P_WC]
@@ -389,7 +389,7 @@ def build_active_flux(model: Model, config: ActiveFluxConfig, Ts: float) -> Obse
     gains = [config.drift_bandwidth, 2.0 * config.pll_damping * w, w * w]
     par = np.array([co.R_s, co.L_q, co.L_dd, co.psi_0, *gains, len(co.M), *co.M])
     mem0 = np.zeros(_M_COUNT + 1)
-    mem0[0] = (config.theta0 + math.pi) % (2.0 * math.pi) - math.pi
+    mem0[0] = wrap_pi(config.theta0)
     mem0[1] = config.omega0
     mem0[_M_PI] = config.omega0
     return ObserverStep(

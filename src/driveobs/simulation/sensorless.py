@@ -58,8 +58,9 @@ from numpy.typing import NDArray
 
 from ..errors import SimulationError
 from ..flux import InductionRoles, SynchronousFlux
+from ..frames import wrap_angle
 from ..model import Model
-from ..observers.base import ObserverError, ObserverStep
+from ..observers.base import ObserverError, ObserverStep, wrap_pi
 from .assembly import Assembly, Channel, LoopStep, Role
 from .control import _AW_CODES, AntiWindup, CurrentPI, _integrate_axis, dq_pi_parameters, dq_pi_step
 from .profiles import Profile, ProfileLike, as_profile
@@ -245,11 +246,7 @@ def field_angle(model: Model, X: FloatArray) -> FloatArray:
         theta = X[:, names.index(roles.angle)]
     else:
         theta = np.arctan2(X[:, names.index(roles.rotor_flux[1])], X[:, names.index(roles.rotor_flux[0])])
-    return np.asarray(_wrap(theta), dtype=np.float64)
-
-
-def _wrap(a: Any) -> Any:
-    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
+    return wrap_angle(theta)
 
 
 @dataclass(frozen=True)
@@ -428,7 +425,7 @@ def true_flux_step(mem, par, Ts, y, u_prev):  # type: ignore[no-untyped-def]  # 
 @njit(cache=True, error_model="numpy")
 def true_angle_step(mem, par, Ts, y, u_prev):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
     """``y = (theta, omega)`` of the plant: the angle wrapped to ``[-pi, pi)`` and the speed."""
-    mem[0] = (y[0] + math.pi) % (2.0 * math.pi) - math.pi
+    mem[0] = wrap_pi(y[0])
     mem[1] = y[1]
 
 
@@ -617,7 +614,7 @@ def _observer_channels(
     for j, name in enumerate(observer.outputs):
         out.append((prefix + name, log[:, first + j].copy(), units[name], f"observer {observer.name!r}"))
     theta_true = field_angle(asm.model, X)
-    err = _wrap(log[:, first] - theta_true)
+    err = wrap_angle(log[:, first] - theta_true)
     out.append((prefix + "theta_field", theta_true, "rad", "true angle of field orientation"))
     out.append((prefix + "angle_error", np.asarray(err, dtype=np.float64), "rad", "theta_hat - theta_field"))
     return out
