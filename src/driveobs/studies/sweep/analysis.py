@@ -356,6 +356,11 @@ def _loss_plane_figure(spec: SweepSpec, table: pa.Table, summary: dict[str, Any]
         x, y = _column(table, pl["x"]), _column(table, pl["y"])
         ax.plot(x[~lost], y[~lost], "o", ms=2.5, mfc="none", color="tab:blue", label="kept control")
         ax.plot(x[lost], y[lost], "x", ms=3, color="tab:red", label="lost control")
+        # a load written in units of the line torque: r = 1 puts the operating point on the unobservability line
+        for axis in spec.axes:
+            if any(t.kind == "load_level" for t in axis.targets) and axis.name in (pl["x"], pl["y"]):
+                draw = ax.axvline if axis.name == pl["x"] else ax.axhline
+                draw(1.0, color="tab:green", ls="--", lw=1.2, label="on the unobservability line (r = 1)")
         ax.set_title(label, fontsize=9)
         ax.set_xlabel(pl["x"])
         ax.set_ylabel(pl["y"])
