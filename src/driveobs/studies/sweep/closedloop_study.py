@@ -50,7 +50,7 @@ from ...simulation.profiles import Scaled
 from ...tomltable import Table, TomlSource
 from ..closedloop.spec import MARK, SENSORED, ClosedLoopScenario, LoadSpec, NoiseSpec, closed_loop_from_table
 from .spec import CLOSED_LOOP_ERRORS, Axis, SweepSpec, Target
-from .study import RunDetail, _set, scenario_data
+from .study import RunDetail, _set, run_fields, scenario_data
 
 __all__ = ["ClosedLoopStudy", "LoadLevel"]
 
@@ -158,13 +158,7 @@ class ClosedLoopStudy:
         return t.kind in ("scenario", "observer")
 
     def _schema(self) -> pa.Schema:
-        fields: list[pa.Field] = [
-            pa.field("run", pa.int64()),
-            pa.field("chunk", pa.int64()),
-            pa.field("seed", pa.int64()),
-        ]
-        fields += [pa.field(a.name, pa.float64()) for a in self.spec.axes if not a.is_seed]
-        fields.append(pa.field("error", pa.string()))
+        fields = run_fields(self.spec)
         f64, b = pa.float64(), pa.bool_()
         for label in (SENSORED, *self.labels):
             fields += [pa.field(f"{label}/lost_control", b), pa.field(f"{label}/lost_control_at", f64)]

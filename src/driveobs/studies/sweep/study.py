@@ -166,6 +166,14 @@ def scenario_data(spec: SweepSpec) -> dict[str, Any]:
     return data
 
 
+def run_fields(spec: SweepSpec) -> list[pa.Field]:
+    """The columns every study's results start with: run, chunk, seed, the axes' values, the run's error."""
+    fields: list[pa.Field] = [pa.field("run", pa.int64()), pa.field("chunk", pa.int64()), pa.field("seed", pa.int64())]
+    fields += [pa.field(a.name, pa.float64()) for a in spec.axes if not a.is_seed]
+    fields.append(pa.field("error", pa.string()))
+    return fields
+
+
 class ScenarioStudy:
     """Runs of a section-5 scenario (see the module docstring)."""
 
@@ -236,13 +244,7 @@ class ScenarioStudy:
         return ind.model, cond, evaluator(ind.model.expand(cond.T_m)), unobservability_line(cond)
 
     def _schema(self) -> pa.Schema:
-        fields: list[pa.Field] = [
-            pa.field("run", pa.int64()),
-            pa.field("chunk", pa.int64()),
-            pa.field("seed", pa.int64()),
-        ]
-        fields += [pa.field(a.name, pa.float64()) for a in self.spec.axes if not a.is_seed]
-        fields.append(pa.field("error", pa.string()))
+        fields = run_fields(self.spec)
         f64, b = pa.float64(), pa.bool_()
         for w in self.windows:
             for ch in self.spec.metrics.means:
