@@ -239,7 +239,7 @@ def _line_panel(ax: Axes, panel: PanelSpec, data: PlotData, mask: NDArray[np.boo
     if data.line is None:
         raise PlotError("a line panel needs the induction-machine indicators (the unobservability line)")
     T_m = _get(data.true_indicators, "T_m", "indicator")[mask]
-    w = _get(data.true, "omega_e", "true state")[mask]
+    w = _get(data.true_indicators, "omega_e", "indicator")[mask]  # the declared speed (reproduce.indicators)
     psi = _get(data.true_indicators, "psi_rd", "indicator")[mask]
     t = data.t[mask]
     step = max(1, t.size // 4000)
